@@ -1,0 +1,31 @@
+# dfm_jax: two commands on a fresh machine, `make train-dance` and `make test`; each creates .venv/ when needed.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+OUT ?= runs
+
+.PHONY: install test test-fast train-dance motion bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)  ## create .venv/ and install dfm_jax with its test extras
+
+test: $(STAMP)  ## the whole CPU test suite (slow-marked tests included)
+	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q --durations=15
+
+test-fast: $(STAMP)  ## skip the tests marked slow
+	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -m "not slow"
+
+motion: $(STAMP)  ## stage 1 only: export the 170 designed clips
+	$(BIN)/python -m dfm_jax.motion export --out $(OUT)/motion
+
+train-dance: $(STAMP)  ## the main job: train the DFM dance policy (small CPU config when no GPU is present)
+	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(OUT)/train-dance
+
+clean:
+	rm -rf $(VENV) .cache

@@ -1,0 +1,1 @@
+"""Stage 4, inference: latent transitions between dances and (later) the 100 Hz runtime controller."""

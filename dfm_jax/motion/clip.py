@@ -1,0 +1,201 @@
+"""The motion clip type and its checks against the robot (joint limits, servo speeds, velocity consistency).
+
+A clip is what every later stage consumes: joint positions and velocities at a fixed frame rate, in the robot's
+joint order (`robot.JOINT_NAMES`). Construction validates everything that would silently break training
+(shapes, NaN, names, joint limits); servo speed limits are *reported*, not enforced, because imported motion
+may need slowing first (`speed_report`, `fit_speed` in `processing.py`).
+"""
+
+import dataclasses
+
+import numpy as np
+
+from dfm_jax import robot
+
+# DFM, Motion Design: each dance is augmented to five frequency variations.
+SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5)
+# DFM Table I: window length H = 100 frames at dt = 0.01 s; an imported clip shorter than this cannot be encoded.
+WINDOW = 100
+# Angles within this of a limit still count as inside it (float round-off from resampling).
+LIMIT_TOL_RAD = 1e-6
+
+
+class MotionError(ValueError):
+  """Bad motion data: the message names the source (file or object), the field, what was found and expected."""
+
+
+def fail(source: str, field: str, found: str, expected: str) -> MotionError:
+  """Builds the one error shape used across the package."""
+  return MotionError(f"{source}: field '{field}': found {found}; expected {expected}")
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionClip:
+  """A reference motion at a fixed frame rate.
+
+  Attributes:
+    name: dance or file name.
+    joint_names: must equal `robot.JOINT_NAMES` (the loaders reorder permuted columns for you).
+    fps: frames per second (the pipeline uses `robot.MOTION_FPS` = 100).
+    qpos: [T, J] joint positions in rad, inside the robot's joint limits.
+    qvel: [T, J] joint velocities in rad/s, consistent with qpos (analytic or finite differences).
+    loop: True if the frame after the last one is the first one again, i.e. the clip can be played end to end
+      repeatedly without a jump (tiling and wrap-around sampling rely on it).
+    speed: playback-speed factor relative to the authored dance (1.0 = as designed; 1.5 = 1.5x faster).
+  """
+
+  name: str
+  joint_names: tuple[str, ...]
+  fps: float
+  qpos: np.ndarray
+  qvel: np.ndarray
+  loop: bool = False
+  speed: float = 1.0
+
+  def __post_init__(self):
+    object.__setattr__(self, "joint_names", tuple(str(n) for n in self.joint_names))
+    object.__setattr__(self, "fps", float(self.fps))
+    object.__setattr__(self, "speed", float(self.speed))
+    object.__setattr__(self, "loop", bool(self.loop))
+    for field in ("qpos", "qvel"):
+      arr = np.array(getattr(self, field), dtype=np.float64)  # a private copy, so the frozen clip cannot change.
+      arr.setflags(write=False)
+      object.__setattr__(self, field, arr)
+    validate(self, source=f"MotionClip '{self.name}'")
+
+  @property
+  def num_frames(self) -> int:
+    return int(self.qpos.shape[0])
+
+  @property
+  def duration_s(self) -> float:
+    return self.num_frames / self.fps
+
+  @property
+  def dt(self) -> float:
+    return 1.0 / self.fps
+
+  def replace(self, **changes) -> "MotionClip":
+    return dataclasses.replace(self, **changes)
+
+
+def validate(clip: MotionClip, source: str) -> None:
+  """Raises MotionError for anything a later stage cannot use; see `MotionClip` for the contract."""
+  if not isinstance(clip.name, str) or not clip.name:
+    raise fail(source, "name", repr(clip.name), "a non-empty string")
+  check_joint_names(clip.joint_names, source)
+  if not np.isfinite(clip.fps) or clip.fps <= 0:
+    raise fail(source, "fps", repr(clip.fps), "a positive frame rate in Hz, e.g. 100")
+  if not np.isfinite(clip.speed) or clip.speed <= 0:
+    raise fail(source, "speed", repr(clip.speed), "a positive speed factor, e.g. 1.0")
+  for field in ("qpos", "qvel"):
+    arr = getattr(clip, field)
+    if arr.ndim != 2 or arr.shape[1] != robot.NUM_JOINTS or arr.shape[0] < 2:
+      raise fail(source, field, f"shape {arr.shape}", f"[frames >= 2, {robot.NUM_JOINTS}] (frames x joints)")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+      frame, joint = np.argwhere(bad)[0]
+      raise fail(source, field, f"{bad.sum()} non-finite values (first at frame {frame}, joint "
+                 f"{robot.JOINT_NAMES[joint]})", "finite numbers")
+  if clip.qvel.shape != clip.qpos.shape:
+    raise fail(source, "qvel", f"shape {clip.qvel.shape}", f"the shape of qpos {clip.qpos.shape}")
+  problems = position_violations(clip.qpos)
+  if problems:
+    raise fail(source, "qpos", "; ".join(problems[:3]) + (" ..." if len(problems) > 3 else ""),
+               "angles inside robot.JOINT_LOWER..JOINT_UPPER")
+
+
+def check_joint_names(names, source: str) -> None:
+  names = tuple(names)
+  if names == robot.JOINT_NAMES:
+    return
+  missing = [n for n in robot.JOINT_NAMES if n not in names]
+  unknown = [n for n in names if n not in robot.JOINT_NAMES]
+  if missing or unknown or len(names) != len(set(names)):
+    raise fail(source, "joint_names", f"missing {missing}, unknown {unknown}, {len(names)} names",
+               f"the {robot.NUM_JOINTS} robot joints {list(robot.JOINT_NAMES)}")
+  raise fail(source, "joint_names", f"order {list(names)}", f"robot order {list(robot.JOINT_NAMES)} "
+             "(load through dfm_jax.motion.io, which reorders columns)")
+
+
+def position_violations(qpos: np.ndarray) -> list[str]:
+  """One line per joint whose angle leaves its range, with the worst value and the frame."""
+  out = []
+  for j, name in enumerate(robot.JOINT_NAMES):
+    lo, hi = robot.JOINT_LOWER[j] - LIMIT_TOL_RAD, robot.JOINT_UPPER[j] + LIMIT_TOL_RAD
+    col = qpos[:, j]
+    if col.min() < lo or col.max() > hi:
+      frame = int(np.argmax(np.maximum(lo - col, col - hi)))
+      out.append(f"{name} = {col[frame]:.3f} rad at frame {frame} outside [{robot.JOINT_LOWER[j]:.3f}, "
+                 f"{robot.JOINT_UPPER[j]:.3f}]")
+  return out
+
+
+@dataclasses.dataclass(frozen=True)
+class SpeedReport:
+  """Peak joint speed relative to the servo limits. `fit_factor` < 1 is the slow-down that makes the clip fit."""
+
+  peak_speed: np.ndarray  # [J] rad/s, max |qvel| per joint.
+  ratio: np.ndarray  # [J] peak_speed / robot.JOINT_SPEED_LIMIT.
+  worst_joint: str
+  max_ratio: float
+  fit_factor: float  # min(1, 1 / max_ratio): multiply the clip's speed by this to respect every servo limit.
+
+  @property
+  def ok(self) -> bool:
+    return self.max_ratio <= 1.0 + 1e-9
+
+  def describe(self) -> str:
+    j = robot.JOINT_NAMES.index(self.worst_joint)
+    if self.ok:
+      return (f"joint speeds OK: peak {self.max_ratio:.0%} of the limit ({self.worst_joint} "
+              f"{self.peak_speed[j]:.2f} of {robot.JOINT_SPEED_LIMIT[j]:.2f} rad/s)")
+    over = [f"{n} {s:.2f} rad/s > {lim:.2f} (+{r - 1:.0%})" for n, s, lim, r in
+            zip(robot.JOINT_NAMES, self.peak_speed, robot.JOINT_SPEED_LIMIT, self.ratio) if r > 1.0]
+    return (f"joint speeds exceed the servo limits: {', '.join(over)}; playing it at speed factor "
+            f"{self.fit_factor:.3f} (i.e. {1 / self.fit_factor:.3f}x slower) would fit")
+
+
+def speed_report(clip: MotionClip) -> SpeedReport:
+  peak = np.abs(clip.qvel).max(axis=0)
+  ratio = peak / robot.JOINT_SPEED_LIMIT
+  worst = int(np.argmax(ratio))
+  max_ratio = float(ratio[worst])
+  return SpeedReport(peak, ratio, robot.JOINT_NAMES[worst], max_ratio, min(1.0, 1.0 / max(max_ratio, 1e-12)))
+
+
+def finite_difference_velocity(qpos: np.ndarray, fps: float, loop: bool) -> np.ndarray:
+  """Central differences (one-sided at the ends unless the clip loops), in rad/s."""
+  if loop:
+    return (np.roll(qpos, -1, axis=0) - np.roll(qpos, 1, axis=0)) * (fps / 2.0)
+  return np.gradient(qpos, 1.0 / fps, axis=0)
+
+
+def velocity_mismatch(clip: MotionClip) -> float:
+  """Largest |qvel - finite difference of qpos| over the inner frames, in rad/s."""
+  fd = finite_difference_velocity(clip.qpos, clip.fps, clip.loop)
+  inner = slice(None) if clip.loop else slice(1, -1)
+  return float(np.abs(clip.qvel[inner] - fd[inner]).max())
+
+
+def check_clip(clip: MotionClip, min_frames: int = WINDOW) -> list[str]:
+  """Everything the robot pipeline would object to; an empty list means the clip is usable as is."""
+  problems = []
+  if not np.isclose(clip.fps, robot.MOTION_FPS):
+    problems.append(f"fps is {clip.fps:g}; the pipeline runs at {robot.MOTION_FPS:g} (resample it)")
+  if clip.num_frames < min_frames:
+    problems.append(f"{clip.num_frames} frames; at least one window of {min_frames} is needed")
+  report = speed_report(clip)
+  if not report.ok:
+    problems.append(report.describe())
+  fd_peak = float(np.abs(finite_difference_velocity(clip.qpos, clip.fps, clip.loop)).max())
+  mismatch = velocity_mismatch(clip)
+  if mismatch > 0.05 * fd_peak + 0.05:
+    problems.append(f"qvel disagrees with finite differences of qpos by up to {mismatch:.3f} rad/s")
+  if clip.loop:
+    jump = np.abs(clip.qpos[0] - clip.qpos[-1]).max()
+    step = np.abs(np.diff(clip.qpos, axis=0)).max()
+    if jump > 3.0 * step + 1e-6:
+      problems.append(f"loop=True but the last frame is {jump:.3f} rad away from the first (largest step "
+                      f"inside the clip {step:.3f})")
+  return problems

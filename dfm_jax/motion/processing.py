@@ -1,0 +1,97 @@
+"""Operations on sampled clips: resampling to another frame rate or playback speed, tiling loops, and slowing a
+clip until its joint speeds fit the servo limits. These are the import path for motion made elsewhere (mocap,
+another tool), so they work from frames alone, with C1 cubic Hermite interpolation through (qpos, qvel).
+"""
+
+import numpy as np
+
+from dfm_jax import robot
+from dfm_jax.motion.clip import WINDOW, MotionClip, fail, speed_report
+
+
+def sample(clip: MotionClip, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  """qpos, qvel at arbitrary clip times (s): wraps if the clip loops, else clamps to [0, last frame]."""
+  n, dt = clip.num_frames, clip.dt
+  times = np.asarray(times, dtype=np.float64)
+  q, v = clip.qpos, clip.qvel
+  if clip.loop:
+    times = np.mod(times, n * dt)
+    q, v = np.concatenate([q, q[:1]]), np.concatenate([v, v[:1]])  # the frame after the last is the first.
+  else:
+    times = np.clip(times, 0.0, (n - 1) * dt)
+  pos = times / dt
+  i = np.clip(np.floor(pos).astype(int), 0, q.shape[0] - 2)
+  u = (pos - i)[:, None]
+  h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+  d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
+  qi, qj, vi, vj = q[i], q[i + 1], v[i] * dt, v[i + 1] * dt
+  qpos = h00 * qi + h10 * vi + h01 * qj + h11 * vj
+  qvel = (d00 * qi + d10 * vi + d01 * qj + d11 * vj) / dt
+  # Cubic overshoot between frames can poke past a limit the frames respect; clamp to the robot's range.
+  return np.clip(qpos, robot.JOINT_LOWER, robot.JOINT_UPPER), qvel
+
+
+def resample(clip: MotionClip, fps: float = robot.MOTION_FPS) -> MotionClip:
+  """Same motion, same duration, new frame rate (e.g. 30 or 120 fps mocap -> 100 Hz)."""
+  if not fps > 0:
+    raise fail(f"clip '{clip.name}'", "fps", repr(fps), "a positive target frame rate")
+  span = clip.duration_s if clip.loop else (clip.num_frames - 1) * clip.dt
+  n = int(round(span * fps)) + (0 if clip.loop else 1)
+  qpos, qvel = sample(clip, np.arange(n) / fps)
+  return clip.replace(fps=fps, qpos=qpos, qvel=qvel)
+
+
+def change_speed(clip: MotionClip, factor: float, duration_s: float | None = None) -> MotionClip:
+  """Plays the clip `factor` times faster at the same fps: frame k shows clip time k * dt * factor.
+
+  A looping clip wraps; a non-looping one is re-timed over its own length (duration / factor) unless
+  duration_s is given, in which case it holds its last frame (speed 0) past the end.
+  """
+  if not factor > 0:
+    raise fail(f"clip '{clip.name}'", "speed factor", repr(factor), "a positive number")
+  if duration_s is None and clip.loop:
+    # Whole frames per loop keep the seam exact; the factor moves by < 1/n, never faster than asked.
+    n = int(np.ceil(clip.duration_s / factor * clip.fps - 1e-9))
+    factor = clip.duration_s * clip.fps / n
+  elif duration_s is None:
+    n = int(round((clip.num_frames - 1) * clip.dt / factor * clip.fps)) + 1
+  else:
+    n = int(round(duration_s * clip.fps))
+  times = np.arange(n) * clip.dt * factor
+  qpos, qvel = sample(clip, times)
+  if not clip.loop:
+    qvel = np.where((times > (clip.num_frames - 1) * clip.dt)[:, None], 0.0, qvel)
+  loop = clip.loop and duration_s is None
+  return clip.replace(qpos=qpos, qvel=qvel * factor, speed=clip.speed * factor, loop=loop)
+
+
+def tile(clip: MotionClip, min_frames: int = WINDOW) -> MotionClip:
+  """Repeats a looping clip whole until it has at least min_frames; a non-looping short clip is an error."""
+  if clip.num_frames >= min_frames:
+    return clip
+  if not clip.loop:
+    raise fail(f"clip '{clip.name}'", "qpos", f"{clip.num_frames} frames and loop=False",
+               f">= {min_frames} frames (one window), or loop=True so it can be tiled")
+  reps = -(-min_frames // clip.num_frames)
+  return clip.replace(qpos=np.tile(clip.qpos, (reps, 1)), qvel=np.tile(clip.qvel, (reps, 1)))
+
+
+def fit_speed(clip: MotionClip, margin: float = 1.0) -> MotionClip:
+  """Slows the clip just enough that every joint stays within `margin` x its servo speed limit (no-op if it does)."""
+  out = clip
+  for _ in range(3):  # interpolation between frames can add a hair of speed; re-check and nudge.
+    factor = speed_report(out).fit_factor * min(margin, 1.0)
+    if factor >= 1.0:
+      return out
+    out = change_speed(out, factor * (1.0 - 1e-3))
+  return out
+
+
+def prepare(clip: MotionClip, fps: float = robot.MOTION_FPS, min_frames: int = WINDOW,
+            fix_speed: bool = False) -> MotionClip:
+  """The import pipeline: resample to fps, optionally slow to fit the servos, then tile a short loop."""
+  if not np.isclose(clip.fps, fps):
+    clip = resample(clip, fps)
+  if fix_speed:
+    clip = fit_speed(clip)
+  return tile(clip, min_frames)
