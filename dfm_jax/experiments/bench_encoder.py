@@ -1,0 +1,150 @@
+"""PAE speed benchmark: training iterations/s (DFM N=0, FLD N) and encoding throughput vs batch size and precision.
+
+    python -m dfm_jax.experiments.bench_encoder --out runs/bench_encoder.json
+
+Encoding runs at the default matmul precision (TF32 on Ampere/Hopper GPUs) and at 'highest' (full float32); the
+reconstruction difference between the two tells whether TF32 is safe for the RL reference. Numbers are measured
+after compilation, with the device synchronised, as the median of --repeats timed calls.
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dfm_jax import representation as rep
+from dfm_jax.representation import data, synthetic, training
+
+PRECISIONS = ("default", "highest")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--out", type=pathlib.Path, default=None, help="JSON file for the results")
+  p.add_argument("--batches", default="1024,4096,16384,32768", help="windows per encode call")
+  p.add_argument("--train-steps", type=int, default=100, help="timed training steps per model")
+  p.add_argument("--repeats", type=int, default=5)
+  p.add_argument("--fld-forecast-steps", type=int, default=100)
+  p.add_argument("--model", default="committed", choices=("committed", "init"),
+                 help="committed DFM model if present (else init), or an untrained one")
+  p.add_argument("--window", type=int, default=None)
+  p.add_argument("--channels", type=int, default=None)
+  p.add_argument("--hidden", type=lambda s: tuple(int(w) for w in s.split(",")), default=None)
+  p.add_argument("--synthetic-dances", type=int, default=0, help="synthetic clips instead of dfm_jax.motion")
+  return p.parse_args(argv)
+
+
+def _clips(args):
+  if args.synthetic_dances:
+    return synthetic.SyntheticLibrary(args.synthetic_dances).all_clips()
+  from dfm_jax.motion import library
+  return library.all_clips()
+
+
+def _timed(fn, repeats: int) -> float:
+  jax.block_until_ready(fn())  # Compile and warm up.
+  times = []
+  for _ in range(repeats):
+    start = time.perf_counter()
+    jax.block_until_ready(fn())
+    times.append(time.perf_counter() - start)
+  return float(np.median(times))
+
+
+def bench_training(config: rep.PAEConfig, clips, steps: int) -> dict:
+  mean, std = data.state_statistics(clips, config)
+  bank = data.build_bank(clips, config, mean, std)
+  state = training.init_train_state(config)
+  state, _ = training.train_step(state, bank, std, config)  # Compile.
+  jax.block_until_ready(state)
+  start = time.perf_counter()
+  for _ in range(steps):
+    state, metrics = training.train_step(state, bank, std, config)
+  jax.block_until_ready(state)
+  rate = steps / (time.perf_counter() - start)
+  return {"forecast_steps": config.forecast_steps, "iterations_per_s": rate, "windows_per_s": rate * config.batch_size,
+          "decoded_windows_per_s": rate * config.batch_size * (config.forecast_steps + 1),
+          "loss": float(metrics["loss"]), "seconds_for_config_iterations": config.iterations / rate}
+
+
+def _model(args, config: rep.PAEConfig, clips) -> tuple[rep.PAEModel, str]:
+  if args.model == "committed" and args.window is None and args.channels is None and args.hidden is None:
+    try:
+      return rep.load_committed("dfm"), "committed:dfm"
+    except FileNotFoundError:
+      pass
+  mean, std = data.state_statistics(clips, config)
+  model = rep.init_model(config, jax.random.key(0)).replace(state_mean=jnp.asarray(mean), state_std=jnp.asarray(std))
+  return model, "untrained"
+
+
+def bench_encoding(model: rep.PAEModel, windows: np.ndarray, batches: list[int], repeats: int) -> tuple[list, dict]:
+  rows, recon = [], {}
+  for precision in PRECISIONS:
+    with jax.default_matmul_precision(None if precision == "default" else precision):
+      encode = jax.jit(lambda m, w: rep.encode(m, w))
+      roundtrip = jax.jit(lambda m, w: rep.decode(m, rep.encode(m, w))[..., -1, :])
+      for b in batches:
+        w = jnp.asarray(windows[:b])
+        t_enc = _timed(lambda: encode(model, w), repeats)
+        t_rt = _timed(lambda: roundtrip(model, w), repeats)
+        rows.append({"precision": precision, "batch": b, "encode_windows_per_s": b / t_enc,
+                     "encode_ms": 1e3 * t_enc, "encode_decode_windows_per_s": b / t_rt, "encode_decode_ms": 1e3 * t_rt})
+      b = min(4096, windows.shape[0])
+      recon[precision] = np.asarray(roundtrip(model, jnp.asarray(windows[:b])))
+  truth = windows[:recon["default"].shape[0], -1]
+  diff = {"windows": int(truth.shape[0]),
+          "mean_abs_diff_rad": float(np.mean(np.abs(recon["default"] - recon["highest"]))),
+          "max_abs_diff_rad": float(np.max(np.abs(recon["default"] - recon["highest"]))),
+          "last_frame_mae_default_rad": float(np.mean(np.abs(recon["default"] - truth))),
+          "last_frame_mae_highest_rad": float(np.mean(np.abs(recon["highest"] - truth)))}
+  return rows, diff
+
+
+def main(argv=None) -> dict:
+  args = parse_args(argv)
+  overrides = {k: getattr(args, k) for k in ("window", "channels", "hidden") if getattr(args, k) is not None}
+  config = rep.PAEConfig(**overrides)
+  clips = _clips(args)
+  device = jax.devices()[0].device_kind
+  print(f"[bench_encoder] device {device}, config window={config.window} channels={config.channels} "
+        f"hidden={config.hidden}, {len(clips)} clips", flush=True)
+  train_rows = [bench_training(config.replace(forecast_steps=n), clips, args.train_steps)
+                for n in (0, args.fld_forecast_steps)]
+  model, source = _model(args, config, clips)
+  batches = [int(b) for b in args.batches.split(",")]
+  windows = np.concatenate([rep.clip_windows(np.asarray(c.qpos, np.float32), config.window, c.loop) for c in clips])
+  windows = windows[np.random.default_rng(0).permutation(windows.shape[0])]
+  while windows.shape[0] < max(batches):
+    windows = np.concatenate([windows, windows])
+  enc_rows, diff = bench_encoding(model, windows, batches, args.repeats)
+  print("training (batch %d windows, default precision):" % config.batch_size)
+  print("  N    it/s    windows/s  decoded windows/s  s per %d it" % config.iterations)
+  for r in train_rows:
+    print(f"  {r['forecast_steps']:<4d} {r['iterations_per_s']:7.1f} {r['windows_per_s']:10.0f} "
+          f"{r['decoded_windows_per_s']:17.0f}  {r['seconds_for_config_iterations']:8.1f}")
+  print(f"encoding ({source} model):")
+  print("  precision  batch    encode win/s  ms      encode+decode win/s  ms")
+  for r in enc_rows:
+    print(f"  {r['precision']:<9s}  {r['batch']:<6d}  {r['encode_windows_per_s']:12.0f}  {r['encode_ms']:6.2f}  "
+          f"{r['encode_decode_windows_per_s']:19.0f}  {r['encode_decode_ms']:6.2f}")
+  print(f"default vs highest reconstruction (last frame, {diff['windows']} windows): mean |diff| "
+        f"{diff['mean_abs_diff_rad']:.2e} rad, max {diff['max_abs_diff_rad']:.2e} rad; MAE to input "
+        f"{diff['last_frame_mae_default_rad']:.4f} vs {diff['last_frame_mae_highest_rad']:.4f} rad")
+  result = {"device": device, "jax": jax.__version__, "config": config.to_json(), "model": source,
+            "training": train_rows, "encoding": enc_rows, "precision_difference": diff}
+  if args.out is not None:
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(args.out.name + ".tmp")
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(args.out)
+    print(f"[bench_encoder] wrote {args.out}")
+  return result
+
+
+if __name__ == "__main__":
+  main()

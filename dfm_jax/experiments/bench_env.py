@@ -1,0 +1,87 @@
+"""Env throughput: physics-only rollouts with random actions, and the full step with reference lookup.
+
+    python -m dfm_jax.experiments.bench_env --out runs/bench_env.json [--envs 1024 4096 8192] [--steps 200]
+
+Physics-only = 4 MJX substeps with random PD targets; full = DanceEnv.step (table lookup, rewards, obs) through the
+training wrappers (EpisodeWrapper, Vmap, full reset). Env steps/s = envs * steps / wall-clock of the timed scan.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from dfm_jax.learning import config as cfg_lib  # noqa: E402
+from dfm_jax.learning import env as env_lib  # noqa: E402
+from dfm_jax.learning import reference, testing  # noqa: E402
+
+
+def _time(fn, *args) -> tuple[float, float]:
+  """(compile + first run s, second run s)."""
+  t = time.time()
+  jax.block_until_ready(fn(*args))
+  first = time.time() - t
+  t = time.time()
+  jax.block_until_ready(fn(*args))
+  return first, time.time() - t
+
+
+def bench(env: env_lib.DanceEnv, num_envs: int, steps: int) -> dict:
+  wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
+  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), num_envs))
+  m = env.mjx_model
+
+  @jax.jit
+  def physics(data, key):
+    def body(d, k):
+      ctrl = jax.random.uniform(k, d.ctrl.shape, minval=-0.3, maxval=0.3) + d.ctrl
+      d = d.replace(ctrl=ctrl)
+      d = jax.lax.fori_loop(0, env.config.n_substeps, lambda _, x: jax.vmap(mjx.step, (None, 0))(m, x), d)
+      return d, ()
+    return jax.lax.scan(body, data, jax.random.split(key, steps))[0].qpos
+
+  @jax.jit
+  def full(state, key):
+    def body(s, k):
+      return wrapped.step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
+    return jax.lax.scan(body, state, jax.random.split(key, steps))[0].obs
+
+  key = jax.random.PRNGKey(1)
+  compile_p, t_p = _time(physics, state.pipeline_state, key)
+  compile_f, t_f = _time(full, state, key)
+  return {"num_envs": num_envs, "steps": steps, "physics_env_steps_per_s": num_envs * steps / t_p,
+          "full_env_steps_per_s": num_envs * steps / t_f, "physics_compile_s": compile_p, "full_compile_s": compile_f}
+
+
+def main(argv=None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--out", type=pathlib.Path, required=True)
+  parser.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
+  parser.add_argument("--steps", type=int, default=200)
+  parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  args = parser.parse_args(argv)
+  config = cfg_lib.DanceEnvConfig(conditioning=args.conditioning)
+  # Lookup cost does not depend on the table's contents: 170 synthetic 600-frame clips, stand-in latents.
+  table = reference.build_reference_table(testing.synthetic_clips(170, 600), config, model="standin",
+                                          rep=testing.standin_representation())
+  env = env_lib.DanceEnv(config, table)
+  results = {"device": str(jax.devices()[0]), "conditioning": args.conditioning, "runs": []}
+  for n in args.envs:
+    results["runs"].append(bench(env, n, args.steps))
+    print(json.dumps(results["runs"][-1]))
+  args.out.parent.mkdir(parents=True, exist_ok=True)
+  args.out.write_text(json.dumps(results, indent=2))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,200 @@
+"""The demo (`make demo`): videos of aibo dancing and the paper-style figures, from the committed artefacts, on CPU.
+
+    python -m dfm_jax.experiments.demo --out runs/demo
+
+Always: the designer's reference dances played kinematically (GIF). With the committed representation models
+(dfm_jax/representation/models/): Figs. 4-6 of the representation (reconstruction, latents, frequency vs speed).
+With the committed DFM dance policy (dfm_jax/learning/policies/dfm/) as well: the policy dancing each clip beside its
+reference (GIF), a latent transition between two dances (GIF), Fig. 4 with the policy's joint angles and Fig. 7
+(head joint velocities through a transition). Anything missing is listed under `skipped` in summary.json with the
+command that produces it.
+"""
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+from dfm_jax import viz  # first: picks the headless GL backend before mujoco is imported)
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dfm_jax import robot  # noqa: E402
+from dfm_jax.motion import library  # noqa: E402
+
+DEFAULT_DANCES = ("rear_leg_alternate", "paw_wave_left", "head_bob")
+TRANSITION = ("head_bob", "side_sway")  # Dance A -> dance B (Fig. 7 looks at the head joints).
+ENCODE_COMMAND = ("python -m dfm_jax.experiments.encode --out runs/encode --save-models "
+                  "dfm_jax/representation/models")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--out", required=True, type=pathlib.Path, help="output folder")
+  p.add_argument("--dances", nargs="+", default=list(DEFAULT_DANCES), help="library dances to show")
+  p.add_argument("--seconds", type=float, default=4.0, help="length of each video")
+  p.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of one video panel")
+  p.add_argument("--fps", type=float, default=25.0, help="video frame rate (GIF: 25 or 50 are exact)")
+  p.add_argument("--tiny", action="store_true", help="smoke test: tiny videos, one dance")
+  args = p.parse_args(argv)
+  unknown = [d for d in args.dances + list(TRANSITION) if d not in library.dance_names()]
+  if unknown:
+    p.error(f"--dances: unknown {unknown}; known: {', '.join(library.dance_names())}")
+  try:
+    args.size = tuple(int(v) for v in args.size.lower().split("x"))
+    assert len(args.size) == 2 and min(args.size) > 0
+  except (ValueError, AssertionError):
+    p.error(f"--size: found {args.size!r}; expected WIDTHxHEIGHT, e.g. 320x240")
+  if args.tiny:
+    args.dances, args.seconds, args.size, args.fps = args.dances[:1], 0.4, (64, 48), 10.0
+  return args
+
+
+def _save_figure(fig, path: pathlib.Path) -> pathlib.Path:
+  tmp = path.with_name(f".{path.name}.tmp.png")
+  fig.savefig(tmp, dpi=110)
+  plt.close(fig)
+  tmp.replace(path)
+  return path
+
+
+def render_references(args, out: pathlib.Path) -> list[str]:
+  """Kinematic playback of each dance (no policy, no physics): the first thing to look at."""
+  paths = []
+  for name in args.dances:
+    clip = library.build_clip(name)
+    frames = viz.render_clip(clip, fps=args.fps, size=args.size, duration_s=args.seconds)
+    paths.append(str(viz.write_gif(frames, out / f"reference_{name}.gif", fps=args.fps)))
+    print(f"[demo] {paths[-1]} ({len(frames)} frames)", flush=True)
+  return paths
+
+
+def load_representation():
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  return {name: rep.load_committed(name) for name in ("dfm", "fld")}
+
+
+def representation_figures(models, out: pathlib.Path) -> list[str]:
+  """Figs. 4-6 of the representation stage, drawn by the encode experiment's own plotting code."""
+  from dfm_jax.experiments import encode  # pylint: disable=import-outside-toplevel
+  clip = library.build_clip("rear_leg_alternate")
+  data = encode.frequency_vs_speed(models, library, "head_bob")
+  return [str(encode.plot_reconstruction(models, clip, out)), str(encode.plot_latents(models, clip, out)),
+          str(encode.plot_frequency_vs_speed(data, out))]
+
+
+def plot_policy_tracking(result, clip_name: str, out: pathlib.Path) -> pathlib.Path:
+  """Fig. 4 with the policy: reference (blue), reconstruction q* (orange), simulated joint angle (green)."""
+  joints = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")
+  t = np.arange(result.qpos.shape[0]) / result.fps
+  fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.2 * len(joints)), sharex=True)
+  for ax, joint in zip(axes, joints):
+    j = robot.JOINT_NAMES.index(joint)
+    ax.plot(t, result.q_ref[:, j], color="tab:blue", label="reference")
+    ax.plot(t, result.q_star[:, j], color="tab:orange", label="DFM reconstruction q*")
+    ax.plot(t, result.joint_qpos[:, j], color="tab:green", label="policy (simulated)")
+    ax.set_ylabel(f"{joint} [rad]")
+  axes[0].legend(loc="upper right", fontsize=8)
+  mae = float(result.tracking_error().mean())
+  axes[0].set_title(f"{clip_name}: DFM policy tracking, MAE {mae:.3f} rad over all joints")
+  axes[-1].set_xlabel("time [s]")
+  return _save_figure(fig, out / "fig4_policy_tracking.png")
+
+
+def plot_transition(result, switch_s: float, out: pathlib.Path) -> pathlib.Path:
+  """Fig. 7: head pitch and yaw velocity through A -> B; reference switched hard vs DFM policy (latent blend)."""
+  t = np.arange(result.qpos.shape[0]) / result.fps
+  fig, axes = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True)
+  for ax, joint in zip(axes, ("head_pitch", "head_yaw")):
+    j = robot.JOINT_NAMES.index(joint)
+    ax.plot(t, np.gradient(result.q_ref[:, j], 1 / result.fps), color="tab:gray", label="reference, hard switch")
+    ax.plot(t, np.gradient(result.joint_qpos[:, j], 1 / result.fps), color="tab:green",
+            label="DFM policy, latent transition")
+    ax.axvspan(0, switch_s, color="tab:blue", alpha=0.08)
+    ax.axvspan(switch_s, t[-1], color="tab:red", alpha=0.08)
+    ax.set_ylabel(f"{joint} [rad/s]")
+  axes[0].legend(loc="upper right", fontsize=8)
+  axes[0].set_title(f"{TRANSITION[0]} (blue) -> {TRANSITION[1]} (red) at {switch_s:g} s")
+  axes[-1].set_xlabel("time [s]")
+  return _save_figure(fig, out / "fig7_transition.png")
+
+
+def policy_outputs(args, models, out: pathlib.Path) -> dict[str, list[str]]:
+  """The committed DFM policy dancing each clip and a transition (videos), Figs. 4 and 7."""
+  from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
+  from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
+  policy, env_config, _ = ro.load_committed_policy("dfm")
+  env_config = env_config.replace(noise_level=0.0)
+  steps = int(round(args.seconds * robot.MOTION_FPS))
+  clips = [library.build_clip(n) for n in args.dances]
+  env = DanceEnv(env_config, build_reference_table(clips, env_config, models["dfm"]))
+  videos, figures = [], []
+  for i, name in enumerate(args.dances):
+    result = ro.rollout(env, policy, clip=i, num_steps=steps)
+    frames = viz.render_rollout(result.qpos, result.q_ref, fps=args.fps, size=args.size,
+                                labels=("DFM policy", "reference"))
+    videos.append(str(viz.write_gif(frames, out / f"policy_{name}.gif", fps=args.fps)))
+    print(f"[demo] {videos[-1]}: tracking MAE {result.tracking_error().mean():.3f} rad, "
+          f"fell: {bool(result.done.any())}", flush=True)
+    if i == 0:
+      figures.append(str(plot_policy_tracking(result, name, out)))
+  switch_s = max(args.seconds / 2, 0.1)
+  table = ro.transition_table(models["dfm"], library.build_clip(TRANSITION[0]), library.build_clip(TRANSITION[1]),
+                              switch_s, duration_s=args.seconds + 0.02)
+  result = ro.rollout(DanceEnv(env_config, table), policy, clip=0, num_steps=steps)
+  frames = viz.render_rollout(result.qpos, result.q_ref, fps=args.fps, size=args.size,
+                              labels=("DFM policy", "reference (hard switch)"))
+  videos.append(str(viz.write_gif(frames, out / f"transition_{TRANSITION[0]}_to_{TRANSITION[1]}.gif",
+                                  fps=args.fps)))
+  figures.append(str(plot_transition(result, switch_s, out)))
+  return {"videos": videos, "figures": figures}
+
+
+def main(argv=None) -> dict:
+  args = parse_args(argv)
+  out = args.out.absolute()
+  out.mkdir(parents=True, exist_ok=True)
+  start = time.perf_counter()
+  print(f"[demo] output folder {out}; renderer {viz.gl.ensure_headless()}", flush=True)
+  summary = {"videos": render_references(args, out), "figures": [], "skipped": []}
+  try:
+    models = load_representation()
+  except FileNotFoundError as err:
+    models = None
+    summary["skipped"].append({"what": "representation Figs. 4-6, and everything with the policy (it needs them)",
+                               "why": str(err), "command": ENCODE_COMMAND})
+    from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
+    if not (ro.committed_policy_dir("dfm") / "policy_meta.json").exists():
+      summary["skipped"].append({"what": "policy videos (dances and transition), Fig. 4 with the policy, Fig. 7",
+                                 "why": f"no committed DFM policy at {ro.committed_policy_dir('dfm')}",
+                                 "command": ro.TRAIN_COMMAND})
+  if models is not None:
+    summary["figures"] += representation_figures(models, out)
+    try:
+      extra = policy_outputs(args, models, out)
+      summary["videos"] += extra["videos"]
+      summary["figures"] += extra["figures"]
+    except FileNotFoundError as err:
+      from dfm_jax.viz.rollout import TRAIN_COMMAND  # pylint: disable=import-outside-toplevel
+      summary["skipped"].append({"what": "policy videos (dances and transition), Fig. 4 with the policy, Fig. 7",
+                                 "why": str(err), "command": TRAIN_COMMAND})
+  summary.update(wall_s=time.perf_counter() - start, renderer=viz.gl.active_backend(),
+                 command=" ".join(sys.argv) if argv is None else " ".join(["demo", *argv]))
+  tmp = out / "summary.json.tmp"
+  tmp.write_text(json.dumps(summary, indent=2))
+  tmp.replace(out / "summary.json")
+  for item in summary["skipped"]:
+    print(f"[demo] SKIPPED {item['what']}:\n         {item['why']}\n         produce it with: {item['command']}")
+  print(f"[demo] {len(summary['videos'])} videos, {len(summary['figures'])} figures in {summary['wall_s']:.0f} s; "
+        f"list: {out / 'summary.json'}")
+  return summary
+
+
+if __name__ == "__main__":
+  main()

@@ -1,0 +1,304 @@
+"""Motion representation experiment: train (or load) the DFM (N=0) and FLD (N=100) PAEs and compare reconstructions.
+
+    python -m dfm_jax.experiments.encode --out runs/encode                    # train both, evaluate all 170 clips
+    python -m dfm_jax.experiments.encode --out runs/encode --save-models dfm_jax/representation/models
+    python -m dfm_jax.experiments.encode --out runs/eval --eval-only --clips 10  # the committed models
+
+DFM reconstructs each frame from a fresh encoding of the latest H frames; FLD encodes the first window once and
+propagates φ with θ held (Eq. 1-2). Outputs: per_clip.csv/.md (MAE in rad against the designed reference, the
+'orange curves' of the paper's Fig. 4), fig4/fig5/fig6 PNGs and summary.json. Rerunning with the same --out resumes
+training from the checkpoints under OUT/train/.
+"""
+
+import argparse
+import csv
+import dataclasses
+import io
+import json
+import pathlib
+import sys
+import time
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dfm_jax import robot  # noqa: E402
+from dfm_jax import representation as rep  # noqa: E402
+from dfm_jax.representation import synthetic  # noqa: E402
+
+MODELS = ("dfm", "fld")
+UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)  # Fig. 6: speeds not in the training library.
+FIG4_JOINTS = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")  # The rear-right leg whose lift the paper measures.
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--out", required=True, type=pathlib.Path, help="run folder (rerun with the same one to resume)")
+  p.add_argument("--eval-only", action="store_true", help="load models instead of training them")
+  p.add_argument("--models-dir", type=pathlib.Path, default=None,
+                 help="with --eval-only: load DIR/dfm and DIR/fld (default: the committed models)")
+  p.add_argument("--save-models", type=pathlib.Path, default=None,
+                 help="write the trained models as DIR/dfm and DIR/fld (npz + json, committable)")
+  p.add_argument("--clips", type=int, default=None, help="evaluate N clips spread over the library (default all)")
+  p.add_argument("--synthetic-dances", type=int, default=0,
+                 help="use N synthetic dances instead of dfm_jax.motion (smoke runs only)")
+  p.add_argument("--dance", default=None, help="dance for Fig. 4/5 (default: rear_leg_alternate)")
+  p.add_argument("--speed-dance", default=None, help="dance for Fig. 6 (default: head_bob)")
+  p.add_argument("--no-progress", action="store_true")
+  g = p.add_argument_group("PAEConfig overrides (defaults: DFM Table I)")
+  g.add_argument("--iterations", type=int)
+  g.add_argument("--window", type=int)
+  g.add_argument("--channels", type=int)
+  g.add_argument("--hidden", type=lambda s: tuple(int(w) for w in s.split(",")), help="e.g. 64,64")
+  g.add_argument("--batch-size", type=int)
+  g.add_argument("--learning-rate", type=float)
+  g.add_argument("--weight-decay", type=float)
+  g.add_argument("--noise", type=float)
+  g.add_argument("--seed", type=int)
+  g.add_argument("--val-every", type=int)
+  g.add_argument("--checkpoint-every", type=int)
+  g.add_argument("--fld-forecast-steps", type=int, default=100, help="FLD baseline N (paper: 100 at dt=0.01)")
+  g.add_argument("--fld-forecast-sample-steps", type=int, default=0,
+                 help="FLD: K random forecast steps per iteration instead of all N+1 (0 = exact Eq. 3)")
+  return p.parse_args(argv)
+
+
+def model_configs(args: argparse.Namespace) -> dict[str, rep.PAEConfig]:
+  fields = ("iterations", "window", "channels", "hidden", "batch_size", "learning_rate", "weight_decay", "noise",
+            "seed", "val_every", "checkpoint_every")
+  overrides = {f: getattr(args, f) for f in fields if getattr(args, f) is not None}
+  base = rep.PAEConfig(**overrides)
+  return {"dfm": base.replace(forecast_steps=0),
+          "fld": base.replace(forecast_steps=args.fld_forecast_steps,
+                              forecast_sample_steps=args.fld_forecast_sample_steps)}
+
+
+def clip_library(args: argparse.Namespace):
+  """The motion library (34 dances x 5 speeds), or a synthetic stand-in for smoke runs."""
+  if args.synthetic_dances:
+    return synthetic.SyntheticLibrary(num_dances=args.synthetic_dances)
+  from dfm_jax.motion import library  # Imported here so synthetic smoke runs do not need the motion stage.
+  return library
+
+
+def _pick_dance(names, wanted: str | None, default: str) -> str:
+  if wanted is not None:
+    if wanted not in names:
+      raise SystemExit(f"--dance/--speed-dance: unknown dance {wanted!r}; known: {', '.join(names)}")
+    return wanted
+  if default in names:
+    return default
+  return next((n for n in names if default.split("_")[0] in n), names[0])
+
+
+def obtain_models(args, configs, clips, out: pathlib.Path) -> tuple[dict, dict]:
+  """Trains (resuming from OUT/train/<name>) or loads each model. Returns (models, training info)."""
+  models, info = {}, {}
+  for name in MODELS:
+    if args.eval_only:
+      models[name] = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(name)
+      info[name] = {"source": str(args.models_dir / name) if args.models_dir else f"committed:{name}"}
+      continue
+    start = time.perf_counter()
+    result = rep.train(configs[name], clips, out / "train" / name, progress=not args.no_progress,
+                       desc=f"{name.upper()} N={configs[name].forecast_steps}")
+    last = result.history[-1] if result.history else {}
+    info[name] = {"source": str(out / "train" / name), "final_step": result.final_step,
+                  "resumed_from": result.resumed_from, "wall_s": time.perf_counter() - start,
+                  "timing": result.timing, "val_mae_rad": last.get("val_mae_rad"),
+                  "val_last_frame_mae_rad": last.get("val_last_frame_mae_rad")}
+    models[name] = result.model
+  for name, model in models.items():
+    info[name]["config"] = model.config.to_json()
+    info[name]["size_mb"] = rep.model_size_bytes(model) / 1e6
+  return models, info
+
+
+def evaluate(models: dict, clips) -> list[dict]:
+  """Per-clip MAE in rad over all frames and joints: DFM (fresh encoding) and FLD (encode once, propagate), plus
+  each model under the other's encoding, which separates the effect of N from that of the encoding scheme."""
+  rows = []
+  for clip in clips:
+    ref = np.asarray(clip.qpos, np.float32)
+    q_dfm, _ = rep.dfm_reconstruct_clip(models["dfm"], ref, clip.loop)
+    q_fld, _ = rep.fld_reconstruct_clip(models["fld"], ref)
+    q_fld_fresh, _ = rep.dfm_reconstruct_clip(models["fld"], ref, clip.loop)
+    q_dfm_prop, _ = rep.fld_reconstruct_clip(models["dfm"], ref)
+    mae = lambda q: float(np.mean(np.abs(q - ref)))
+    rows.append({"clip": clip.name, "speed": float(getattr(clip, "speed", 1.0)), "loop": bool(clip.loop),
+                 "dfm_mae_rad": mae(q_dfm), "fld_mae_rad": mae(q_fld), "fld_model_fresh_mae_rad": mae(q_fld_fresh),
+                 "dfm_model_propagated_mae_rad": mae(q_dfm_prop)})
+  return rows
+
+
+def pick_clips(clips: list, count: int | None) -> list:
+  """`count` clips evenly spread over the dance-major library (all when None)."""
+  if count is None or count >= len(clips):
+    return list(clips)
+  return [clips[i] for i in np.linspace(0, len(clips) - 1, count).round().astype(int)]
+
+
+# --- Outputs ---------------------------------------------------------------------------------------------------
+
+
+def _write_atomic(path: pathlib.Path, data: str | bytes) -> None:
+  tmp = path.with_name(path.name + ".tmp")
+  tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+  tmp.replace(path)
+
+
+def write_tables(rows: list[dict], out: pathlib.Path) -> None:
+  buf = io.StringIO()
+  writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+  writer.writeheader()
+  writer.writerows(rows)
+  _write_atomic(out / "per_clip.csv", buf.getvalue())
+  cols = list(rows[0])
+  lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+  for r in rows:
+    lines.append("| " + " | ".join(f"{v:.4f}" if isinstance(v, float) and k != "speed" else str(v)
+                                   for k, v in r.items()) + " |")
+  mean = {k: np.mean([r[k] for r in rows]) for k in cols if k.endswith("_rad")}
+  lines.append("| **mean** | | | " + " | ".join(f"**{mean[k]:.4f}**" for k in cols if k in mean) + " |")
+  _write_atomic(out / "per_clip.md", "\n".join(lines) + "\n")
+
+
+def _save_figure(fig, path: pathlib.Path) -> None:
+  buf = io.BytesIO()
+  fig.savefig(buf, format="png", dpi=110)
+  plt.close(fig)
+  _write_atomic(path, buf.getvalue())
+
+
+def plot_reconstruction(models, clip, out: pathlib.Path) -> pathlib.Path:
+  """Fig. 4's orange curves: designed reference vs DFM and FLD reconstructions of the rear-right leg."""
+  ref = np.asarray(clip.qpos, np.float32)
+  q_dfm, _ = rep.dfm_reconstruct_clip(models["dfm"], ref, clip.loop)
+  q_fld, _ = rep.fld_reconstruct_clip(models["fld"], ref)
+  t = np.arange(ref.shape[0]) / clip.fps
+  fig, axes = plt.subplots(len(FIG4_JOINTS), 1, figsize=(9, 2.2 * len(FIG4_JOINTS)), sharex=True)
+  for ax, joint in zip(axes, FIG4_JOINTS):
+    j = robot.JOINT_NAMES.index(joint)
+    ax.plot(t, ref[:, j], color="tab:blue", label="reference")
+    ax.plot(t, q_fld[:, j], color="tab:orange", ls="--", label="FLD (encode once, N=%d)" %
+            models["fld"].config.forecast_steps)
+    ax.plot(t, q_dfm[:, j], color="tab:orange", label="DFM (fresh encoding, N=0)")
+    ax.set_ylabel(f"{joint} [rad]")
+  axes[0].legend(loc="upper right", fontsize=8)
+  axes[0].set_title(f"{clip.name} (speed {getattr(clip, 'speed', 1.0)}): reconstruction from the representation")
+  axes[-1].set_xlabel("time [s]")
+  path = out / "fig4_reconstruction.png"
+  _save_figure(fig, path)
+  return path
+
+
+def plot_latents(models, clip, out: pathlib.Path) -> pathlib.Path:
+  """Fig. 5: sin(2πφ) and f of every channel over one dance, FLD (left) and DFM (right)."""
+  ref = np.asarray(clip.qpos, np.float32)
+  _, z_dfm = rep.dfm_reconstruct_clip(models["dfm"], ref, clip.loop)
+  _, z_fld = rep.fld_reconstruct_clip(models["fld"], ref)
+  t = np.arange(ref.shape[0]) / clip.fps
+  fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
+  for col, (label, z) in enumerate((("FLD", z_fld), ("DFM", z_dfm))):
+    phase, freq = np.asarray(z.phase), np.asarray(z.frequency)
+    for ch in range(phase.shape[1]):
+      axes[0, col].plot(t, np.sin(2 * np.pi * phase[:, ch]), lw=0.9, label=f"ch {ch}")
+      axes[1, col].plot(t, freq[:, ch], lw=0.9)
+    axes[0, col].set_title(f"{label}: {clip.name}")
+    axes[0, col].set_ylabel("sin(2π φ)")
+    axes[1, col].set_ylabel("f [Hz]")
+    axes[1, col].set_xlabel("time [s]")
+  axes[0, 1].legend(loc="upper right", fontsize=7, ncol=4)
+  path = out / "fig5_latents.png"
+  _save_figure(fig, path)
+  return path
+
+
+def frequency_vs_speed(models, library, dance: str) -> dict:
+  """Mean latent frequency per channel over the clip of `dance` at seen and unseen speeds (Fig. 6 data)."""
+  speeds = sorted(set(synthetic.SPEEDS) | set(UNSEEN_SPEEDS))
+  result = {"dance": dance, "speeds": speeds, "unseen": list(UNSEEN_SPEEDS)}
+  for name in MODELS:
+    per_speed = []
+    for s in speeds:
+      clip = library.build_clip(dance, speed=s)
+      per_speed.append(np.asarray(rep.encode_clip(models[name], clip.qpos, clip.loop).frequency).mean(axis=0))
+    result[name] = np.stack(per_speed).tolist()  # [speeds, c]
+  return result
+
+
+def plot_frequency_vs_speed(data: dict, out: pathlib.Path) -> pathlib.Path:
+  speeds = np.array(data["speeds"])
+  unseen = np.isin(speeds, data["unseen"])
+  fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+  for ax, name in zip(axes, MODELS):
+    freq = np.array(data[name])
+    for ch in range(freq.shape[1]):
+      line, = ax.plot(speeds, freq[:, ch], lw=1)
+      ax.plot(speeds[~unseen], freq[~unseen, ch], "o", color=line.get_color())
+      ax.plot(speeds[unseen], freq[unseen, ch], "o", mfc="white", color=line.get_color())
+    ax.set_title(f"{name.upper()}: {data['dance']} (open markers: unseen speeds)")
+    ax.set_xlabel("speed factor")
+  axes[0].set_ylabel("mean latent frequency f [Hz]")
+  path = out / "fig6_frequency_vs_speed.png"
+  _save_figure(fig, path)
+  return path
+
+
+def main(argv=None) -> dict:
+  args = parse_args(argv)
+  out = args.out.absolute()
+  out.mkdir(parents=True, exist_ok=True)
+  print(f"[encode] run folder: {out}", flush=True)
+  configs = model_configs(args)
+  library = clip_library(args)
+  clips = library.all_clips()
+  models, info = obtain_models(args, configs, clips, out)
+  if args.save_models is not None:
+    for name, model in models.items():
+      info[name]["saved_to"] = str(rep.save_model(model, args.save_models / name, format="npz"))
+  start = time.perf_counter()
+  eval_clips = pick_clips(clips, args.clips)
+  rows = evaluate(models, eval_clips)
+  eval_s = time.perf_counter() - start
+  write_tables(rows, out)
+  names = library.dance_names()
+  dance = _pick_dance(names, args.dance, "rear_leg_alternate")
+  speed_dance = _pick_dance(names, args.speed_dance, "head_bob")
+  fig_clip = library.build_clip(dance, speed=1.0)
+  speed_data = frequency_vs_speed(models, library, speed_dance)
+  figures = [plot_reconstruction(models, fig_clip, out), plot_latents(models, fig_clip, out),
+             plot_frequency_vs_speed(speed_data, out)]
+  mean = lambda key: float(np.mean([r[key] for r in rows]))
+  summary = {
+      "dfm_recon_mae_rad": mean("dfm_mae_rad"), "fld_recon_mae_rad": mean("fld_mae_rad"),
+      "fld_model_fresh_encoding_mae_rad": mean("fld_model_fresh_mae_rad"),
+      "dfm_model_propagated_mae_rad": mean("dfm_model_propagated_mae_rad"),
+      "num_clips_evaluated": len(rows), "num_training_clips": len(clips), "eval_s": eval_s,
+      "training_speed": {n: info[n].get("timing") for n in MODELS}, "models": info,
+      "frequency_vs_speed": speed_data, "figure_dance": dance,
+      "files": {"per_clip_csv": str(out / "per_clip.csv"), "per_clip_md": str(out / "per_clip.md"),
+                "figures": [str(f) for f in figures]},
+      "command": " ".join(sys.argv) if argv is None else " ".join(["encode", *argv]),
+  }
+  _write_atomic(out / "summary.json", json.dumps(summary, indent=2))
+  print(f"[encode] {len(rows)} clips: reconstruction MAE DFM {summary['dfm_recon_mae_rad']:.4f} rad, "
+        f"FLD {summary['fld_recon_mae_rad']:.4f} rad "
+        f"(FLD model, fresh encoding {summary['fld_model_fresh_encoding_mae_rad']:.4f}; "
+        f"DFM model, propagated {summary['dfm_model_propagated_mae_rad']:.4f})")
+  for name in MODELS:
+    timing = info[name].get("timing")
+    if timing:
+      print(f"[encode] {name} training: {timing['iterations_per_s']:.1f} it/s, {timing['windows_per_s']:.0f} "
+            f"windows/s on {timing['device']}")
+  print(f"[encode] results: {out / 'summary.json'}, {out / 'per_clip.md'}, figures {', '.join(f.name for f in figures)}")
+  if args.save_models is not None:
+    print(f"[encode] models saved to {args.save_models / 'dfm'} and {args.save_models / 'fld'}")
+  return summary
+
+
+if __name__ == "__main__":
+  main()

@@ -1,0 +1,164 @@
+"""Tracking accuracy (DFM Table IV, in simulation): each policy rolled out deterministically on every clip from frame 0
+for the whole clip, MAE between the designer's joint positions and the simulated ones over all 14 joints.
+
+    python -m dfm_jax.experiments.evaluate --out runs/eval                  # committed policies (dfm, fld, deepmimic)
+    python -m dfm_jax.experiments.evaluate --policy runs/dfm/policy --clips 5 --out /tmp/eval
+
+Writes mae.md (per speed and overall; per clip in mae.csv), summary.json ({"mae_rad": {policy: value}}) and
+fig4_joint_tracking.png (reference, reconstruction and simulated angle for a rear-leg-lift dance, paper Fig. 4).
+"""
+
+import argparse
+import csv
+import json
+import os
+import pathlib
+import sys
+
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dfm_jax import robot  # noqa: E402
+from dfm_jax.learning import env as env_lib  # noqa: E402
+from dfm_jax.learning import policy as policy_lib  # noqa: E402
+from dfm_jax.learning import reference  # noqa: E402
+
+PLOT_DANCE = "rear_leg_alternate"
+PLOT_JOINTS = ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")
+
+
+def _inputs(meta: dict, num_clips: int | None):
+  """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE)."""
+  representation = meta.get("representation", "")
+  if representation == "tiny-untrained" or all(n.startswith("synthetic_") for n in meta.get("clips", [])):
+    from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
+    clips, model, rep, _ = train_dance.load_inputs(meta["conditioning"], "tiny")
+  else:
+    from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+    clips, model, rep = library.all_clips(), None, None
+    if representation.startswith("committed:"):
+      from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+      model = rep.load_committed(representation.split(":", 1)[1])
+  if num_clips:
+    plot = [c for c in clips if getattr(c, "name", "") == PLOT_DANCE and c.speed == 1.0]
+    clips = (plot + [c for c in clips if c not in plot])[:num_clips]
+  return clips, model, rep
+
+
+def rollout(folder: pathlib.Path, num_clips: int | None = None) -> dict:
+  """Simulated joints [N, T, 14] with reference and reconstruction, for every clip, noise off, no resets."""
+  policy, env_cfg, meta = policy_lib.load_policy(folder)
+  clips, model, rep = _inputs(meta, num_clips)
+  num_frames = clips[0].qpos.shape[0]
+  env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1)
+  table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
+  env = env_lib.DanceEnv(env_cfg, table)
+  n = len(clips)
+
+  @jax.jit
+  def run(keys):
+    state = jax.vmap(env.reset_to)(keys, jnp.arange(n), jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.int32))
+
+    def body(state, key):
+      action, _ = jax.vmap(policy)(state.obs, jax.random.split(key, n))
+      state = jax.vmap(env.step)(state, action)
+      return state, (state.pipeline_state.qpos[:, 7:], state.done)
+
+    _, (q, done) = jax.lax.scan(body, state, jax.random.split(keys[0], num_frames - 1))
+    return state.pipeline_state.qpos[:, 7:], q, done
+
+  q0, q, done = run(jax.random.split(jax.random.key(0), n))
+  q_sim = np.concatenate([np.asarray(q0)[:, None], np.swapaxes(np.asarray(q), 0, 1)], axis=1)  # [N, T, 14]
+  fld = env_cfg.conditioning == "fld"  # FLD's reference from frame 0 is the held-theta one of start 0.
+  q_star = np.asarray(table.fld_q_star[:, 0, :num_frames] if fld else table.q_star)
+  return {"clips": clips, "q_sim": q_sim, "q_ref": np.asarray(table.q_ref), "q_star": q_star,
+          "fell": np.asarray(done).any(axis=0), "conditioning": env_cfg.conditioning}
+
+
+def mae_tables(results: dict[str, dict]) -> tuple[list[dict], dict[str, float]]:
+  """Per-clip rows and the overall MAE per policy (mean |q_ref - q_sim| over joints and frames)."""
+  rows, overall = [], {}
+  for name, r in results.items():
+    err = np.abs(r["q_ref"] - r["q_sim"]).mean(axis=(1, 2))
+    overall[name] = float(err.mean())
+    for clip, e, fell in zip(r["clips"], err, r["fell"]):
+      rows.append({"policy": name, "clip": clip.name, "speed": clip.speed, "mae_rad": float(e), "fell": bool(fell)})
+  return rows, overall
+
+
+def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
+  out.mkdir(parents=True, exist_ok=True)
+  rows, overall = mae_tables(results)
+  with (out / "mae.csv").open("w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+  speeds = sorted({r["speed"] for r in rows})
+  names = list(results)
+  lines = ["| speed | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+  for s in speeds:
+    cells = [np.mean([r["mae_rad"] for r in rows if r["policy"] == n and r["speed"] == s]) for n in names]
+    lines.append(f"| {s:g} | " + " | ".join(f"{c:.4f}" for c in cells) + " |")
+  lines.append("| **all** | " + " | ".join(f"**{overall[n]:.4f}**" for n in names) + " |")
+  falls = {n: int(sum(r["fell"] for r in rows if r["policy"] == n)) for n in names}
+  text = ("# Tracking MAE (rad), designer reference vs simulated joints, all 14 joints, whole clip\n\n"
+          + "\n".join(lines) + f"\n\nClips with a fall: {falls}. Paper (hardware): FLD 0.132, DFM 0.094.\n")
+  (out / "mae.md").write_text(text)
+  summary = {"mae_rad": overall, "falls": falls, "num_clips": {n: len(r["clips"]) for n, r in results.items()}}
+  (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
+  _plot(out / "fig4_joint_tracking.png", results)
+  print(text)
+  return summary
+
+
+def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  fig, axes = plt.subplots(len(PLOT_JOINTS), len(results), figsize=(4 * len(results), 2.5 * len(PLOT_JOINTS)),
+                           squeeze=False)
+  for col, (name, r) in enumerate(results.items()):
+    names = [c.name for c in r["clips"]]
+    i = names.index(PLOT_DANCE) if PLOT_DANCE in names else 0
+    t = np.arange(r["q_ref"].shape[1]) / robot.MOTION_FPS
+    for row, joint in enumerate(PLOT_JOINTS):
+      j = robot.JOINT_NAMES.index(joint)
+      ax = axes[row, col]
+      ax.plot(t, r["q_ref"][i, :, j], label="reference")
+      ax.plot(t[:r["q_star"].shape[1]], r["q_star"][i, :, j], label="reconstruction")
+      ax.plot(t, r["q_sim"][i, :, j], label="simulated")
+      ax.set_title(f"{name}: {names[i]} {joint}", fontsize=8)
+      ax.set_xlabel("s")
+      ax.set_ylabel("rad")
+  axes[0, 0].legend(fontsize=7)
+  fig.tight_layout()
+  fig.savefig(path, dpi=100)
+  plt.close(fig)
+
+
+def main(argv=None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--policy", type=pathlib.Path, action="append",
+                      help="policy folder (repeatable); default: committed dfm, fld, deepmimic")
+  parser.add_argument("--clips", type=int, default=None, help="evaluate only the first N clips")
+  parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/evaluate"))
+  args = parser.parse_args(argv)
+  folders = args.policy or [policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic")
+                            if (policy_lib.POLICIES_DIR / n).exists()]
+  if not folders:
+    raise FileNotFoundError(f"No committed policies under {policy_lib.POLICIES_DIR}; train one with "
+                            "python -m dfm_jax.experiments.train_dance and pass --policy DIR/policy")
+  results = {}
+  for folder in folders:
+    r = rollout(folder, args.clips)
+    name = folder.name if folder.name != "policy" else f"{r['conditioning']}:{folder.parent.name}"
+    results[name] = r
+  write_report(args.out, results)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,251 @@
+"""Sim-to-sim check: the exported controller drives aibo in plain MuJoCo (CPU, closed loop at 100 Hz, 4 physics
+steps of 2.5 ms) and should reach the tracking error of the same policy in MJX.
+
+    python -m dfm_jax.experiments.sim2sim --out runs/sim2sim          # committed PAE, policy and bundle
+    python -m dfm_jax.experiments.sim2sim --out runs/sim2sim-tiny --tiny --seconds 1 --dances head_bob
+
+MuJoCo side: `runtime.DanceController` from the bundle, fed only from the model's sensors (joint positions and
+velocities, the paw contact switches, the imu accelerometer and gyro), pinned to one CPU core (the step time is
+the latency figure). MJX side: `DanceEnv` (noise off) with the brax policy and the env's precomputed reference.
+Both start from the env's reset state at frame 0. Tracking error: mean |q - q_ref| (rad) over joints and steps
+before a fall, q_ref the designed clip (the paper's Table IV measure). Tolerance (dfm_jax choice):
+|MAE_mujoco - MAE_mjx| <= 0.01 rad + 20 % of MAE_mjx; MJX's contact model and the filtered gravity differ.
+Outputs: summary.json (mujoco_mae_rad, mjx_mae_rad, control_step_ms, ...), per_dance.csv, tracking.png.
+"""
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # One core for the runtime's numpy.
+  os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import json  # noqa: E402
+import pathlib  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dfm_jax import robot  # noqa: E402
+from dfm_jax.inference import pieces as pieces_lib  # noqa: E402
+from dfm_jax.inference import runtime  # noqa: E402
+
+TOLERANCE_ABS_RAD = 0.01
+TOLERANCE_REL = 0.2
+DEFAULT_DANCES = ("head_bob", "side_sway", "bounce", "rear_leg_alternate")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--out", required=True, type=pathlib.Path)
+  p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policy (pipeline check only)")
+  p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: committed dfm)")
+  p.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: committed dfm)")
+  p.add_argument("--bundle", type=pathlib.Path, default=None, help="controller bundle (default: committed)")
+  p.add_argument("--dances", nargs="+", default=None)
+  p.add_argument("--speed", type=float, default=1.0)
+  p.add_argument("--seconds", type=float, default=5.0, help="per dance (<= 5 s: the env's 6 s clips)")
+  p.add_argument("--cpu", type=int, default=None, help="core to pin the MuJoCo loop to (default: the first allowed)")
+  return p.parse_args(argv)
+
+
+def mjx_rollout(pieces, dances, speed: float, steps: int):
+  """(env, table, q [D, steps, 14], done [D, steps], reset states) of the policy in MJX, one env per dance."""
+  import jax  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  cfg = pieces.env_config.replace(noise_level=0.0, episode_length=max(steps, 1))
+  clips = [library.build_clip(name, speed, 6.0) for name in dances]
+  table = build_reference_table(clips, cfg, pieces.model)
+  env = DanceEnv(cfg, table)
+  policy = pieces.policy
+
+  def one(clip):
+    state = env.reset_to(jax.random.PRNGKey(0), clip, 0, 0)
+
+    def body(s, _):
+      nxt = env.step(s, policy(s.obs, jax.random.PRNGKey(0))[0])
+      return nxt, (nxt.pipeline_state.qpos[env._qadr], nxt.done)  # pylint: disable=protected-access
+
+    _, (qs, done) = jax.lax.scan(body, state, None, length=steps)
+    return qs, done, state.pipeline_state.qpos, state.pipeline_state.qvel
+
+  q, done, qpos0, qvel0 = jax.jit(jax.vmap(one))(jax.numpy.arange(len(dances)))
+  return env, table, np.asarray(q), np.asarray(done) > 0.5, np.asarray(qpos0), np.asarray(qvel0)
+
+
+class MujocoRobot:
+  """Plain-MuJoCo aibo reading the sensors a real one has."""
+
+  def __init__(self, scene_xml: str):
+    import mujoco  # pylint: disable=import-outside-toplevel
+    self.mujoco = mujoco
+    self.model = mujoco.MjModel.from_xml_path(scene_xml)
+    self.model.opt.timestep = robot.SIM_DT
+    self.data = mujoco.MjData(self.model)
+    m = self.model
+    jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.JOINT_NAMES]
+    self.qadr = np.array([m.jnt_qposadr[j] for j in jid])
+    self.dadr = np.array([m.jnt_dofadr[j] for j in jid])
+    self.act = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in robot.JOINT_NAMES])
+    sensor = lambda n: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)])
+    self.contact = np.array([sensor(f"{f}_contact") for f in robot.FEET])
+    self.fall = np.array([sensor(n) for n in ("fall_trunk", "fall_head")])
+    self.accel, self.gyro = sensor("imu_accel"), sensor("imu_gyro")
+    self.imu_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "imu")
+
+  def reset(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+    self.mujoco.mj_resetData(self.model, self.data)
+    self.data.qpos[:], self.data.qvel[:] = qpos, qvel
+    self.data.ctrl[self.act] = qpos[self.qadr]
+    self.mujoco.mj_forward(self.model, self.data)
+
+  def read(self) -> runtime.SensorReading:
+    d = self.data
+    return runtime.SensorReading(q=d.qpos[self.qadr].copy(), qd=d.qvel[self.dadr].copy(),
+                                 foot_contact=(d.sensordata[self.contact] > 0.5).astype(np.float32),
+                                 accel=d.sensordata[self.accel:self.accel + 3].copy(),
+                                 gyro=d.sensordata[self.gyro:self.gyro + 3].copy(), imu_stamp=float(d.time))
+
+  def step(self, targets: np.ndarray, substeps: int = robot.N_SUBSTEPS) -> None:
+    self.data.ctrl[self.act] = targets
+    for _ in range(substeps):
+      self.mujoco.mj_step(self.model, self.data)
+
+  def fallen(self, tilt_limit: float) -> bool:
+    up = self.data.site_xmat[self.imu_site].reshape(3, 3)[2, 2]
+    return bool(np.any(self.data.sensordata[self.fall] > 0.5) or np.arccos(np.clip(up, -1, 1)) > tilt_limit)
+
+
+def mujoco_rollout(bundle, scene_xml, dance, speed, steps, qpos0, qvel0, tilt_limit):
+  """(q [steps, 14], fallen [steps], step_ms [steps], gravity error [steps]) of the controller in MuJoCo."""
+  sim = MujocoRobot(scene_xml)
+  sim.reset(qpos0, qvel0)
+  controller = runtime.DanceController(bundle)
+  controller.play(dance, speed=speed)
+  qs, falls, ms, g_err = [], [], [], []
+  for _ in range(steps):
+    targets = controller.step(sim.read())
+    ms.append(controller.status.step_ms)
+    sim.step(targets)
+    qs.append(sim.data.qpos[sim.qadr].copy())
+    falls.append(sim.fallen(tilt_limit))
+    true_g = -sim.data.site_xmat[sim.imu_site].reshape(3, 3)[2, :]
+    g_err.append(float(np.arccos(np.clip(np.dot(true_g, controller.gravity.gravity), -1, 1))))
+  return np.array(qs), np.array(falls), np.array(ms), np.array(g_err)
+
+
+def tracking_mae(q: np.ndarray, q_ref: np.ndarray, fallen: np.ndarray) -> float:
+  """Mean |q - q_ref| over joints and the steps before the first fall (all steps if none)."""
+  first = int(np.argmax(fallen)) if fallen.any() else len(fallen)
+  first = max(first, 1)
+  return float(np.mean(np.abs(q[:first] - q_ref[:first])))
+
+
+def _pin_to_one_core(cpu) -> tuple[int, set]:
+  """Pins this process to one core; returns (core, the previous affinity to restore)."""
+  allowed = set(os.sched_getaffinity(0))
+  core = min(allowed) if cpu is None else cpu
+  os.sched_setaffinity(0, {core})
+  return core, allowed
+
+
+def _mujoco_all(args, pieces, env, table, dances, steps, q_mjx, done_mjx, qpos0, qvel0):
+  frames = np.arange(1, steps + 1)  # start frame 0: control step k tracks frame k (as DanceEnv.step)
+  rows, all_ms = [], []
+  for i, name in enumerate(dances):
+    loop = bool(np.asarray(table.loop[i]))
+    idx = np.mod(frames, table.num_frames) if loop else np.minimum(frames, table.num_frames - 1)
+    q_ref = np.asarray(table.q_ref[i])[idx]
+    q_mj, fall_mj, ms, g_err = mujoco_rollout(pieces.bundle, env.config.scene_xml, name, args.speed, steps,
+                                              qpos0[i], qvel0[i], env.config.tilt_limit_rad)
+    all_ms.append(ms[1:])  # the first call builds lazily-initialised numpy state
+    rows.append({"dance": name, "mujoco_mae_rad": tracking_mae(q_mj, q_ref, fall_mj),
+                 "mjx_mae_rad": tracking_mae(q_mjx[i], q_ref, done_mjx[i]),
+                 "mujoco_fell": bool(fall_mj.any()), "mjx_fell": bool(done_mjx[i].any()),
+                 "gravity_error_rad_mean": float(g_err.mean()), "step_ms_median": float(np.median(ms[1:]))})
+    if i == 0:
+      _plot(args.out / "tracking.png", name, q_ref, q_mj, q_mjx[i])
+  return rows, all_ms
+
+
+def main(argv=None) -> int:
+  args = parse_args(argv)
+  try:
+    pieces = pieces_lib.load(args.tiny, args.pae, args.policy, args.bundle,
+                             dances=tuple(args.dances or DEFAULT_DANCES))
+  except FileNotFoundError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+  dances = list(args.dances or DEFAULT_DANCES)
+  unknown = [d for d in dances if d not in pieces.bundle.dance_names]
+  if unknown:
+    print(f"error: --dances {unknown} not in the bundle; expected some of {pieces.bundle.dance_names}",
+          file=sys.stderr)
+    return 2
+  steps = int(round(min(args.seconds, 5.0) / robot.CTRL_DT))
+  args.out.mkdir(parents=True, exist_ok=True)
+  t0 = time.time()
+  env, table, q_mjx, done_mjx, qpos0, qvel0 = mjx_rollout(pieces, dances, args.speed, steps)
+  print(f"MJX rollout: {len(dances)} dances x {steps} steps in {time.time() - t0:.1f} s")
+  core, allowed = _pin_to_one_core(args.cpu)
+  try:
+    rows, all_ms = _mujoco_all(args, pieces, env, table, dances, steps, q_mjx, done_mjx, qpos0, qvel0)
+  finally:
+    os.sched_setaffinity(0, allowed)
+  ms = np.concatenate(all_ms)
+  mujoco_mae = float(np.mean([r["mujoco_mae_rad"] for r in rows]))
+  mjx_mae = float(np.mean([r["mjx_mae_rad"] for r in rows]))
+  tol = TOLERANCE_ABS_RAD + TOLERANCE_REL * mjx_mae
+  summary = {
+      "mujoco_mae_rad": mujoco_mae, "mjx_mae_rad": mjx_mae, "abs_difference_rad": abs(mujoco_mae - mjx_mae),
+      "tolerance_rad": tol, "within_tolerance": abs(mujoco_mae - mjx_mae) <= tol,
+      "tolerance_rule": f"|mujoco - mjx| <= {TOLERANCE_ABS_RAD} rad + {TOLERANCE_REL} * mjx",
+      "control_step_ms": {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+                          "max": float(ms.max()), "samples": int(ms.size), "cpu_core": core},
+      "falls": {"mujoco": sum(r["mujoco_fell"] for r in rows), "mjx": sum(r["mjx_fell"] for r in rows)},
+      "dances": dances, "speed": args.speed, "steps_per_dance": steps, "tiny_untrained": pieces.tiny,
+      "sources": pieces.sources,
+  }
+  _write(args.out, summary, rows)
+  print(json.dumps({k: summary[k] for k in ("mujoco_mae_rad", "mjx_mae_rad", "within_tolerance",
+                                             "control_step_ms")}, indent=1))
+  return 0
+
+
+def _plot(path, name, q_ref, q_mj, q_mjx):
+  t = np.arange(1, q_ref.shape[0] + 1) * robot.CTRL_DT
+  fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+  for ax, j in zip(axes, (12, 13)):
+    ax.plot(t, q_ref[:, j], "k", label="reference")
+    ax.plot(t, q_mj[:, j], label="MuJoCo + exported controller")
+    ax.plot(t, q_mjx[:, j], "--", label="MJX + brax policy")
+    ax.set_ylabel(f"{robot.JOINT_NAMES[j]} [rad]")
+  axes[0].legend(fontsize=8)
+  axes[0].set_title(f"sim-to-sim: {name}")
+  axes[-1].set_xlabel("time [s]")
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+  plt.close(fig)
+
+
+def _write(out: pathlib.Path, summary: dict, rows: list[dict]) -> None:
+  tmp = out / "per_dance.csv.tmp"
+  with tmp.open("w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+  tmp.replace(out / "per_dance.csv")
+  tmp = out / "summary.json.tmp"
+  tmp.write_text(json.dumps(summary, indent=2, sort_keys=True))
+  tmp.replace(out / "summary.json")
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,84 @@
+"""Train a dance-imitation policy (DFM, or the FLD / DeepMimic baselines) on all 170 clips.
+
+    python -m dfm_jax.experiments.train_dance --out runs/dfm                 # GPU: full run (one 10-minute call)
+    python -m dfm_jax.experiments.train_dance --out runs/fld --conditioning fld
+    python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: synthetic clips, tiny PAE
+
+With no GPU it runs a CPU-sized configuration (10 clips at speed 1.0, 32 envs) and says so. Re-running with the
+same --out resumes from the last checkpoint. Writes DIR/summary.json.
+"""
+
+import argparse
+import os
+import pathlib
+import sys
+
+os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # TF32 hurts RL stability (mjx_performance.md 4a).
+
+import jax  # noqa: E402
+
+from dfm_jax.learning import config as cfg_lib  # noqa: E402
+from dfm_jax.learning import reference, testing, train  # noqa: E402
+
+
+def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cfg_lib.DanceEnvConfig,
+                                                                              cfg_lib.PPOConfig]:
+  """'gpu': paper/FLD defaults; 'cpu': ~15 min on 2 cores; 'tiny': seconds of training for tests."""
+  env = cfg_lib.DanceEnvConfig(conditioning=conditioning)
+  ppo = cfg_lib.PPOConfig()
+  if mode == "cpu":
+    env = env.replace(episode_length=200, fld_start_stride=50)
+    ppo = ppo.replace(num_timesteps=300_000, num_envs=32, batch_size=8, unroll_length=24, episode_length=200,
+                      num_evals=11)
+  elif mode == "tiny":
+    env = env.replace(episode_length=20, fld_start_stride=50)
+    ppo = ppo.replace(num_timesteps=1_024, num_envs=8, batch_size=4, num_minibatches=2, unroll_length=16,
+                      num_updates_per_batch=2, episode_length=20, num_evals=3)
+  if num_timesteps is not None:
+    ppo = ppo.replace(num_timesteps=num_timesteps)
+  return env, ppo
+
+
+def load_inputs(conditioning: str, mode: str):
+  """(clips, PAE model or None, representation API or None, representation name)."""
+  if mode == "tiny":
+    clips = testing.synthetic_clips(2, 120)
+    if conditioning == "deepmimic":
+      return clips, None, None, ""
+    from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+    model = rep.init_model(rep.PAEConfig(window=16, hidden=(8,)), jax.random.key(0))
+    return clips, model, rep, "tiny-untrained"
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  clips = library.all_clips()
+  if mode == "cpu":
+    clips = [c for c in clips if c.speed == 1.0][:10]
+  if conditioning == "deepmimic":
+    return clips, None, None, ""
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
+
+
+def main(argv=None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder (resumed if it exists)")
+  parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  parser.add_argument("--tiny", action="store_true", help="synthetic clips, tiny untrained PAE (tests)")
+  parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
+  parser.add_argument("--num-timesteps", type=int, default=None)
+  parser.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (tests)")
+  args = parser.parse_args(argv)
+  mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
+  if mode == "cpu" and not args.cpu:
+    print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "
+          "cores); the paper-scale run needs a GPU.")
+  env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps)
+  clips, model, rep, rep_name = load_inputs(args.conditioning, mode)
+  table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
+  train.train(args.out, env_cfg, ppo, table, [f"{c.name}@{c.speed:g}" for c in clips], rep_name,
+              max_epochs=args.max_epochs)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,77 @@
+"""Latency of one controller step on one CPU core, encoder and decoder included.
+
+    python -m dfm_jax.inference.latency                  # the committed bundle
+    python -m dfm_jax.inference.latency --full-size-random  # paper-size PAE (Table I) + 3 x 256 MLP, untrained
+
+Reports median and p99 in ms for plain dancing steps (one encode) and transition steps (two encodes + blend).
+"""
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+  os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import pathlib  # noqa: E402
+import sys  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from dfm_jax import robot  # noqa: E402
+from dfm_jax.inference import bundle as bundle_lib  # noqa: E402
+from dfm_jax.inference import runtime  # noqa: E402
+
+
+def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
+  c = runtime.DanceController(b)
+  names = b.dance_names
+  reading = runtime.SensorReading(robot.HOME_QPOS.copy(), np.zeros(14), np.ones(4), np.array([0, 0, 9.81]),
+                                  np.zeros(3))
+  c.play(names[0])
+  for _ in range(20):
+    c.step(reading)
+  dancing, switching = [], []
+  for k in range(steps):
+    if k % 100 == 0:
+      c.play(names[(k // 100) % len(names)])
+    c.step(reading)
+    (switching if c.status.mode == "transition" else dancing).append(c.status.step_ms)
+  stat = lambda x: {"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)), "samples": len(x)}
+  return {"dancing": stat(dancing), "transition": stat(switching), "all": stat(dancing + switching)}
+
+
+def full_size_random_bundle() -> bundle_lib.ControllerBundle:
+  import jax  # pylint: disable=import-outside-toplevel
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  from dfm_jax.inference import testing  # pylint: disable=import-outside-toplevel
+  from dfm_jax.inference.numpy_pae import NumpyPAE  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
+  model = rep.init_model(rep.PAEConfig(), jax.random.PRNGKey(0))
+  params, _ = testing.random_policy(89, hidden=(256, 256, 256))
+  return bundle_lib.make_bundle(NumpyPAE.from_model(model), bundle_lib.NumpyPolicy.from_brax_params(params),
+                                DanceEnvConfig(), bundle_lib.dance_tracks(("head_bob", "side_sway", "bounce")))
+
+
+def main(argv=None) -> int:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--bundle", type=pathlib.Path, default=bundle_lib.COMMITTED_BUNDLE)
+  p.add_argument("--full-size-random", action="store_true")
+  p.add_argument("--steps", type=int, default=2000)
+  p.add_argument("--cpu", type=int, default=None)
+  args = p.parse_args(argv)
+  try:
+    b = full_size_random_bundle() if args.full_size_random else bundle_lib.load_bundle(args.bundle)
+  except FileNotFoundError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+  core = min(os.sched_getaffinity(0)) if args.cpu is None else args.cpu
+  os.sched_setaffinity(0, {core})
+  result = measure(b, args.steps)
+  result["cpu_core"] = core
+  print(json.dumps(result, indent=1))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,341 @@
+"""The 100 Hz dance controller (DFM, Hardware Inference): sensors in, joint position targets out, NumPy only.
+
+Each `step` (one control period, `ctrl_dt` = 10 ms):
+1. checks the reading (NaN, shapes, a stale IMU) and updates the gravity estimate (gyro + accelerometer fusion,
+   `imu.GravityFilter`);
+2. advances the dance timeline by speed * dt and appends the pose there to the window of the last H played
+   frames, so the fresh encoding follows the tempo (speed may change at any time, within [0.5, 1.5]);
+3. encodes the window (PAE, `numpy_pae.NumpyPAE`); during a switch it also encodes the previous dance's window
+   and blends the two latents (Eq. 4 as corrected in `transitions.py`, alpha 0 -> 1 over 0.5 s);
+4. decodes q* (the last decoded frame), builds the Table II observation, runs the policy MLP and returns
+   clip(q* + action_scale * action, joint limits) (action_mode 'residual'; 'home' uses HOME_QPOS instead of q*),
+   exactly as `dfm_jax.learning.env.DanceEnv.step`.
+Bad input never raises inside `step`: non-finite joint readings, a policy output that is not finite, or an IMU that
+is NaN or stale for longer than `imu_timeout_s` hold the last safe targets (mode 'safe_hold'); commands out of range
+are clamped and unknown dance names are refused. `status.faults` lists what happened this step; each new fault is
+logged once.
+
+Example loop (a robot's 100 Hz control thread):
+
+    from dfm_jax.inference import bundle, runtime
+    controller = runtime.DanceController(bundle.load_bundle())  # the committed export
+    controller.play("head_bob", speed=1.0)
+    while running:
+      r = robot.read()  # joint q, qd [14] in robot.JOINT_NAMES order, paw switches [4], accel, gyro [3]
+      targets = controller.step(runtime.SensorReading(r.q, r.qd, r.paws, r.accel, r.gyro, imu_stamp=r.imu_time))
+      robot.send_position_targets(targets)
+      if controller.status.faults: log(controller.status.faults)
+      if beat_changed: controller.set_speed(new_tempo / base_tempo)
+      if user_asked: controller.play("side_sway")  # blends over 0.5 s
+"""
+
+import dataclasses
+import logging
+import time
+from typing import Optional
+
+import numpy as np
+
+from dfm_jax import robot
+from dfm_jax.inference.bundle import ControllerBundle, DanceTrack
+from dfm_jax.inference.imu import GravityFilter, GravityFilterConfig
+from dfm_jax.motion.clip import MotionClip
+from dfm_jax.motion.processing import sample
+
+LOG = logging.getLogger(__name__)
+TRANSITION_S = 0.5  # DFM Hardware Inference: "set to 0.5 seconds" (= transitions.TRANSITION_S).
+
+
+@dataclasses.dataclass(frozen=True)
+class RuntimeConfig:
+  """Command ranges and fault handling. Speed range: the paper's augmentation speeds 0.5..1.5 (Motion Design)."""
+  speed_range: tuple[float, float] = (0.5, 1.5)
+  yaw_rate_limit: float = 1.0  # rad/s, dfm_jax choice (in-place turning while dancing, Fig. 8 of the paper).
+  gaze_pitch_range: tuple[float, float] = (float(robot.JOINT_LOWER[12]), float(robot.JOINT_UPPER[12]))
+  gaze_yaw_range: tuple[float, float] = (float(robot.JOINT_LOWER[13]), float(robot.JOINT_UPPER[13]))
+  imu_stale_s: float = 0.03  # An IMU stamp unchanged this long is stale (3 control periods).
+  imu_timeout_s: float = 0.2  # Bad/stale IMU this long: hold the safe pose until it recovers.
+  transition_s: float = TRANSITION_S
+  gravity_filter: GravityFilterConfig = GravityFilterConfig()
+
+
+@dataclasses.dataclass
+class SensorReading:
+  """One 100 Hz sample. imu_stamp: the IMU's own sample time in s (None: trust that it is fresh)."""
+  q: np.ndarray  # [14] rad, robot.JOINT_NAMES order
+  qd: np.ndarray  # [14] rad/s
+  foot_contact: np.ndarray  # [4] binary paw switches (robot.FEET order)
+  accel: np.ndarray  # [3] m/s^2, specific force in the IMU frame (+g up at rest)
+  gyro: np.ndarray  # [3] rad/s in the IMU frame
+  imu_stamp: Optional[float] = None
+
+
+@dataclasses.dataclass
+class Command:
+  """What the controller was asked to do (yaw rate and gaze are kept for command-taking policies; the dance-only
+  policy ignores them)."""
+  dance: Optional[str] = None
+  speed: float = 1.0
+  yaw_rate: float = 0.0  # rad/s
+  gaze_pitch: float = 0.0  # rad
+  gaze_yaw: float = 0.0  # rad
+
+
+@dataclasses.dataclass
+class ControllerStatus:
+  mode: str = "idle"  # 'idle' (no dance: HOME_QPOS), 'dancing', 'transition', 'safe_hold'
+  faults: tuple[str, ...] = ()
+  dance: Optional[str] = None
+  speed: float = 1.0
+  alpha: float = 1.0  # Transition progress (1 when not switching).
+  tau: float = 0.0  # Dance time of the current dance, s.
+  steps: int = 0
+  step_ms: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandResult:
+  accepted: bool
+  message: str = ""
+
+
+def blend_latents(a: tuple, b: tuple, alpha: float) -> tuple:
+  """NumPy twin of `transitions.blend` (phase on the shorter arc, theta linear); tests check they agree. The jax
+  version costs ~0.3 ms per call on a CPU, a sixth of the step budget."""
+  wrap = lambda p: np.mod(p + 0.5, 1.0) - 0.5
+  phase = wrap(a[0] + alpha * wrap(b[0] - a[0]))
+  return (phase,) + tuple((1.0 - alpha) * x + alpha * y for x, y in zip(a[1:], b[1:]))
+
+
+def build_observation(q, qd, last_action, foot_contact, gravity, latents) -> np.ndarray:
+  """Table II observation (89 dims for c = 8) from named pieces.
+
+  TODO(lead): must match `dfm_jax.learning.env.DanceEnv._observation` + `_reference_obs` (conditioning 'dfm');
+  replace with a public env function building the observation from these pieces once env.py exposes one.
+  """
+  phase, frequency, amplitude, offset = latents
+  angle = 2.0 * np.pi * phase
+  return np.concatenate([q, qd, last_action, foot_contact, gravity, np.sin(angle), np.cos(angle), frequency,
+                         amplitude, offset]).astype(np.float32)
+
+
+class _Playback:
+  """A dance being played: its timeline tau (s of dance time) and the window of the last H played poses."""
+
+  def __init__(self, track: DanceTrack, window: int, dt: float, speed: float, tau: float = 0.0):
+    self.track = track
+    self.clip = MotionClip(name=track.name, joint_names=robot.JOINT_NAMES, fps=robot.MOTION_FPS,
+                           qpos=track.qpos, qvel=track.qvel, loop=track.loop, speed=1.0)
+    self.dt = dt
+    self.tau = float(tau)
+    # As training (representation.window_indices): before the start a looping dance wraps, others hold frame 0.
+    taus = self.tau - speed * dt * np.arange(window - 1, -1, -1)
+    self.window = sample(self.clip, taus)[0].astype(np.float32)
+
+  def advance(self, speed: float) -> None:
+    self.tau += speed * self.dt
+    self.window = np.roll(self.window, -1, axis=0)
+    self.window[-1] = sample(self.clip, np.array([self.tau]))[0][0]
+
+
+def _finite(x, size: int) -> Optional[np.ndarray]:
+  try:
+    x = np.asarray(x, np.float64).reshape(size)
+  except (TypeError, ValueError):
+    return None
+  return x if np.all(np.isfinite(x)) else None
+
+
+class DanceController:
+  """See the module docstring. Not thread-safe: call commands and `step` from the control thread."""
+
+  def __init__(self, bundle: ControllerBundle, config: RuntimeConfig = RuntimeConfig()):
+    self.bundle = bundle
+    self.config = config
+    h = bundle.header
+    self.dt = float(h["ctrl_dt"])
+    self.action_scale = float(h["action_scale"])
+    self.residual = h["action_mode"] == "residual"
+    self.lower = np.asarray(h["joint_lower"], np.float32)
+    self.upper = np.asarray(h["joint_upper"], np.float32)
+    self.home = np.asarray(h["home_qpos"], np.float32)
+    self._tracks = {d.name: d for d in bundle.dances}
+    self.gravity = GravityFilter(self.dt, config.gravity_filter)
+    self.reset()
+
+  # --- Commands (return CommandResult; never raise).
+  def play(self, name: str, speed: Optional[float] = None) -> CommandResult:
+    """Starts `name` at its beginning; if a dance is playing, blends from it over `transition_s`."""
+    if name not in self._tracks:
+      msg = f"unknown dance {name!r}; known: {', '.join(self._tracks)}"
+      self._raise_fault("unknown_dance", msg)
+      return CommandResult(False, msg)
+    result = self.set_speed(self.command.speed if speed is None else speed)
+    new = _Playback(self._tracks[name], self.bundle.pae.window, self.dt, self.command.speed)
+    self._previous = self._current
+    self._since_switch = 0.0
+    self._current = new
+    self.command.dance = name
+    return CommandResult(True, result.message)
+
+  switch = play
+
+  def set_speed(self, speed: float) -> CommandResult:
+    lo, hi = self.config.speed_range
+    value, msg = self._clamp("speed", speed, lo, hi, self.command.speed)
+    self.command.speed = value
+    return CommandResult(not msg, msg)
+
+  def set_yaw_rate(self, yaw_rate: float) -> CommandResult:
+    lim = self.config.yaw_rate_limit
+    self.command.yaw_rate, msg = self._clamp("yaw_rate", yaw_rate, -lim, lim, self.command.yaw_rate)
+    return CommandResult(not msg, msg)
+
+  def set_gaze(self, pitch: float, yaw: float) -> CommandResult:
+    self.command.gaze_pitch, m1 = self._clamp("gaze_pitch", pitch, *self.config.gaze_pitch_range,
+                                              self.command.gaze_pitch)
+    self.command.gaze_yaw, m2 = self._clamp("gaze_yaw", yaw, *self.config.gaze_yaw_range, self.command.gaze_yaw)
+    msg = "; ".join(m for m in (m1, m2) if m)
+    return CommandResult(not msg, msg)
+
+  def stop(self) -> None:
+    """Back to idle (HOME_QPOS targets)."""
+    self._current = self._previous = None
+    self.command.dance = None
+
+  def reset(self) -> None:
+    self.command = Command()
+    self.status = ControllerStatus()
+    self._current: Optional[_Playback] = None
+    self._previous: Optional[_Playback] = None
+    self._since_switch = 0.0
+    self._last_action = np.zeros(robot.NUM_JOINTS, np.float32)
+    self._hold = self.home.copy()
+    self._pending: list[str] = []
+    self._active_faults: set[str] = set()
+    self._imu_bad_s = 0.0
+    self._imu_last_stamp: Optional[float] = None
+    self._imu_same_s = 0.0
+    self.gravity.reset()
+    self.latents: Optional[tuple] = None
+    self.q_star: Optional[np.ndarray] = None
+
+  # --- The control step.
+  def step(self, reading: SensorReading) -> np.ndarray:
+    """Joint position targets [14] (rad, within joint limits) for the next control period."""
+    t0 = time.perf_counter()
+    faults: list[str] = list(self._pending)
+    self._pending = []
+    try:
+      targets, mode = self._step(reading, faults)
+    except Exception as e:  # pylint: disable=broad-except  # The loop must not die; hold and report.
+      LOG.exception("controller step failed")
+      faults.append(f"internal_error:{type(e).__name__}")
+      targets, mode = self._hold.copy(), "safe_hold"
+    self._report(faults)
+    cur = self._current
+    self.status = ControllerStatus(mode=mode, faults=tuple(faults), dance=self.command.dance,
+                                   speed=self.command.speed, alpha=self._alpha(), tau=cur.tau if cur else 0.0,
+                                   steps=self.status.steps + 1, step_ms=(time.perf_counter() - t0) * 1e3)
+    return targets
+
+  def _step(self, reading: SensorReading, faults: list[str]) -> tuple[np.ndarray, str]:
+    q, qd = _finite(reading.q, 14), _finite(reading.qd, 14)
+    contact = _finite(reading.foot_contact, 4)
+    imu_ok = self._update_imu(reading, faults)
+    if q is None or qd is None:
+      faults.append("joint_state_invalid")
+    if contact is None:
+      faults.append("foot_contact_invalid")
+      contact = np.zeros(4)
+    if q is None or qd is None or not imu_ok:
+      return self._hold.copy(), "safe_hold"
+    if self._current is None:
+      self._hold = self.home.copy()
+      return self._hold.copy(), "idle"
+    latents, q_star = self._reference()
+    obs = build_observation(q, qd, self._last_action, (contact > 0.5).astype(np.float32), self.gravity.gravity,
+                            latents)
+    action = self.bundle.policy(obs)
+    if not np.all(np.isfinite(action)):
+      faults.append("policy_output_invalid")
+      return self._hold.copy(), "safe_hold"
+    base = q_star if self.residual else self.home
+    targets = np.clip(base + self.action_scale * action, self.lower, self.upper).astype(np.float32)
+    self._last_action = action
+    self._hold = targets
+    self.latents, self.q_star = latents, q_star
+    return targets.copy(), ("transition" if self._previous is not None else "dancing")
+
+  def _reference(self) -> tuple[tuple, np.ndarray]:
+    """Advances the timelines, encodes, blends during a switch, decodes q*."""
+    pae = self.bundle.pae
+    self._current.advance(self.command.speed)
+    latents = pae.encode(self._current.window)
+    if self._previous is not None:
+      self._since_switch += self.dt
+      self._previous.advance(self.command.speed)
+      alpha = self._alpha()
+      latents = blend_latents(pae.encode(self._previous.window), latents, alpha)
+      if alpha >= 1.0:
+        self._previous = None
+    q_star = pae.decode_last(*latents) if self.residual else self.home
+    return latents, q_star
+
+  def _alpha(self) -> float:
+    if self._previous is None:
+      return 1.0
+    return float(np.clip(self._since_switch / self.config.transition_s + 1e-9, 0.0, 1.0))
+
+  def _update_imu(self, reading: SensorReading, faults: list[str]) -> bool:
+    """Filter update; False once the IMU has been unusable for longer than imu_timeout_s."""
+    accel, gyro = _finite(reading.accel, 3), _finite(reading.gyro, 3)
+    stale = False
+    if reading.imu_stamp is not None:
+      stamp = float(reading.imu_stamp)
+      self._imu_same_s = self._imu_same_s + self.dt if stamp == self._imu_last_stamp else 0.0
+      self._imu_last_stamp = stamp
+      stale = self._imu_same_s >= self.config.imu_stale_s - 1e-9
+    if stale:
+      faults.append("imu_stale")
+    elif accel is None or gyro is None:
+      faults.append("imu_invalid")
+    if stale or accel is None or gyro is None:
+      self._imu_bad_s += self.dt
+      if not stale:  # Use whichever half is good.
+        self.gravity.update(accel if accel is not None else np.full(3, np.nan),
+                            gyro if gyro is not None else np.full(3, np.nan))
+    else:
+      self._imu_bad_s = 0.0
+      self.gravity.update(accel, gyro)
+    if self._imu_bad_s > self.config.imu_timeout_s:
+      faults.append("imu_timeout")
+      return False
+    return True
+
+  def _clamp(self, field: str, value, lo: float, hi: float, fallback: float) -> tuple[float, str]:
+    try:
+      v = float(value)
+    except (TypeError, ValueError):
+      v = float("nan")
+    if not np.isfinite(v):
+      msg = f"{field}: found {value!r}; expected a finite number in [{lo}, {hi}]; kept {fallback}"
+      self._raise_fault(f"{field}_invalid", msg)
+      return fallback, msg
+    if v < lo or v > hi:
+      clamped = float(np.clip(v, lo, hi))
+      msg = f"{field}: found {v}; expected [{lo}, {hi}]; clamped to {clamped}"
+      self._raise_fault(f"{field}_clamped", msg)
+      return clamped, msg
+    return v, ""
+
+  def _raise_fault(self, fault: str, message: str) -> None:
+    LOG.warning("%s", message)
+    self._pending.append(fault)
+
+  def _report(self, faults: list[str]) -> None:
+    """Logs each fault when it starts (not at 100 Hz while it lasts)."""
+    now = set(faults)
+    for f in sorted(now - self._active_faults):
+      LOG.warning("controller fault: %s", f)
+    self._active_faults = now

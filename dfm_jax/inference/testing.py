@@ -1,0 +1,61 @@
+"""Untrained tiny pieces for tests and `--tiny` runs: a tiny PAE, a random brax PPO policy, a bundle of both.
+
+Never a stand-in for the committed models: the experiments say 'tiny, untrained' in their summaries when used.
+"""
+
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dfm_jax.inference import bundle as bundle_lib
+from dfm_jax.inference.numpy_pae import NumpyPAE
+
+
+def tiny_pae(seed: int = 0, window: int = 100, hidden: tuple[int, ...] = (8,), channels: int = 8) -> Any:
+  """rep.init_model with a tiny config and perturbed batch statistics (so BN folding is exercised)."""
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  config = rep.PAEConfig(window=window, hidden=hidden, channels=channels)
+  model = rep.init_model(config, jax.random.PRNGKey(seed))
+  key = jax.random.PRNGKey(seed + 1)
+  stats = jax.tree.map(lambda x: x + 0.2 * jax.random.uniform(key, x.shape), model.variables["batch_stats"])
+  from dfm_jax import robot  # pylint: disable=import-outside-toplevel
+  return model.replace(variables={"params": model.variables["params"], "batch_stats": stats},
+                       state_mean=jnp.asarray(robot.HOME_QPOS, jnp.float32),
+                       state_std=jnp.full(14, 0.3, jnp.float32))
+
+
+def random_policy(observation_size: int, seed: int = 0, hidden: Sequence[int] = (32, 32)) -> tuple[Any, Any]:
+  """(brax PPO params (normalizer, policy, value), deterministic inference fn) of an untrained ELU MLP with a
+  non-trivial observation normaliser."""
+  from brax.training import acme  # pylint: disable=import-outside-toplevel
+  from brax.training.acme import running_statistics  # pylint: disable=import-outside-toplevel
+  from brax.training.agents.ppo import networks as ppo_networks  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  net = policy_lib.network_factory(tuple(hidden))(observation_size, 14,
+                                                  preprocess_observations_fn=running_statistics.normalize)
+  k_pol, k_val, k_norm = jax.random.split(jax.random.PRNGKey(seed), 3)
+  normalizer = running_statistics.init_state(acme.specs.Array((observation_size,), jnp.dtype("float32")))
+  mean = 0.1 * jax.random.normal(k_norm, (observation_size,))
+  normalizer = normalizer.replace(mean=mean, std=jnp.full((observation_size,), 1.5))
+  params = (normalizer, net.policy_network.init(k_pol), net.value_network.init(k_val))
+  inference = ppo_networks.make_inference_fn(net)(params, deterministic=True)
+  return params, inference
+
+
+def tiny_bundle(dances: Sequence[str] = ("head_bob", "side_sway", "bounce"), seed: int = 0,
+                env_config: Any = None) -> tuple[bundle_lib.ControllerBundle, Any, Any]:
+  """(bundle, PAE model, brax params) of a tiny untrained PAE + random policy over a few library dances."""
+  from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
+  model = tiny_pae(seed)
+  obs_size = 14 * 3 + 4 + 3 + 5 * model.config.channels
+  params, _ = random_policy(obs_size, seed)
+  policy = bundle_lib.NumpyPolicy.from_brax_params(params)
+  b = bundle_lib.make_bundle(NumpyPAE.from_model(model), policy, env_config or DanceEnvConfig(),
+                             bundle_lib.dance_tracks(dances), {"tiny_untrained": True})
+  return b, model, params
+
+
+def as_numpy(x) -> np.ndarray:
+  return np.asarray(jax.device_get(x))

@@ -1,0 +1,169 @@
+"""Configs of the motion-learning stage: the dance-imitation env (DFM Tables II and III) and brax PPO (FLD's)."""
+
+import dataclasses
+import json
+from typing import Any
+
+from dfm_jax import robot
+
+CONDITIONINGS = ("dfm", "fld", "deepmimic")
+ACTION_MODES = ("residual", "home")
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardScales:
+  """Reward scales, DFM Table III "Dance imitation" column. Costs are returned positive; the sign is here.
+
+  The task terms (yaw rate, head orientation, foot slip, air time) are 0 in dance imitation; the locomotion and
+  gaze curricula only change these numbers (`locomotion()` and `gaze()`, Table III columns 2 and 3).
+  """
+  joint_pos_imitation: float = 1.0  # exp(-||q* - q||^2)
+  yaw_rate_tracking: float = 0.0  # exp(-|w*_z - w_z|^2 / 0.06)
+  head_orientation_tracking: float = 0.0  # exp(-4 ||q*_h - q_h||^2)
+  torque: float = -0.001  # ||tau||^2
+  joint_acceleration: float = -2e-7  # ||qdd||^2
+  action_rate: float = -0.01  # ||a*_{t-1} - a*_t||^2 ("joint target difference")
+  self_collision: float = -10.0  # n_c
+  foot_slip: float = 0.0  # sum_feet ||v_f,xy||^2 while in contact
+  feet_air_time: float = 0.0  # sum_feet (t_air - 0.2) at touch-down
+
+  @classmethod
+  def locomotion(cls) -> "RewardScales":
+    """Table III, locomotion curriculum column."""
+    return cls(yaw_rate_tracking=1.0, foot_slip=-0.15, feet_air_time=2.0)
+
+  @classmethod
+  def gaze(cls) -> "RewardScales":
+    """Table III, gaze curriculum column."""
+    return cls(head_orientation_tracking=0.7)
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseScales:
+  """Uniform observation noise half-widths, DFM Table II "Noise Level"; drawn as U(-s, s) like FLD/legged_gym."""
+  joint_pos: float = 0.01
+  joint_vel: float = 1.5
+  gravity: float = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class DanceEnvConfig:
+  """The dance-imitation env. Timing: DFM Motion Learning (400 Hz physics, 100 Hz control); rest: module docs of
+  `dfm_jax.learning.env` say why each choice was made."""
+  conditioning: str = "dfm"  # "dfm" | "fld" | "deepmimic": same env and rewards, different reference and obs.
+  ctrl_dt: float = robot.CTRL_DT  # 100 Hz control (paper).
+  sim_dt: float = robot.SIM_DT  # 400 Hz physics (paper); n_substeps = ctrl_dt / sim_dt = 4.
+  scene_xml: str = str(robot.SCENE_XML)
+  episode_length: int = 500  # Control steps (5 s); clips are 6 s long.
+  action_mode: str = "residual"  # "residual": target = q*_t + scale*a; "home": target = HOME_QPOS + scale*a.
+  action_scale: float = 0.25  # rad per unit action (legged_gym ANYmal 0.25; FLD 0.5 on a non-residual target).
+  reward_scales: RewardScales = RewardScales()
+  reward_dt_scaling: bool = True  # Multiply scaled terms by ctrl_dt as legged_gym / FLD do.
+  only_positive_rewards: bool = True  # Clip the step total at 0 as FLD (legged_gym) does.
+  noise: NoiseScales = NoiseScales()
+  noise_level: float = 1.0  # Global multiplier on `noise` (0 for deterministic evaluation).
+  tilt_limit_rad: float = 1.2  # Fall when the trunk tilts more than this (69 deg) from upright.
+  air_time_threshold_s: float = 0.2  # Table III foot air time: sum (t_air - 0.2).
+  yaw_rate_sigma_sq: float = 0.06  # Table III: exp(-|w*_z - w_z|^2 / 0.06).
+  head_orientation_gain: float = 4.0  # Table III: exp(-4 ||q*_h - q_h||^2).
+  fld_start_stride: int = 20  # FLD: episodes start on this frame grid so held-theta references are precomputed.
+
+  def __post_init__(self):
+    if self.conditioning not in CONDITIONINGS:
+      raise ValueError(f"DanceEnvConfig.conditioning: found {self.conditioning!r}; expected one of {CONDITIONINGS}")
+    if self.action_mode not in ACTION_MODES:
+      raise ValueError(f"DanceEnvConfig.action_mode: found {self.action_mode!r}; expected one of {ACTION_MODES}")
+    ratio = self.ctrl_dt / self.sim_dt
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+      raise ValueError(f"DanceEnvConfig.ctrl_dt / sim_dt: found {ratio}; expected a positive integer")
+    for name in ("episode_length", "fld_start_stride"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected >= 1")
+
+  @property
+  def n_substeps(self) -> int:
+    return int(round(self.ctrl_dt / self.sim_dt))
+
+  def replace(self, **changes) -> "DanceEnvConfig":
+    return dataclasses.replace(self, **changes)
+
+  def to_json(self) -> dict[str, Any]:
+    return dataclasses.asdict(self)
+
+  @classmethod
+  def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "DanceEnvConfig":
+    """Rebuilds a config saved by `to_json`; `source` names the file in errors."""
+    data = dict(data)
+    _check_fields(cls, data, source)
+    if "reward_scales" in data:
+      _check_fields(RewardScales, data["reward_scales"], f"{source}: reward_scales")
+      data["reward_scales"] = RewardScales(**data["reward_scales"])
+    if "noise" in data:
+      _check_fields(NoiseScales, data["noise"], f"{source}: noise")
+      data["noise"] = NoiseScales(**data["noise"])
+    return cls(**data)
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+  """brax `ppo.train` keyword arguments (same names, so a typo fails at the call).
+
+  Defaults follow FLD's rsl_rl PPO (fld_pae_reference.md section 3), which DFM adheres to: 4096 envs, 24 steps per
+  env, 5 epochs, 4 minibatches, lr 1e-3 with adaptive KL (desired 0.01), clip 0.2, entropy 0.01, gamma 0.99,
+  lambda 0.95, max grad norm 1.0, value coefficient 1.0 (rsl_rl's (R-V)^2 equals brax's 0.5 (R-V)^2 x 2, so 2.0),
+  observation normalisation. `num_timesteps` is sized for one 10-minute H100 call.
+  """
+  num_timesteps: int = 60_000_000
+  num_envs: int = 4096
+  episode_length: int = 500  # Must equal DanceEnvConfig.episode_length (train.py checks).
+  unroll_length: int = 24
+  batch_size: int = 1024  # Trajectories per minibatch: num_envs / num_minibatches, so one unroll per update.
+  num_minibatches: int = 4
+  num_updates_per_batch: int = 5
+  learning_rate: float = 1e-3
+  learning_rate_schedule: str = "ADAPTIVE_KL"
+  desired_kl: float = 0.01
+  entropy_cost: float = 0.01
+  discounting: float = 0.99
+  gae_lambda: float = 0.95
+  clipping_epsilon: float = 0.2
+  max_grad_norm: float = 1.0
+  vf_loss_coefficient: float = 2.0
+  reward_scaling: float = 1.0
+  normalize_observations: bool = True
+  bootstrap_on_timeout: bool = False
+  num_evals: int = 21  # Checkpoints and progress lines: num_evals - 1 epochs.
+  num_resets_per_eval: int = 0  # Our wrapper resets each env fully on done (see env.wrap_for_training).
+  action_repeat: int = 1
+  seed: int = 0
+
+  def __post_init__(self):
+    if (self.batch_size * self.num_minibatches) % self.num_envs:
+      raise ValueError(f"PPOConfig: batch_size * num_minibatches = {self.batch_size * self.num_minibatches} must be "
+                       f"a multiple of num_envs = {self.num_envs} (brax ppo.train)")
+    if self.num_evals < 2:
+      raise ValueError(f"PPOConfig.num_evals: found {self.num_evals}; expected >= 2 (one checkpoint per epoch)")
+
+  def replace(self, **changes) -> "PPOConfig":
+    return dataclasses.replace(self, **changes)
+
+  def to_json(self) -> dict[str, Any]:
+    return dataclasses.asdict(self)
+
+  @classmethod
+  def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "PPOConfig":
+    _check_fields(cls, data, source)
+    return cls(**data)
+
+
+def _check_fields(cls, data: Any, source: str) -> None:
+  if not isinstance(data, dict):
+    raise ValueError(f"{source}: found {type(data).__name__}; expected a JSON object for {cls.__name__}")
+  known = {f.name for f in dataclasses.fields(cls)}
+  unknown = sorted(set(data) - known)
+  if unknown:
+    raise ValueError(f"{source}: unknown {cls.__name__} fields {unknown}; expected a subset of {sorted(known)}")
+
+
+def dumps(obj: Any) -> str:
+  return json.dumps(obj.to_json() if hasattr(obj, "to_json") else obj, indent=2, sort_keys=True)

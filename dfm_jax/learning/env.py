@@ -1,0 +1,323 @@
+"""MJX dance-imitation env for aibo (DFM, Motion Learning): 400 Hz physics, 100 Hz PD joint-position targets.
+
+A brax `Env` with pure `reset(rng)` / `step(state, action)`; its own bookkeeping is a typed `DanceInfo` in
+`state.info["dance"]`. Use `wrap_for_training` as ppo.train's `wrap_env_fn`: brax's AutoResetWrapper restores the
+*first* state of each env, which would replay one clip and start frame per env for the whole run; ours resets an
+ended env to a fresh random clip and time.
+
+Choices (the issue left them open):
+- Action: target = q*_t + 0.25 a (action_mode "residual"), clipped to the joint limits. A zero action already
+  tracks the reconstructed reference, so PPO only learns the corrections that balance and PD lag need; that learns
+  within one 10-minute H100 run where home + scale*a (legged_gym's form, "home" mode) needs far longer. The cost:
+  deployment must also decode q* (one decoder pass per control step).
+- Episodes start on the designer's reference pose and joint velocity at a random clip and frame (FLD: a frame on
+  the start grid), trunk upright and lowered so the lowest paw touches the floor. Episodes last 500 steps (5 s of
+  the 6 s clips); looping clips wrap, others hold their last frame.
+- Termination: a fall pair (trunk or head on the floor) in contact, trunk tilt above 1.2 rad, or non-finite
+  physics. Time limits are truncations (brax's EpisodeWrapper), so the critic bootstraps them.
+- Rewards are multiplied by ctrl_dt and clipped at 0 as in legged_gym/FLD, which DFM builds on; `reward/<term>`
+  metrics hold the raw, unscaled terms, so `reward/joint_pos_imitation` is the exp term the 0.9 gate refers to.
+- Time: at control step k after the start frame s, the physics moves to frame s + k, the reward compares q with
+  q*_{s+k}, and the observation carries the reference of the next target frame s + k + 1.
+"""
+
+from typing import Any, Optional
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs import base as brax_base
+from brax.envs.wrappers import training as brax_training
+from mujoco import mjx
+
+from dfm_jax import robot
+from dfm_jax.learning import rewards
+from dfm_jax.learning.config import DanceEnvConfig
+from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_index
+
+REWARD_TERMS = ("joint_pos_imitation", "yaw_rate_tracking", "head_orientation_tracking", "torque",
+                "joint_acceleration", "action_rate", "self_collision", "foot_slip", "feet_air_time")
+PROPRIO_SIZE = 14 + 14 + 14 + 4 + 3  # q, qd, last action, foot contacts, gravity.
+
+
+@flax.struct.dataclass
+class DanceInfo:
+  """Per-env bookkeeping (scalars are [] per env; the Vmap wrapper adds the batch axis)."""
+  rng: jax.Array
+  clip: jax.Array  # int32 clip index into the ReferenceTable.
+  start: jax.Array  # int32 start frame.
+  fld_start: jax.Array  # int32 index into table.fld_starts (0 unless conditioning == "fld").
+  step: jax.Array  # int32 control steps since the start.
+  last_action: jax.Array  # [14]
+  last_qvel: jax.Array  # [14]
+  air_time: jax.Array  # [4] s since each paw left the floor.
+  last_contact: jax.Array  # [4] bool
+  yaw_rate_cmd: jax.Array  # [] rad/s (locomotion curriculum; 0 in dance imitation).
+  head_cmd: jax.Array  # [2] head pitch, yaw in rad (gaze curriculum; unused while its scale is 0).
+
+
+def observation_size(conditioning: str, channels: int = 8) -> int:
+  """Table II: 49 proprioceptive dims + 5c latent dims (89 for c = 8); DeepMimic: + q_ref (14) + clip phase (2)."""
+  return PROPRIO_SIZE + (14 + 2 if conditioning == "deepmimic" else 5 * channels)
+
+
+class DanceEnv(brax_base.Env):
+  """aibo imitating a reference dance; see the module docstring."""
+
+  def __init__(self, config: DanceEnvConfig, table: ReferenceTable):
+    if config.conditioning == "fld" and table.fld_starts.shape[0] == 0:
+      raise ValueError("DanceEnv: conditioning 'fld' needs a table built with conditioning 'fld' (fld_starts empty)")
+    if config.conditioning != "deepmimic" and table.channels == 0:
+      raise ValueError(f"DanceEnv: conditioning '{config.conditioning}' needs latents; the table has c = 0")
+    if config.conditioning == "fld" and table.fld_q_star.shape[2] < config.episode_length + 1:
+      raise ValueError(f"DanceEnv: FLD table covers {table.fld_q_star.shape[2]} steps; expected >= "
+                       f"episode_length + 1 = {config.episode_length + 1}")
+    self.config = config
+    self.table = table
+    self.mj_model = mujoco.MjModel.from_xml_path(config.scene_xml)
+    self.mj_model.opt.timestep = config.sim_dt
+    self.mjx_model = mjx.put_model(self.mj_model)
+    self._resolve_ids(self.mj_model)
+    self._scales = {name: float(getattr(config.reward_scales, name)) for name in REWARD_TERMS}
+
+  # --- Model ids, resolved once so the traced code only indexes.
+  def _resolve_ids(self, m: mujoco.MjModel) -> None:
+    src = self.config.scene_xml
+    def need(kind, name):
+      i = mujoco.mj_name2id(m, kind, name)
+      if i < 0:
+        raise ValueError(f"{src}: no {kind.name[6:].lower()} named '{name}'; expected the contract of robot.py")
+      return i
+    joints = [need(mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.JOINT_NAMES]
+    self._qadr = np.array([m.jnt_qposadr[j] for j in joints])
+    self._dadr = np.array([m.jnt_dofadr[j] for j in joints])
+    self._act = np.array([need(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in robot.JOINT_NAMES])
+    self._imu = need(mujoco.mjtObj.mjOBJ_SITE, "imu")
+    self._trunk = need(mujoco.mjtObj.mjOBJ_BODY, "trunk")
+    self._feet = np.array([need(mujoco.mjtObj.mjOBJ_GEOM, f) for f in robot.FEET])
+    self._foot_radius = float(np.max(m.geom_size[self._feet, 0]))
+    self._contact_sensor = np.array([m.sensor_adr[need(mujoco.mjtObj.mjOBJ_SENSOR, f"{f}_contact")]
+                                     for f in robot.FEET])
+    vel = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{f}_vel") for f in robot.FEET]
+    self._foot_vel_sensor = np.array([m.sensor_adr[i] for i in vel]) if min(vel) >= 0 else None
+    names = [m.pair(i).name for i in range(m.npair)]
+    pairs = np.stack([m.pair_geom1, m.pair_geom2], axis=1) if m.npair else np.zeros((0, 2), int)
+    self._selfcol_pairs = pairs[[i for i, n in enumerate(names) if n.startswith("selfcol_")]]
+    self._fall_pairs = pairs[[i for i, n in enumerate(names) if n.startswith("fall_")]]
+    if len(self._fall_pairs) == 0:
+      raise ValueError(f"{src}: no contact pair named 'fall_*'; expected trunk/head-floor pairs for falls")
+    self._home_qpos = np.array(m.key_qpos[need(mujoco.mjtObj.mjOBJ_KEY, "home")], dtype=np.float32)
+    self._lower = jnp.asarray(robot.JOINT_LOWER, jnp.float32)
+    self._upper = jnp.asarray(robot.JOINT_UPPER, jnp.float32)
+
+  # --- brax Env interface.
+  @property
+  def observation_size(self) -> int:
+    return observation_size(self.config.conditioning, self.table.channels)
+
+  @property
+  def action_size(self) -> int:
+    return robot.NUM_JOINTS
+
+  @property
+  def backend(self) -> str:
+    return "mjx"
+
+  @property
+  def dt(self) -> float:
+    return self.config.ctrl_dt
+
+  def reset(self, rng: jax.Array) -> brax_base.State:
+    """Random clip and start frame (FLD: a start on the grid), robot on the reference pose and velocity."""
+    rng, key_clip, key_start = jax.random.split(rng, 3)
+    clip = jax.random.randint(key_clip, (), 0, self.table.num_clips)
+    if self.config.conditioning == "fld":
+      fld_start = jax.random.randint(key_start, (), 0, self.table.fld_starts.shape[0])
+      start = self.table.fld_starts[fld_start]
+    else:
+      fld_start = jnp.int32(0)
+      start = jax.random.randint(key_start, (), 0, self.table.num_frames)
+    return self.reset_to(rng, clip, start, fld_start)
+
+  def reset_to(self, rng: jax.Array, clip: jax.Array, start: jax.Array, fld_start: jax.Array) -> brax_base.State:
+    """Deterministic reset to a given clip and start frame (evaluation uses it with start 0)."""
+    clip, start, fld_start = (jnp.asarray(x, jnp.int32) for x in (clip, start, fld_start))
+    q0 = self.table.q_ref[clip, start]
+    qd0 = self.table.qvel_ref[clip, start]
+    data = self._initial_data(q0, qd0)
+    info = DanceInfo(rng=rng, clip=clip, start=start, fld_start=fld_start, step=jnp.int32(0),
+                     last_action=jnp.zeros(14), last_qvel=qd0, air_time=jnp.zeros(4),
+                     last_contact=jnp.ones(4, bool), yaw_rate_cmd=jnp.float32(0.0), head_cmd=jnp.zeros(2))
+    rng, key_noise = jax.random.split(rng)
+    info = info.replace(rng=rng)
+    metrics = {f"reward/{name}": jnp.float32(0.0) for name in REWARD_TERMS}
+    obs = self._observation(data, info, key_noise)
+    return brax_base.State(pipeline_state=data, obs=obs, reward=jnp.float32(0.0), done=jnp.float32(0.0),
+                           metrics=metrics, info={"dance": info})
+
+  def _initial_data(self, q0: jax.Array, qd0: jax.Array) -> mjx.Data:
+    """Home root pose with the reference joints, lowered so the lowest paw rests on the floor."""
+    qpos = jnp.asarray(self._home_qpos).at[self._qadr].set(q0)
+    qvel = jnp.zeros(self.mj_model.nv).at[self._dadr].set(qd0)
+    data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.mj_model.nu).at[
+        self._act].set(q0))
+    data = mjx.kinematics(self.mjx_model, data)
+    lowest = jnp.min(data.geom_xpos[self._feet, 2]) - self._foot_radius
+    data = data.replace(qpos=qpos.at[2].add(-lowest))
+    return mjx.forward(self.mjx_model, data)
+
+  def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+    """One 100 Hz control step: PD targets, 4 physics substeps, Table III rewards, termination, Table II obs."""
+    info: DanceInfo = state.info["dance"]
+    rng, key_noise = jax.random.split(info.rng)
+    k = info.step + 1
+    frame = frame_index(self.table, info.clip, info.start + k)
+    q_star = self._q_star(info, frame, k)
+    base = q_star if self.config.action_mode == "residual" else jnp.asarray(robot.HOME_QPOS, jnp.float32)
+    target = jnp.clip(base + self.config.action_scale * action, self._lower, self._upper)
+    data = state.pipeline_state.replace(ctrl=state.pipeline_state.ctrl.at[self._act].set(target))
+    data = jax.lax.fori_loop(0, self.config.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+
+    contact = self._foot_contacts(data)
+    terms, air_time = self._reward_terms(data, info, action, q_star, contact)
+    reward = rewards.total(terms, self._scales, self.config.ctrl_dt if self.config.reward_dt_scaling else 1.0,
+                           self.config.only_positive_rewards)
+    gravity = self._gravity(data)
+    tilt = jnp.arccos(jnp.clip(-gravity[2], -1.0, 1.0))
+    finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+    done = self._pairs_touching(data, self._fall_pairs).any() | (tilt > self.config.tilt_limit_rad) | ~finite
+
+    info = info.replace(rng=rng, step=k, last_action=action, last_qvel=data.qvel[self._dadr], air_time=air_time,
+                        last_contact=contact)
+    obs = jnp.where(finite, self._observation(data, info, key_noise), 0.0)
+    metrics = {f"reward/{name}": jnp.where(finite, value, 0.0) for name, value in terms.items()}
+    return state.replace(pipeline_state=data, obs=obs, reward=jnp.where(finite, reward, 0.0),
+                         done=done.astype(jnp.float32), metrics=metrics, info={**state.info, "dance": info})
+
+  # --- Reference lookup.
+  def _q_star(self, info: DanceInfo, frame: jax.Array, k: jax.Array) -> jax.Array:
+    if self.config.conditioning == "fld":
+      k = jnp.minimum(k, self.table.fld_q_star.shape[2] - 1)
+      return self.table.fld_q_star[info.clip, info.fld_start, k]
+    return self.table.q_star[info.clip, frame]
+
+  def _reference_obs(self, info: DanceInfo) -> jax.Array:
+    """Reference part of the observation for the next target frame (start + step + 1)."""
+    k = info.step + 1
+    frame = frame_index(self.table, info.clip, info.start + k)
+    if self.config.conditioning == "deepmimic":
+      clip_phase = 2.0 * jnp.pi * frame / self.table.num_frames
+      return jnp.concatenate([self.table.q_ref[info.clip, frame],  # q_ref 14
+                              jnp.sin(clip_phase)[None], jnp.cos(clip_phase)[None]])  # clip phase 2
+    if self.config.conditioning == "fld":
+      phase, freq, amp, off = fld_latents_at(self.table.fld_latents0[info.clip, info.fld_start], k,
+                                             self.config.ctrl_dt)
+    else:
+      phase, freq, amp, off = (x[info.clip, frame] for x in (self.table.phase, self.table.frequency,
+                                                            self.table.amplitude, self.table.offset))
+    angle = 2.0 * jnp.pi * phase
+    return jnp.concatenate([jnp.sin(angle),  # sin phi 8
+                            jnp.cos(angle),  # cos phi 8
+                            freq,  # f 8
+                            amp,  # a 8
+                            off])  # b 8
+
+  # --- Sensors.
+  def _foot_contacts(self, data: mjx.Data) -> jax.Array:
+    return data.sensordata[self._contact_sensor] > 0.5
+
+  def _gravity(self, data: mjx.Data) -> jax.Array:
+    """Unit gravity direction in the IMU (body) frame: R^T (0, 0, -1)."""
+    return -data.site_xmat[self._imu][2, :]
+
+  def _pairs_touching(self, data: mjx.Data, pairs: np.ndarray) -> jax.Array:
+    """[P] bool: any contact point of each geom pair penetrates (dist < 0)."""
+    if len(pairs) == 0:
+      return jnp.zeros((0,), bool)
+    contact = data._impl.contact  # pylint: disable=protected-access
+    g = contact.geom
+    g1, g2 = pairs[:, 0:1], pairs[:, 1:2]
+    match = ((g[None, :, 0] == g1) & (g[None, :, 1] == g2)) | ((g[None, :, 0] == g2) & (g[None, :, 1] == g1))
+    return jnp.any(match & (contact.dist[None, :] < 0.0), axis=1)
+
+  def _observation(self, data: mjx.Data, info: DanceInfo, key: jax.Array) -> jax.Array:
+    """Table II with uniform noise U(-s, s) (FLD); widths in the comments add up to 89 for dfm/fld."""
+    noise = self.config.noise
+    level = self.config.noise_level
+    k_q, k_qd, k_g = jax.random.split(key, 3)
+    uniform = lambda k, shape, s: level * s * jax.random.uniform(k, shape, minval=-1.0, maxval=1.0)
+    q = data.qpos[self._qadr] + uniform(k_q, (14,), noise.joint_pos)
+    qd = data.qvel[self._dadr] + uniform(k_qd, (14,), noise.joint_vel)
+    gravity = self._gravity(data) + uniform(k_g, (3,), noise.gravity)
+    contact = self._foot_contacts(data).astype(jnp.float32)
+    return jnp.concatenate([q,  # q 14
+                            qd,  # qd 14
+                            info.last_action,  # a* 14
+                            contact,  # f_c 4
+                            gravity,  # g 3
+                            self._reference_obs(info)])  # 5c = 40 (DeepMimic: 16)
+
+  def _reward_terms(self, data: mjx.Data, info: DanceInfo, action: jax.Array, q_star: jax.Array,
+                    contact: jax.Array) -> tuple[dict[str, jax.Array], jax.Array]:
+    """Raw Table III terms, and the paws' updated air time (legged_gym's filtered first-contact rule)."""
+    dt = self.config.ctrl_dt
+    q, qd = data.qpos[self._qadr], data.qvel[self._dadr]
+    contact_filt = contact | info.last_contact
+    first_contact = (info.air_time > 0.0) & contact_filt
+    air_time = info.air_time + dt
+    yaw_rate = self._yaw_rate(data)
+    if self._foot_vel_sensor is not None:
+      foot_vel = jnp.stack([data.sensordata[a:a + 2] for a in self._foot_vel_sensor])
+    else:
+      foot_vel = jnp.zeros((4, 2))
+    terms = {
+        "joint_pos_imitation": rewards.joint_pos_imitation(q_star, q),
+        "yaw_rate_tracking": rewards.yaw_rate_tracking(info.yaw_rate_cmd, yaw_rate, self.config.yaw_rate_sigma_sq),
+        "head_orientation_tracking": rewards.head_orientation_tracking(info.head_cmd, q[12:14],
+                                                                       self.config.head_orientation_gain),
+        "torque": rewards.torque(data.actuator_force[self._act]),
+        "joint_acceleration": rewards.joint_acceleration(qd, info.last_qvel, dt),
+        "action_rate": rewards.action_rate(action, info.last_action),
+        "self_collision": rewards.self_collision(self._pairs_touching(data, self._selfcol_pairs)),
+        "foot_slip": rewards.foot_slip(foot_vel, contact),
+        "feet_air_time": rewards.feet_air_time(air_time, first_contact, self.config.air_time_threshold_s),
+    }
+    return terms, air_time * ~contact_filt
+
+  def _yaw_rate(self, data: mjx.Data) -> jax.Array:
+    """Trunk angular velocity about the body z axis (free-joint qvel[3:6] is already in the body frame)."""
+    return data.qvel[5]
+
+
+class FullResetWrapper(brax_training.Wrapper):
+  """Auto-reset that starts an ended env on a fresh random clip and time (brax's replays the first state).
+
+  Wraps a batched env (EpisodeWrapper inside VmapWrapper); keeps brax's episode bookkeeping in `info`."""
+
+  def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+    if "steps" in state.info:
+      state.info.update(steps=jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"]))
+    state = self.env.step(state, action)
+    keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.info["dance"].rng)
+    fresh = self.env.reset(keys)
+
+    def where_done(x, y):
+      done = state.done.reshape(state.done.shape + (1,) * (x.ndim - state.done.ndim))
+      return jnp.where(done > 0.5, x, y)
+
+    pipeline_state = jax.tree.map(where_done, fresh.pipeline_state, state.pipeline_state)
+    obs = where_done(fresh.obs, state.obs)
+    dance = jax.tree.map(where_done, fresh.info["dance"], state.info["dance"])
+    return state.replace(pipeline_state=pipeline_state, obs=obs, info={**state.info, "dance": dance})
+
+
+def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
+                      randomization_fn: Optional[Any] = None) -> brax_base.Env:
+  """ppo.train `wrap_env_fn`: EpisodeWrapper -> VmapWrapper -> FullResetWrapper (no domain randomisation)."""
+  if randomization_fn is not None:
+    raise NotImplementedError("DanceEnv has no domain randomisation; pass randomization_fn=None")
+  env = brax_training.EpisodeWrapper(env, episode_length, action_repeat)
+  env = brax_training.VmapWrapper(env)
+  return FullResetWrapper(env)

@@ -1,0 +1,85 @@
+"""A policy folder: brax PPO params (orbax) + `ppo_network_config.json`, plus the env config and metadata that say
+how to build its observations. Loading needs no training code (brax `ppo.checkpoint.load_policy`)."""
+
+import functools
+import json
+import pathlib
+import shutil
+from typing import Any, Callable
+
+import flax.linen
+import jax
+from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+from brax.training.agents.ppo import networks as ppo_networks
+
+from dfm_jax.learning.config import DanceEnvConfig
+
+ENV_CONFIG_FILE = "dance_env_config.json"
+META_FILE = "policy_meta.json"
+POLICIES_DIR = pathlib.Path(__file__).resolve().parent / "policies"
+
+
+def network_factory(hidden: tuple[int, ...] = (256, 256, 256)) -> Callable[..., ppo_networks.PPONetworks]:
+  """DFM Motion Learning: actor and critic MLPs of 3 x 256 with ELU."""
+  return functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=hidden,
+                           value_hidden_layer_sizes=hidden, activation=flax.linen.elu)
+
+
+def save_policy(path: pathlib.Path, step: int, params: Any, env_config: DanceEnvConfig, observation_size: int,
+                normalize_observations: bool, meta: dict[str, Any]) -> pathlib.Path:
+  """Writes `<path>/<step:012d>/` (orbax params, network config, env config, meta); returns that folder."""
+  config = ppo_checkpoint.network_config(observation_size=observation_size, action_size=14,
+                                         normalize_observations=normalize_observations,
+                                         network_factory=network_factory())
+  params = jax.tree.map(jax.device_get, params)
+  ppo_checkpoint.save(path, step, params, config)
+  folder = pathlib.Path(path) / f"{step:012d}"
+  _drop_null_kernel_inits(folder / "ppo_network_config.json")
+  _write_json(folder / ENV_CONFIG_FILE, env_config.to_json())
+  _write_json(folder / META_FILE, {**meta, "step": int(step)})
+  return folder
+
+
+def load_policy(folder: pathlib.Path, deterministic: bool = True):
+  """Returns (policy(obs, key) -> (action, extras), env config, meta) from a folder written by `save_policy`."""
+  folder = pathlib.Path(folder)
+  for name in (ENV_CONFIG_FILE, META_FILE, "ppo_network_config.json"):
+    if not (folder / name).exists():
+      raise FileNotFoundError(f"{folder}: missing '{name}'; expected a policy folder written by save_policy")
+  policy = ppo_checkpoint.load_policy(folder, deterministic=deterministic)
+  env_config = DanceEnvConfig.from_json(json.loads((folder / ENV_CONFIG_FILE).read_text()),
+                                        source=str(folder / ENV_CONFIG_FILE))
+  meta = json.loads((folder / META_FILE).read_text())
+  return policy, env_config, meta
+
+
+def latest_checkpoint(path: pathlib.Path) -> tuple[int, pathlib.Path] | None:
+  """(step, folder) of the highest-step complete checkpoint under `path`, or None."""
+  path = pathlib.Path(path)
+  found = [(int(p.name), p) for p in path.glob("[0-9]" * 12) if (p / META_FILE).exists()]
+  return max(found) if found else None
+
+
+def export(checkpoint: pathlib.Path, dest: pathlib.Path) -> None:
+  """Copies a checkpoint folder to `dest` (replaced atomically via a temp folder)."""
+  dest = pathlib.Path(dest)
+  tmp = dest.with_name(dest.name + ".tmp")
+  shutil.rmtree(tmp, ignore_errors=True)
+  shutil.copytree(checkpoint, tmp)
+  shutil.rmtree(dest, ignore_errors=True)
+  tmp.rename(dest)
+
+
+def _drop_null_kernel_inits(path: pathlib.Path) -> None:
+  """brax 0.14.2 saves `*_kernel_init_fn: null` and its load_policy then fails (KeyError: None); drop them so the
+  factory defaults apply."""
+  data = json.loads(path.read_text())
+  kwargs = data["network_factory_kwargs"]
+  data["network_factory_kwargs"] = {k: v for k, v in kwargs.items() if not (k.endswith("_init_fn") and v is None)}
+  _write_json(path, data)
+
+
+def _write_json(path: pathlib.Path, data: Any) -> None:
+  tmp = path.with_suffix(path.suffix + ".tmp")
+  tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
+  tmp.rename(path)

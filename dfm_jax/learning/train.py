@@ -1,0 +1,206 @@
+"""brax PPO on the dance env with a run folder, checkpoints and resume.
+
+Run folder: `config.json` (env, PPO, clips, representation), `metrics.csv`, `tb/` (TensorBoard), `checkpoints/<step>/`
+(each a policy folder, see `policy.py`), `policy/` (the last checkpoint), `summary.json`.
+
+Resume: brax's `restore_checkpoint_path` restores the normaliser and the policy and value params but restarts the
+optimiser state, the adaptive learning rate and brax's step counter. So a resumed run counts the steps of its last
+checkpoint as an offset, trains only the remaining epochs (same epoch size, so the same compiled program), and
+writes checkpoints under offset + brax's step; it ends at the same total step count as an uninterrupted run.
+"""
+
+import csv
+import dataclasses
+import json
+import math
+import pathlib
+import time
+from typing import Any, Callable, Optional
+
+import jax
+import numpy as np
+
+from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)
+from dfm_jax.learning import policy as policy_lib
+from dfm_jax.learning.config import DanceEnvConfig, PPOConfig
+from dfm_jax.learning.env import DanceEnv, wrap_for_training
+from dfm_jax.learning.reference import ReferenceTable
+
+from brax.training.agents.ppo import train as ppo_train  # noqa: E402  (after the compat import)
+
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.csv"
+
+
+@dataclasses.dataclass(frozen=True)
+class EpochPlan:
+  """brax runs num_evals - 1 epochs of `epoch_steps` env steps; a resume trains the remaining ones."""
+  steps_per_update: int  # batch_size * unroll_length * num_minibatches
+  epoch_steps: int
+  num_epochs: int
+
+  @property
+  def total_steps(self) -> int:
+    return self.epoch_steps * self.num_epochs
+
+
+def plan_epochs(ppo: PPOConfig) -> EpochPlan:
+  """The same arithmetic as brax ppo.train (num_training_steps_per_epoch = ceil(...))."""
+  per_update = ppo.batch_size * ppo.unroll_length * ppo.num_minibatches * ppo.action_repeat
+  epochs = ppo.num_evals - 1
+  updates = math.ceil(ppo.num_timesteps / (epochs * per_update))
+  return EpochPlan(per_update, updates * per_update, epochs)
+
+
+class RunLogger:
+  """metrics.csv + TensorBoard + progress lines with wall-clock env steps/s and ETA."""
+
+  def __init__(self, run_dir: pathlib.Path, total_steps: int, start_step: int, print_fn: Callable[[str], None]):
+    from tensorboardX import SummaryWriter  # pylint: disable=import-outside-toplevel
+    self._csv_path = run_dir / METRICS_FILE
+    self._writer = SummaryWriter(str(run_dir / "tb"))
+    self._total = total_steps
+    self._print = print_fn
+    self._t0 = self._t_last = time.time()
+    self._start = self._step_last = start_step
+    self.episode: dict[str, float] = {}
+    self.rows: list[dict[str, float]] = []
+    self._old: list[dict[str, str]] = []  # Rows of the interrupted run up to the resumed checkpoint.
+    if start_step > 0 and self._csv_path.exists():
+      with self._csv_path.open() as f:
+        self._old = [r for r in csv.DictReader(f) if float(r["step"]) <= start_step]
+
+  def episode_metrics(self, metrics: dict[str, Any]) -> None:
+    """From brax's EpisodeMetricsLogger: means over the last finished training episodes."""
+    self.episode = {k: float(v) for k, v in metrics.items()}
+
+  def epoch(self, step: int, metrics: dict[str, Any]) -> dict[str, float]:
+    now = time.time()
+    sps = (step - self._step_last) / max(now - self._t_last, 1e-9)
+    self._t_last, self._step_last = now, step
+    length = self.episode.get("episode/length", float("nan"))
+    row = {"step": step, "wall_s": now - self._t0, "env_steps_per_s": sps,
+           "episode_length": length,
+           "episode_reward": self.episode.get("episode/sum_reward", float("nan")),
+           "imitation_per_step": self.episode.get("episode/reward/joint_pos_imitation", float("nan")) / length}
+    for k, v in {**metrics, **self.episode}.items():
+      if np.ndim(v) == 0 and k not in ("episode/sps",):
+        row[k] = float(v)
+    self.rows.append(row)
+    self._write_csv()
+    for k, v in row.items():
+      if k != "step" and np.isfinite(v):
+        self._writer.add_scalar(k, v, step)
+    self._writer.flush()
+    eta = (self._total - step) / sps if sps > 0 else float("inf")
+    self._print(f"step {step:>11,d}/{self._total:,d}  {sps:9.0f} env steps/s  reward/episode "
+                f"{row['episode_reward']:8.3f}  imitation/step {row['imitation_per_step']:.3f}  "
+                f"len {length:6.1f}  ETA {eta / 60:6.1f} min")
+    return row
+
+  def _write_csv(self) -> None:
+    rows = self._old + self.rows
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    tmp = self._csv_path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+      w = csv.DictWriter(f, fieldnames=keys, restval="")
+      w.writeheader()
+      w.writerows(rows)
+    tmp.rename(self._csv_path)
+
+  def close(self) -> None:
+    self._writer.close()
+
+
+def _run_config(env_cfg: DanceEnvConfig, ppo: PPOConfig, clip_names: list[str], representation: str) -> dict:
+  return {"env": env_cfg.to_json(), "ppo": ppo.to_json(), "clips": clip_names, "representation": representation}
+
+
+def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
+  """Creates the run folder or checks that an existing one has the same config; returns the resume offset."""
+  run_dir.mkdir(parents=True, exist_ok=True)
+  path = run_dir / CONFIG_FILE
+  if path.exists():
+    saved = json.loads(path.read_text())
+    if saved != config:
+      diff = sorted(k for k in set(saved) | set(config) if saved.get(k) != config.get(k))
+      raise ValueError(f"{path}: run folder holds a different config (sections {diff} differ); expected the same "
+                       "config to resume, or use a new --out folder")
+  else:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(config, indent=2, sort_keys=True))
+    tmp.rename(path)
+  latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
+  return latest[0] if latest else 0
+
+
+def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table: ReferenceTable,
+          clip_names: list[str], representation: str = "", print_fn: Callable[[str], None] = print,
+          max_epochs: Optional[int] = None) -> dict[str, Any]:
+  """Trains (or resumes) PPO in `run_dir`; returns and writes the summary. `max_epochs` stops early (tests of
+  resume: simulates a killed run)."""
+  if ppo.episode_length != env_cfg.episode_length:
+    raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
+                     f"= {env_cfg.episode_length}; expected equal")
+  run_dir = pathlib.Path(run_dir)
+  offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, clip_names, representation))
+  plan = plan_epochs(ppo)
+  done_epochs = offset // plan.epoch_steps
+  epochs = plan.num_epochs - done_epochs if max_epochs is None else min(max_epochs, plan.num_epochs - done_epochs)
+  print_fn(f"run folder: {run_dir.resolve()}")
+  print_fn(f"conditioning {env_cfg.conditioning}, {len(clip_names)} clips, {ppo.num_envs} envs, "
+           f"{plan.total_steps:,d} env steps in {plan.num_epochs} epochs of {plan.epoch_steps:,d}"
+           + (f"; resuming at step {offset:,d}" if offset else ""))
+  t_start = time.time()
+  logger = RunLogger(run_dir, plan.total_steps, offset, print_fn)
+  env = DanceEnv(env_cfg, table)
+  meta = {"conditioning": env_cfg.conditioning, "representation": representation, "clips": clip_names}
+
+  def save(step, make_policy, params):
+    del make_policy
+    if step > 0:
+      policy_lib.save_policy(run_dir / "checkpoints", offset + step, params, env_cfg, env.observation_size,
+                             ppo.normalize_observations, meta)
+
+  def progress(step, metrics):
+    if any(k.startswith("episode/") for k in metrics):
+      logger.episode_metrics(metrics)
+    else:
+      logger.epoch(offset + step, metrics)
+
+  if epochs > 0:
+    restore = policy_lib.latest_checkpoint(run_dir / "checkpoints")
+    kwargs = ppo.to_json()
+    kwargs.update(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
+    ppo_train.train(environment=env, wrap_env_fn=wrap_for_training, network_factory=policy_lib.network_factory(),
+                    run_evals=False, log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
+                    progress_fn=progress, policy_params_fn=save,
+                    restore_checkpoint_path=str(restore[1]) if restore else None, **kwargs)
+  logger.close()
+  return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn)
+
+
+def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn) -> dict[str, Any]:
+  latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
+  if latest is None:
+    raise RuntimeError(f"{run_dir}: training wrote no checkpoint")
+  policy_lib.export(latest[1], run_dir / "policy")
+  wall = time.time() - t_start
+  last = logger.rows[-1] if logger.rows else {}
+  summary = {
+      "conditioning": env_cfg.conditioning,
+      "env_steps": latest[0],
+      "env_steps_this_session": latest[0] - offset,
+      "wall_time_s": wall,
+      "env_steps_per_s": (latest[0] - offset) / wall if wall > 0 else 0.0,
+      "imitation_reward": last.get("imitation_per_step", float("nan")),
+      "episode_length": last.get("episode_length", float("nan")),
+      "resumed_from_step": offset,
+      "policy": str((run_dir / "policy").resolve()),
+  }
+  tmp = run_dir / "summary.json.tmp"
+  tmp.write_text(json.dumps(summary, indent=2, sort_keys=True, default=float))
+  tmp.rename(run_dir / "summary.json")
+  print_fn(f"done: {summary['env_steps']:,d} env steps in {wall:.0f} s ({summary['env_steps_per_s']:.0f}/s), "
+           f"imitation/step {summary['imitation_reward']:.3f}, policy {summary['policy']}")
+  return summary

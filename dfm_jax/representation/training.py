@@ -1,0 +1,276 @@
+"""PAE/FLD training: Eq. 3 loss, a jitted optax step, validation, and resumable orbax checkpoints."""
+
+import dataclasses
+import functools
+import json
+import math
+import pathlib
+import time
+from typing import Any, Sequence
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+import tqdm
+
+from dfm_jax.representation import data, pae
+from dfm_jax.representation.types import PAEConfig, PAEModel
+
+# Config fields that may change between a checkpoint and its resumption (they do not alter the trajectory of steps
+# already taken): more iterations continue a finished run.
+_RESUMABLE_FIELDS = ("iterations", "val_every", "checkpoint_every")
+# Steps between loss read-backs for the progress bar (each read-back waits for the device).
+_LOG_EVERY = 25
+
+
+@flax.struct.dataclass
+class TrainState:
+  step: jax.Array  # () int32, optimiser steps taken.
+  params: Any
+  batch_stats: Any
+  opt_state: Any
+
+
+@dataclasses.dataclass
+class TrainResult:
+  model: PAEModel
+  final_step: int
+  resumed_from: int | None  # Step of the checkpoint the run continued from, None for a fresh start.
+  history: list[dict]  # {'step', 'loss', 'val_mae_rad', 'val_last_frame_mae_rad'} at each validation.
+  timing: dict | None  # {'iterations_per_s', 'windows_per_s', 'steps_timed'}, compile excluded; None if untimed.
+
+
+def make_optimizer(config: PAEConfig) -> optax.GradientTransformation:
+  """FLD's torch.optim.Adam(lr, weight_decay): L2 added to the gradient *before* Adam's scaling (coupled).
+
+  Chosen over AdamW because Table I's lr/weight decay are FLD's values for this optimiser; AdamW's decoupled
+  decay (lr·wd = 5e-8 per step) would be a different and far weaker regulariser. No schedule, as in FLD.
+  """
+  return optax.chain(optax.add_decayed_weights(config.weight_decay), optax.adam(config.learning_rate))
+
+
+def init_train_state(config: PAEConfig) -> TrainState:
+  variables = pae.init_variables(config, jax.random.key(config.seed))
+  return TrainState(step=jnp.zeros((), jnp.int32), params=variables["params"],
+                    batch_stats=variables["batch_stats"], opt_state=make_optimizer(config).init(variables["params"]))
+
+
+def forecast_steps_for(config: PAEConfig, key: jax.Array) -> jax.Array:
+  """The i of Eq. 3 this step evaluates: all 0..N, or `forecast_sample_steps` of them drawn without replacement."""
+  everything = jnp.arange(config.forecast_steps + 1)
+  if config.forecast_sample_steps == 0:
+    return everything
+  return jax.random.choice(key, everything, (config.forecast_sample_steps,), replace=False)
+
+
+def forecast_loss(params, batch_stats, config: PAEConfig, frames: jax.Array, state_std: jax.Array,
+                  steps: jax.Array, key_noise: jax.Array | None, train: bool = True):
+  """Eq. 3, L = Σ_i MSE(ŝ'_{t+i}, s_{t+i}), with the error in rad (z-scored error · std, as FLD's code).
+
+  Args:
+    frames: [B, H + N, d] z-scored; window i is frames[:, i:i + H].
+    steps: [S] forecast offsets i; with S < N + 1 the sum is rescaled by (N + 1)/S (unbiased).
+    key_noise: input-noise key (None: no noise).
+  Returns:
+    (loss, (new_batch_stats, per-step MSE [S])).
+  """
+  window = config.window
+  x0 = frames[:, :window]
+  if key_noise is not None and config.noise > 0:
+    x0 = x0 + config.noise * jax.random.normal(key_noise, x0.shape)
+  module = pae.PeriodicAutoencoder(config)
+  variables = {"params": params, "batch_stats": batch_stats}
+  if train:
+    (pred, _), updates = module.apply(variables, x0, steps, True, method=module.forecast, mutable=["batch_stats"])
+    new_stats = updates["batch_stats"]
+  else:
+    pred, _ = module.apply(variables, x0, steps, False, method=module.forecast)
+    new_stats = batch_stats
+  target_idx = steps[:, None] + jnp.arange(window)[None, :]  # [S, H]
+  target = jnp.moveaxis(frames[:, target_idx], 1, 0)  # [S, B, H, d]
+  per_step = jnp.mean(jnp.square((pred - target) * state_std), axis=(1, 2, 3))
+  loss = jnp.sum(per_step) * (config.forecast_steps + 1) / steps.shape[0]
+  return loss, (new_stats, per_step)
+
+
+def _step_config(config: PAEConfig) -> PAEConfig:
+  """The fields a step depends on; the rest are reset so runs of different length share one compilation."""
+  return config.replace(iterations=1, val_every=1, checkpoint_every=1, val_windows=1, val_fraction=0.0, seed=0)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array, seed: jax.Array,
+                config: PAEConfig) -> tuple[TrainState, dict]:
+  key = jax.random.fold_in(jax.random.key(seed), state.step)  # Data depend only on (seed, step): resumable.
+  key_data, key_steps, key_noise = jax.random.split(key, 3)
+  frames = data.sample_windows(bank, key_data, config.batch_size, config.window, config.forecast_steps)
+  steps = forecast_steps_for(config, key_steps)
+  grad_fn = jax.value_and_grad(forecast_loss, has_aux=True)
+  (loss, (batch_stats, _)), grads = grad_fn(state.params, state.batch_stats, config, frames, state_std, steps,
+                                            key_noise)
+  updates, opt_state = make_optimizer(config).update(grads, state.opt_state, state.params)
+  params = optax.apply_updates(state.params, updates)
+  new_state = TrainState(step=state.step + 1, params=params, batch_stats=batch_stats, opt_state=opt_state)
+  return new_state, {"loss": loss, "grad_norm": optax.tree.norm(grads)}
+
+
+def train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array,
+               config: PAEConfig) -> tuple[TrainState, dict]:
+  """One jitted optimiser step on `batch_size` windows drawn from fold_in(key(seed), step)."""
+  return _train_step(state, bank, jnp.asarray(state_std), jnp.asarray(config.seed, jnp.uint32),
+                     _step_config(config))
+
+
+@jax.jit
+def _window_errors(model: PAEModel, windows: jax.Array) -> tuple[jax.Array, jax.Array]:
+  err = jnp.abs(pae.decode(model, pae.encode(model, windows)) - windows)
+  return jnp.sum(jnp.mean(err, axis=(1, 2))), jnp.sum(jnp.mean(err[:, -1], axis=1))
+
+
+def reconstruction_mae(model: PAEModel, windows: np.ndarray, chunk: int = 1024) -> tuple[float, float]:
+  """(MAE over whole windows, MAE of the last frame) in rad of decode(encode(w)) on windows [V, H, d] rad."""
+  if windows.shape[0] == 0:
+    return math.nan, math.nan
+  totals, model = np.zeros(2), model.network_only()
+  for start in range(0, windows.shape[0], chunk):
+    totals += np.asarray(_window_errors(model, jnp.asarray(windows[start:start + chunk])))
+  return tuple(float(v) for v in totals / windows.shape[0])
+
+
+def model_from_state(config: PAEConfig, state: TrainState, mean, std) -> PAEModel:
+  return PAEModel(config=config, variables={"params": state.params, "batch_stats": state.batch_stats},
+                  state_mean=jnp.asarray(mean), state_std=jnp.asarray(std))
+
+
+# --- Checkpoints -----------------------------------------------------------------------------------------------
+
+
+def _manager(workdir: pathlib.Path) -> ocp.CheckpointManager:
+  # Synchronous saves: a kill right after `save` returns still leaves a complete checkpoint.
+  options = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False)
+  return ocp.CheckpointManager(workdir.absolute() / "checkpoints", options=options)
+
+
+def _save(manager: ocp.CheckpointManager, state: TrainState, mean, std, config: PAEConfig) -> None:
+  tree = {"state": state, "state_mean": np.asarray(mean), "state_std": np.asarray(std)}
+  manager.save(int(state.step), args=ocp.args.Composite(state=ocp.args.StandardSave(tree),
+                                                        config=ocp.args.JsonSave(config.to_json())))
+
+
+def _check_same_config(saved: dict, config: PAEConfig, where: pathlib.Path) -> None:
+  now = config.to_json()
+  saved_cfg = PAEConfig.from_json(saved, str(where)).to_json()
+  diff = {k: (saved_cfg[k], now[k]) for k in now if k not in _RESUMABLE_FIELDS and saved_cfg[k] != now[k]}
+  if diff:
+    raise ValueError(f"{where}: checkpoint was written with a different PAEConfig (field: saved vs now) {diff}; "
+                     "use a new --out/workdir or the same settings")
+
+
+def _restore(manager: ocp.CheckpointManager, template: TrainState, config: PAEConfig, mean, std):
+  step = manager.latest_step()
+  where = manager.directory / str(step)
+  saved_config = manager.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]
+  _check_same_config(saved_config, config, where)
+  tree = {"state": template, "state_mean": np.asarray(mean), "state_std": np.asarray(std)}
+  abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, tree)
+  restored = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
+  if not np.allclose(restored["state_mean"], mean, atol=1e-5) or not np.allclose(restored["state_std"], std,
+                                                                                  atol=1e-5):
+    raise ValueError(f"{where}: normalisation statistics differ from those of the clips given now; "
+                     "the clip library changed since this checkpoint, start a new workdir")
+  return restored["state"], step
+
+
+# --- Loop ------------------------------------------------------------------------------------------------------
+
+
+def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | pathlib.Path | None = None, *,
+          max_steps: int | None = None, progress: bool = True, desc: str = "PAE") -> TrainResult:
+  """Trains a PAE on windows of `clips`; with `workdir`, checkpoints every `checkpoint_every` steps and resumes.
+
+  Args:
+    max_steps: stop before this step without a final checkpoint, as a kill would (for tests of resumption).
+  """
+  mean, std = data.state_statistics(clips, config)
+  bank = data.build_bank(clips, config, mean, std)
+  val_windows = data.validation_windows(clips, config)
+  state = init_train_state(config)
+  manager, resumed_from, history = None, None, []
+  if workdir is not None:
+    workdir = pathlib.Path(workdir)
+    manager = _manager(workdir)
+    if manager.latest_step() is not None:
+      state, resumed_from = _restore(manager, state, config, mean, std)
+  start = int(state.step)
+  if workdir is not None:
+    history = [h for h in _read_history(workdir) if h["step"] <= start]  # Drop entries of steps redone now.
+    if (workdir / "history.jsonl").exists():
+      _write_atomic(workdir / "history.jsonl", "".join(json.dumps(h) + "\n" for h in history))
+  stop = config.iterations if max_steps is None else min(config.iterations, max_steps)
+  bar = tqdm.tqdm(total=config.iterations, initial=start, desc=desc, disable=not progress, dynamic_ncols=True)
+  timer_start, timed_from = None, None
+  for step in range(start, stop):
+    state, metrics = train_step(state, bank, std, config)
+    done = step + 1
+    if timer_start is None:  # Time from the end of the first (compiling) step.
+      jax.block_until_ready(state)
+      timer_start, timed_from = time.perf_counter(), done
+    if done % _LOG_EVERY == 0 or done == stop:
+      bar.set_postfix(loss=f"{float(metrics['loss']):.4g}")
+    if val_windows.shape[0] and (done % config.val_every == 0 or done == config.iterations):
+      model = model_from_state(config, state, mean, std)
+      val_mae, val_last = reconstruction_mae(model, val_windows)
+      entry = {"step": done, "loss": float(metrics["loss"]), "val_mae_rad": val_mae, "val_last_frame_mae_rad": val_last}
+      history.append(entry)
+      if workdir is not None:
+        _append_history(workdir, entry)
+      bar.write(f"{desc} step {done}: loss {entry['loss']:.4g}, val MAE {val_mae:.4f} rad (last frame {val_last:.4f})")
+    if manager is not None and (done % config.checkpoint_every == 0 or done == config.iterations):
+      _save(manager, state, mean, std, config)
+    bar.update(1)
+  jax.block_until_ready(state)
+  bar.close()
+  timing = _timing(config, timer_start, timed_from, int(state.step))
+  if workdir is not None:
+    timing = _store_timing(workdir, timing)
+  return TrainResult(model=model_from_state(config, state, mean, std), final_step=int(state.step),
+                     resumed_from=resumed_from, history=history, timing=timing)
+
+
+def _timing(config: PAEConfig, timer_start, timed_from, final_step: int) -> dict | None:
+  steps = final_step - timed_from if timed_from is not None else 0
+  if steps <= 0:
+    return None
+  rate = steps / (time.perf_counter() - timer_start)
+  return {"iterations_per_s": rate, "windows_per_s": rate * config.batch_size, "steps_timed": steps,
+          "device": jax.devices()[0].device_kind}
+
+
+def _store_timing(workdir: pathlib.Path, timing: dict | None) -> dict | None:
+  """Keeps the measurement of the last run that timed steps, so a finished run reports its speed when rerun."""
+  path = workdir / "timing.json"
+  if timing is None:
+    return json.loads(path.read_text()) if path.exists() else None
+  _write_atomic(path, json.dumps(timing, indent=2))
+  return timing
+
+
+def _read_history(workdir: pathlib.Path) -> list[dict]:
+  path = workdir / "history.jsonl"
+  return [json.loads(line) for line in path.read_text().splitlines() if line] if path.exists() else []
+
+
+def _append_history(workdir: pathlib.Path, entry: dict) -> None:
+  workdir.mkdir(parents=True, exist_ok=True)
+  with open(workdir / "history.jsonl", "a") as f:
+    f.write(json.dumps(entry) + "\n")
+
+
+def _write_atomic(path: pathlib.Path, text: str) -> None:
+  path.parent.mkdir(parents=True, exist_ok=True)
+  tmp = path.with_suffix(path.suffix + ".tmp")
+  tmp.write_text(text)
+  tmp.replace(path)

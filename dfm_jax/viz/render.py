@@ -1,0 +1,201 @@
+"""Headless rendering of aibo trajectories with `mujoco.Renderer`: a simulated rollout next to the reference pose
+played kinematically (qpos set, mj_forward, no physics), or a reference clip alone.
+
+Trajectories are full MuJoCo qpos [T, 21] (trunk position 3, quaternion 4, joints 14 in `robot.JOINT_NAMES` order)
+at the control rate (100 Hz); joint-only references [T, 14] get the trunk of the scene's `home` keyframe, i.e. the
+trunk is held at its standing height. Frames are uint8 RGB [F, H, W, 3], subsampled to the video frame rate.
+"""
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from dfm_jax import robot
+from dfm_jax.viz import gl
+
+gl.select_backend()
+import mujoco  # noqa: E402  (after select_backend, which must run before the first mujoco import)
+
+ROOT_SIZE = 7  # free joint: position 3 + quaternion 4.
+FULL_QPOS_SIZE = ROOT_SIZE + robot.NUM_JOINTS  # 21
+GHOST_RGBA = (0.95, 0.45, 0.15, 0.35)  # translucent orange: the reference drawn over the simulated robot.
+
+
+@dataclasses.dataclass(frozen=True)
+class Camera:
+  """A free camera; defaults are scene.xml's <visual><global> view and <statistic center>."""
+  distance: float = 0.75  # m
+  azimuth: float = 150.0  # deg
+  elevation: float = -20.0  # deg
+  lookat_height: float = 0.1  # m, scene.xml statistic centre z.
+  track: bool = True  # Follow the trunk in x and y (a dancing robot drifts a little).
+
+
+def home_root() -> np.ndarray:
+  """[7] trunk position and quaternion of the scene's 'home' keyframe (standing height, level)."""
+  model = mujoco.MjModel.from_xml_path(str(robot.SCENE_XML))
+  key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+  if key < 0:
+    raise ValueError(f"{robot.SCENE_XML}: no keyframe named 'home'; expected the standing pose")
+  return np.array(model.key_qpos[key][:ROOT_SIZE])
+
+
+def full_qpos(qpos: np.ndarray, name: str = "qpos") -> np.ndarray:
+  """[T, 21] from [T, 21] (returned as is) or joint angles [T, 14] (trunk held at the home keyframe)."""
+  qpos = np.asarray(qpos, np.float64)
+  if qpos.ndim != 2 or qpos.shape[1] not in (robot.NUM_JOINTS, FULL_QPOS_SIZE):
+    raise ValueError(f"{name}: expected [T, {FULL_QPOS_SIZE}] full qpos or [T, {robot.NUM_JOINTS}] joint angles "
+                     f"in robot.JOINT_NAMES order, got shape {qpos.shape}")
+  if not np.isfinite(qpos).all():
+    bad = np.flatnonzero(~np.isfinite(qpos).all(axis=1))
+    raise ValueError(f"{name}: {bad.size} frames hold NaN/inf (first at frame {bad[0]}); expected finite values")
+  if qpos.shape[1] == FULL_QPOS_SIZE:
+    return qpos
+  root = np.broadcast_to(home_root(), (qpos.shape[0], ROOT_SIZE))
+  return np.concatenate([root, qpos], axis=1)
+
+
+def frame_indices(num_steps: int, source_fps: float, fps: float) -> np.ndarray:
+  """Indices of the trajectory steps shown at `fps` video frames per second (nearest step, no repeats)."""
+  if not 0 < fps <= source_fps:
+    raise ValueError(f"fps: found {fps}; expected 0 < fps <= source_fps = {source_fps}")
+  idx = np.round(np.arange(0.0, num_steps, source_fps / fps)).astype(int)
+  return np.unique(np.clip(idx, 0, num_steps - 1))
+
+
+class SceneRenderer:
+  """One aibo scene and one offscreen renderer; use as a context manager (OSMesa complains at exit otherwise)."""
+
+  def __init__(self, width: int = 320, height: int = 240, camera: Camera = Camera(), effects: bool | None = None):
+    """`effects`: shadows and floor reflection; None turns them on with EGL and off with OSMesa, where they cost
+    ~3x per frame (320x240: ~30 ms plain vs ~90 ms, measured on the 2-core CPU machine)."""
+    self.backend = gl.ensure_headless()
+    self.model = mujoco.MjModel.from_xml_path(str(robot.SCENE_XML))
+    self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+    self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+    self._joint_adr = self._joint_addresses()
+    self.data = mujoco.MjData(self.model)
+    self.ghost = mujoco.MjData(self.model)
+    self.camera = camera
+    self._cam = mujoco.MjvCamera()
+    mujoco.mjv_defaultFreeCamera(self.model, self._cam)
+    self._option = mujoco.MjvOption()
+    self._perturb = mujoco.MjvPerturb()
+    self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+    effects = self.backend == "egl" if effects is None else effects
+    for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
+      self._renderer.scene.flags[flag] = effects
+
+  def _joint_addresses(self) -> np.ndarray:
+    adr = []
+    for name in robot.JOINT_NAMES:
+      j = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
+      if j < 0:
+        raise ValueError(f"{robot.SCENE_XML}: no joint named '{name}'; expected the contract of robot.py")
+      adr.append(self.model.jnt_qposadr[j])
+    if adr != list(range(ROOT_SIZE, FULL_QPOS_SIZE)):
+      raise ValueError(f"{robot.SCENE_XML}: joint qpos addresses {adr}; expected 7..20 in robot.JOINT_NAMES order")
+    return np.array(adr)
+
+  def close(self) -> None:
+    if self._renderer is not None:
+      self._renderer.close()
+      self._renderer = None
+
+  def __enter__(self) -> "SceneRenderer":
+    return self
+
+  def __exit__(self, *exc) -> None:
+    self.close()
+
+  def _pose(self, data: mujoco.MjData, qpos: np.ndarray) -> None:
+    data.qpos[:] = qpos
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(self.model, data)
+
+  def _aim(self, trunk_xy: np.ndarray) -> None:
+    c = self.camera
+    self._cam.distance, self._cam.azimuth, self._cam.elevation = c.distance, c.azimuth, c.elevation
+    xy = trunk_xy if c.track else np.zeros(2)
+    self._cam.lookat[:] = (xy[0], xy[1], c.lookat_height)
+
+  def render(self, qpos: np.ndarray, ghost_qpos: np.ndarray | None = None) -> np.ndarray:
+    """[H, W, 3] uint8 of the robot at full qpos [21]; `ghost_qpos` [21] is drawn translucent in the same scene."""
+    if self._renderer is None:
+      raise RuntimeError("SceneRenderer.render: the renderer is closed")
+    self._pose(self.data, qpos)
+    self._aim(self.data.qpos[:2])
+    self._renderer.update_scene(self.data, self._cam, self._option)
+    if ghost_qpos is not None:
+      self._pose(self.ghost, ghost_qpos)
+      scene = self._renderer.scene
+      first = scene.ngeom
+      mujoco.mjv_addGeoms(self.model, self.ghost, self._option, self._perturb, mujoco.mjtCatBit.mjCAT_DYNAMIC,
+                          scene)
+      for i in range(first, scene.ngeom):
+        scene.geoms[i].rgba[:] = GHOST_RGBA
+    return self._renderer.render().copy()
+
+
+def _label(frame: np.ndarray, text: str) -> np.ndarray:
+  """Writes `text` in the top-left corner (Pillow's default bitmap font)."""
+  from PIL import Image, ImageDraw  # pylint: disable=import-outside-toplevel
+  image = Image.fromarray(frame)
+  draw = ImageDraw.Draw(image)
+  draw.rectangle((0, 0, 7 * len(text) + 6, 14), fill=(0, 0, 0))
+  draw.text((3, 1), text, fill=(255, 255, 255))
+  return np.asarray(image)
+
+
+def render_rollout(qpos_traj: np.ndarray, reference_qpos: np.ndarray | None = None, fps: float = 25.0,
+                   size: tuple[int, int] = (320, 240), source_fps: float = robot.MOTION_FPS,
+                   camera: Camera = Camera(), layout: str = "side_by_side",
+                   labels: Sequence[str] | None = ("policy", "reference"), effects: bool | None = None) -> np.ndarray:
+  """Video frames [F, H, W', 3] uint8 of a trajectory, optionally beside its reference.
+
+  Args:
+    qpos_traj: [T, 21] full qpos (a simulated rollout) or [T, 14] joint angles (played with the trunk at home).
+    reference_qpos: None, or [T, 14] / [T, 21] reference played kinematically.
+    fps: video frame rate; steps are subsampled from `source_fps` (the 100 Hz control rate).
+    size: (width, height) of one panel.
+    layout: 'side_by_side' (two panels, W' = 2W, each camera follows its robot) or 'overlay' (one panel, the
+      reference drawn as a translucent orange ghost with the simulated trunk's pose, so only joints differ).
+    labels: panel captions (policy, reference); None for none. A time stamp is added to the first.
+    effects: shadows and reflections (see `SceneRenderer`).
+  """
+  if layout not in ("side_by_side", "overlay"):
+    raise ValueError(f"layout: found {layout!r}; expected 'side_by_side' or 'overlay'")
+  traj = full_qpos(qpos_traj, "qpos_traj")
+  ref = None if reference_qpos is None else full_qpos(reference_qpos, "reference_qpos")
+  if ref is not None and ref.shape[0] != traj.shape[0]:
+    raise ValueError(f"reference_qpos: {ref.shape[0]} steps; expected as many as qpos_traj ({traj.shape[0]})")
+  width, height = size
+  frames = []
+  with SceneRenderer(width, height, camera, effects) as scene:
+    for t in frame_indices(traj.shape[0], source_fps, fps):
+      if ref is not None and layout == "overlay":
+        ghost = np.concatenate([traj[t, :ROOT_SIZE], ref[t, ROOT_SIZE:]])
+        panels = [scene.render(traj[t], ghost_qpos=ghost)]
+      else:
+        panels = [scene.render(traj[t])] + ([scene.render(ref[t])] if ref is not None else [])
+      if labels:
+        names = [f"{labels[0]} + {labels[1]} (ghost)"] if len(panels) == 1 and ref is not None else list(labels)
+        panels = [_label(p, f"{n}  t={t / source_fps:.2f}s" if k == 0 else n)
+                  for k, (p, n) in enumerate(zip(panels, names))]
+      frames.append(np.concatenate(panels, axis=1))
+  return np.stack(frames)
+
+
+def render_clip(clip, fps: float = 25.0, size: tuple[int, int] = (320, 240), duration_s: float | None = None,
+                camera: Camera = Camera(), label: str | None = "", effects: bool | None = None) -> np.ndarray:
+  """Frames of a MotionClip (or anything with qpos [T, 14] and fps) played kinematically, trunk at home height.
+
+  This needs no policy and no physics: it is what a designer looks at first. `label` '' captions the clip name.
+  """
+  qpos = np.asarray(clip.qpos)
+  if duration_s is not None:
+    qpos = qpos[:max(1, int(round(duration_s * clip.fps)))]
+  caption = getattr(clip, "name", "reference") if label == "" else label
+  return render_rollout(qpos, None, fps=fps, size=size, source_fps=clip.fps, camera=camera,
+                        labels=(caption,) if caption else None, effects=effects)

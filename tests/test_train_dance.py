@@ -1,0 +1,50 @@
+"""train_dance --tiny end to end on CPU: a run killed after one epoch resumes at its checkpoint and ends at the
+planned total; the exported policy loads without training code and rolls out in evaluate."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from dfm_jax.experiments import evaluate, train_dance
+from dfm_jax.learning import policy as policy_lib
+from dfm_jax.learning import train as train_lib
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+  out = tmp_path_factory.mktemp("tiny_run")
+  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic"]
+  assert train_dance.main(args + ["--max-epochs", "1"]) == 0  # "killed" after one epoch
+  first = json.loads((out / "summary.json").read_text())
+  assert train_dance.main(args) == 0  # resumes
+  return out, first
+
+
+@pytest.mark.slow
+def test_resume_continues_to_total(run_dir):
+  out, first = run_dir
+  _, ppo = train_dance.configs("deepmimic", "tiny", None)
+  plan = train_lib.plan_epochs(ppo)
+  summary = json.loads((out / "summary.json").read_text())
+  assert first["env_steps"] == plan.epoch_steps and first["resumed_from_step"] == 0
+  assert summary["resumed_from_step"] == plan.epoch_steps
+  assert summary["env_steps"] == plan.total_steps
+  assert np.isfinite(summary["imitation_reward"]) and 0.0 < summary["imitation_reward"] <= 1.0
+  steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir())
+  assert steps == [plan.epoch_steps * (i + 1) for i in range(plan.num_epochs)]
+  with (out / "metrics.csv").open() as f:
+    assert [int(float(r["step"])) for r in csv.DictReader(f)] == steps
+
+
+@pytest.mark.slow
+def test_policy_loads_and_evaluates(run_dir, tmp_path):
+  out, _ = run_dir
+  policy, env_cfg, meta = policy_lib.load_policy(out / "policy")
+  assert env_cfg.conditioning == "deepmimic" and meta["step"] > 0
+  result = evaluate.rollout(out / "policy")
+  assert result["q_sim"].shape == result["q_ref"].shape
+  summary = evaluate.write_report(tmp_path, {"deepmimic": result})
+  assert 0.0 < summary["mae_rad"]["deepmimic"] < 1.0
+  assert (tmp_path / "mae.md").exists() and (tmp_path / "fig4_joint_tracking.png").exists()

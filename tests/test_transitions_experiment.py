@@ -1,0 +1,67 @@
+"""Transition experiment: metrics on known signals, references on hand-checked cases, a tiny end-to-end run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from dfm_jax import robot
+from dfm_jax.experiments import transitions as tr
+
+
+def test_window_metrics_on_known_polynomial():
+  """q = c t^3 on every joint: velocity 3 c t^2, jerk 6 c exactly (central differences are exact here)."""
+  dt, c = 0.01, 2.0
+  t = np.arange(300) * dt
+  qd = np.broadcast_to((3 * c * t**2)[None, :, None], (2, 300, 14)).copy()
+  qd[1, :, tr.HEAD[1]] *= -2.0  # pair 1: head yaw twice as fast, negative
+  start = np.array([100, 150])
+  m = tr.window_metrics(qd, dt, start, 50)
+  np.testing.assert_allclose(m["jerk_peak_all"], [6 * c, 12 * c], rtol=1e-6)
+  np.testing.assert_allclose(m["jerk_rms_head_pitch"], [6 * c, 6 * c], rtol=1e-6)
+  # Peak velocity: the window's last step (t = 1.49 s and 1.99 s).
+  np.testing.assert_allclose(m["velocity_peak_head_pitch"], 3 * c * np.array([1.49, 1.99]) ** 2, rtol=1e-9)
+  np.testing.assert_allclose(m["velocity_peak_head"][1], 2 * 3 * c * 1.99**2, rtol=1e-9)
+  ts = t[100:150]
+  np.testing.assert_allclose(m["velocity_rms_head_yaw"][0], np.sqrt(np.mean((3 * c * ts**2) ** 2)), rtol=1e-9)
+
+
+def test_reference_sequences_blend_and_switch():
+  """Hard switch jumps to B's latents at t_s; interpolation starts at A's and reaches B's after 50 steps."""
+  from dfm_jax.inference import testing
+  from dfm_jax.learning.config import DanceEnvConfig
+  from dfm_jax.learning.reference import build_reference_table
+  from dfm_jax.motion import library
+  model = testing.tiny_pae()
+  names = ("head_bob", "bounce")
+  table = build_reference_table([library.build_clip(n, 1.0, 6.0) for n in names], DanceEnvConfig(), model)
+  refs = tr.reference_sequences(model, table, [(0, 1, 120)], 200, robot.CTRL_DT)
+  lat_i, lat_h = refs["latent_interpolation/latents"][0], refs["hard_switch/latents"][0]
+  b0 = np.stack([np.asarray(getattr(table, f))[1, 0] for f in ("phase", "frequency", "amplitude", "offset")])
+  np.testing.assert_allclose(lat_h[120], b0, atol=1e-6)
+  np.testing.assert_allclose(lat_i[119], lat_h[119], atol=1e-6)  # before the switch: both A
+  np.testing.assert_allclose(refs["alpha"][0, [119, 120, 169]], [0.0, 0.02, 1.0], atol=1e-6)
+  np.testing.assert_allclose(lat_i[170:], lat_h[170:], atol=1e-5)  # after the blend: both B
+  np.testing.assert_allclose(refs["q_ref"][0, 125], np.asarray(table.q_ref)[1, 5])
+
+
+@pytest.mark.slow
+def test_tiny_experiment_runs(tmp_path):
+  rc = tr.main(["--out", str(tmp_path), "--tiny", "--pairs", "2", "--switch-range", "0.3", "0.4",
+                "--seconds-after", "0.5"])
+  assert rc == 0
+  s = json.loads((tmp_path / "summary.json").read_text())
+  for cond in ("latent_interpolation", "hard_switch", "deepmimic_hard_switch"):
+    assert np.isfinite(s["peak_head_velocity"][cond]) and s["falls"][cond] in (0, 1, 2)
+  assert "hard_switch_raw_q_ref" in s["reference_level"] and s["tiny_untrained"]
+  assert (tmp_path / "fig7_transition.png").stat().st_size > 0
+  assert (tmp_path / "per_pair.csv").read_text().count("\n") == 1 + 3 * 2
+
+
+def test_missing_committed_models_say_so(capsys):
+  from dfm_jax import representation as rep
+  if (rep.MODELS_DIR / "dfm" / "config.json").exists():
+    pytest.skip("committed models present")
+  assert tr.main(["--out", "/tmp/unused-transitions"]) == 2
+  err = capsys.readouterr().err
+  assert "dfm" in err and "python -m" in err
