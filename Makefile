@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs
 
-.PHONY: install test test-fast train-dance motion bench clean
+.PHONY: install test test-fast train-dance motion demo clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,9 @@ motion: $(STAMP)  ## stage 1 only: export the 170 designed clips
 
 train-dance: $(STAMP)  ## the main job: train the DFM dance policy (small CPU config when no GPU is present)
 	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(OUT)/train-dance
+
+demo: $(STAMP)  ## videos + paper-style figures from the committed models, on CPU (a few minutes)
+	$(BIN)/python -m dfm_jax.experiments.demo --out $(OUT)/demo
 
 clean:
 	rm -rf $(VENV) .cache

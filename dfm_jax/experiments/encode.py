@@ -12,7 +12,6 @@ training from the checkpoints under OUT/train/.
 
 import argparse
 import csv
-import dataclasses
 import io
 import json
 import pathlib
@@ -294,7 +293,8 @@ def main(argv=None) -> dict:
     if timing:
       print(f"[encode] {name} training: {timing['iterations_per_s']:.1f} it/s, {timing['windows_per_s']:.0f} "
             f"windows/s on {timing['device']}")
-  print(f"[encode] results: {out / 'summary.json'}, {out / 'per_clip.md'}, figures {', '.join(f.name for f in figures)}")
+  print(f"[encode] results: {out / 'summary.json'}, {out / 'per_clip.md'}, "
+        f"figures {', '.join(f.name for f in figures)}")
   if args.save_models is not None:
     print(f"[encode] models saved to {args.save_models / 'dfm'} and {args.save_models / 'fld'}")
   return summary

@@ -10,6 +10,8 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_triton_gemm_any=true"
 RUNS=runs/gpu; mkdir -p "$RUNS"
+START=$(date +%s); DEADLINE=${DEADLINE:-540}  # seconds after start by which every step must have ended
+left() { echo $(( DEADLINE - ($(date +%s) - START) )); }
 step() { echo "=== $1 ($(date -u +%H:%M:%S))"; }
 for s in "$@"; do
   step "$s"
@@ -19,14 +21,14 @@ for s in "$@"; do
 print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', optax.__version__, \
 'orbax', o.__version__, 'mujoco', mujoco.__version__, 'brax', brax.__version__)"
          python3 -m pytest -q -x tests/test_brax_jax_compat.py 2>&1 | tail -3 ;;
-    encode) python3 -m dfm_jax.experiments.encode --out "$RUNS/encode" ${ENCODE_ARGS:-} 2>&1 | tee "$OUT/encode.log" | tail -40 ;;
-    bench-encoder) python3 -m dfm_jax.experiments.bench_encoder --out "$RUNS/bench_encoder" 2>&1 | tail -40 ;;
-    bench-env) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env" 2>&1 | tail -40 ;;
+    encode) timeout $(left) python3 -m dfm_jax.experiments.encode --out "$RUNS/encode" --save-models dfm_jax/representation/models ${ENCODE_ARGS:-} 2>&1 | tee "$OUT/encode.log" | tail -40 ;;
+    bench-encoder) timeout $(left) python3 -m dfm_jax.experiments.bench_encoder --out "$RUNS/bench_encoder.json" ${BENCH_ARGS:-} 2>&1 | tail -40 ;;
+    bench-env) timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" 2>&1 | tail -40 ;;
     train-*) mode=${s#train-}
-         python3 -m dfm_jax.experiments.train_dance --conditioning "$mode" --out "$RUNS/train_$mode" ${TRAIN_ARGS:-} \
+         timeout $(left) python3 -m dfm_jax.experiments.train_dance --conditioning "$mode" --out "$RUNS/train_$mode" ${TRAIN_ARGS:-} \
            2>&1 | tee "$OUT/train_$mode.log" | tail -30 ;;
-    evaluate) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;
+    evaluate) timeout $(left) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;
     *) echo "unknown step $s" ;;
   esac
 done
-tar czf "$OUT/runs.tgz" "$RUNS" 2>/dev/null; ls -la "$OUT"
+tar czf "$OUT/runs.tgz" "$RUNS" dfm_jax/representation/models 2>/dev/null; ls -la "$OUT"
