@@ -11,7 +11,7 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCAT
 export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_triton_gemm_any=true"
 RUNS=runs/gpu; mkdir -p "$RUNS"
 START=$(date +%s); DEADLINE=${DEADLINE:-540}  # seconds after start by which every step must have ended
-left() { echo $(( DEADLINE - ($(date +%s) - START) )); }
+left() { local l=$(( DEADLINE - ($(date +%s) - START) )); echo $(( l > 1 ? l : 1 )); }
 step() { echo "=== $1 ($(date -u +%H:%M:%S))"; }
 for s in "$@"; do
   step "$s"
