@@ -23,6 +23,14 @@ def test_replicates_on_a_leading_device_axis():
   assert float(summed[0]) == pytest.approx(15.0)
 
 
+def test_mesh_axis_matches_brax_pmap_axis():
+  """Outputs of brax's pmapped epoch carry its axis name; the replicated input must too, or epoch 2 recompiles."""
+  from brax.training.agents.ppo import train as ppo
+  assert brax_jax_compat.PMAP_AXIS == ppo._PMAP_AXIS_NAME  # pylint: disable=protected-access
+  out = brax_jax_compat.device_put_replicated(np.zeros(2), jax.local_devices())
+  assert out.sharding.mesh.axis_names == (ppo._PMAP_AXIS_NAME,)  # pylint: disable=protected-access
+
+
 @pytest.mark.slow
 def test_tiny_ppo_train_runs_and_learns():
   """A 1-D point must move to the origin: reward -x^2. PPO must raise the eval reward."""
@@ -64,3 +72,27 @@ def test_tiny_ppo_train_runs_and_learns():
   policy = make_policy(params, deterministic=True)
   action, _ = policy(jnp.array([1.0]), jax.random.PRNGKey(0))
   assert float(action[0]) < 0.0  # pushes a positive x back towards 0
+
+
+_TWO_DEVICE_SCRIPT = """
+import jax, jax.numpy as jnp, numpy as np
+from dfm_jax.learning import brax_jax_compat
+assert jax.local_device_count() == 2, jax.devices()
+out = jax.device_put_replicated({"w": jnp.arange(3.0)}, jax.local_devices())
+assert out["w"].shape == (2, 3) and len(out["w"].addressable_shards) == 2
+assert [s.device for s in out["w"].addressable_shards] == jax.local_devices()
+total = jax.pmap(lambda t: jax.lax.psum(t["w"].sum(), "d"), axis_name="d")(out)
+assert np.allclose(np.asarray(total), [6.0, 6.0]), total
+print("ok")
+"""
+
+
+def test_replicates_over_two_host_devices():
+  """brax pmaps over all local devices: the shim must give one shard per device (issue #8, on CPU)."""
+  import os
+  import subprocess
+  import sys
+  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+  result = subprocess.run([sys.executable, "-c", _TWO_DEVICE_SCRIPT], env=env, capture_output=True, text=True,
+                          timeout=120)
+  assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-2000:]

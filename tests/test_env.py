@@ -1,5 +1,9 @@
 """Dance env on CPU: shapes, finite values, the 89-wide observation, each conditioning mode, falls, the reference
-table and the full-reset wrapper. One compiled env per mode (module-scoped)."""
+table and the full-reset wrapper.
+
+Compile budget: one jitted program per conditioning mode (DFM: reset, flip, 3 steps; FLD: reset + step;
+DeepMimic: the training wrappers' reset + 2 steps), all on `testing.tiny_env` so other files' programs hit the
+persistent cache."""
 
 import jax
 import jax.numpy as jnp
@@ -11,27 +15,23 @@ from dfm_jax.learning import config as cfg_lib
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import reference, testing
 
-
-@pytest.fixture(scope="module")
-def tiny_model():
-  return rep.init_model(rep.PAEConfig(window=16, hidden=(8,)), jax.random.key(0))
+UPSIDE_DOWN = jnp.array([0.0, 1.0, 0.0, 0.0])  # Quaternion: 180 deg about x.
 
 
 @pytest.fixture(scope="module")
-def clips():
-  return testing.synthetic_clips(2, 120)
+def dfm_rollout(tiny_dfm_env):
+  """(env, reset state, state after 3 zero-action steps, upside-down state after one step), one compile."""
+  env = tiny_dfm_env
 
+  @jax.jit
+  def run(key):
+    state = env.reset(key)
+    stepped = jax.lax.fori_loop(0, 3, lambda _, s: env.step(s, jnp.zeros(14)), state)
+    data = state.pipeline_state
+    flipped = state.replace(pipeline_state=data.replace(qpos=data.qpos.at[2].set(0.3).at[3:7].set(UPSIDE_DOWN)))
+    return state, stepped, env.step(flipped, jnp.zeros(14))
 
-def _make(conditioning, clips, model, **changes):
-  config = cfg_lib.DanceEnvConfig(conditioning=conditioning, episode_length=30, fld_start_stride=40, **changes)
-  table = reference.build_reference_table(clips, config, model=model)
-  env = env_lib.DanceEnv(config, table)
-  return env, jax.jit(env.reset), jax.jit(env.step)
-
-
-@pytest.fixture(scope="module")
-def dfm_env(clips, tiny_model):
-  return _make("dfm", clips, tiny_model)
+  return (env,) + run(jax.random.key(1))
 
 
 def test_observation_width_is_89():
@@ -41,25 +41,21 @@ def test_observation_width_is_89():
   assert env_lib.observation_size("deepmimic") == 49 + 16
 
 
-def test_reset_and_step_shapes_finite(dfm_env):
-  env, reset, step = dfm_env
-  state = reset(jax.random.key(1))
+def test_reset_and_step_shapes_finite(dfm_rollout):
+  env, state, stepped, _ = dfm_rollout
   assert state.obs.shape == (89,) and env.observation_size == 89 and env.action_size == 14
   assert float(state.done) == 0.0
   # Starts on the reference pose: joints equal q_ref at the start frame, lowest paw on the floor.
   info = state.info["dance"]
   np.testing.assert_allclose(state.pipeline_state.qpos[7:], env.table.q_ref[info.clip, info.start], atol=1e-6)
-  for _ in range(3):
-    state = step(state, jnp.zeros(14))
-  assert np.all(np.isfinite(state.obs)) and np.isfinite(float(state.reward))
-  assert int(state.info["dance"].step) == 3
-  assert set(state.metrics) == {f"reward/{n}" for n in env_lib.REWARD_TERMS}
-  assert 0.0 < float(state.metrics["reward/joint_pos_imitation"]) <= 1.0
+  assert np.all(np.isfinite(stepped.obs)) and np.isfinite(float(stepped.reward))
+  assert int(stepped.info["dance"].step) == 3 and float(stepped.done) == 0.0
+  assert set(stepped.metrics) == {f"reward/{n}" for n in env_lib.REWARD_TERMS}
+  assert 0.0 < float(stepped.metrics["reward/joint_pos_imitation"]) <= 1.0
 
 
-def test_observation_layout(dfm_env):
-  env, reset, _ = dfm_env
-  state = reset(jax.random.key(2))
+def test_observation_layout(dfm_rollout):
+  env, state, _, _ = dfm_rollout
   info = state.info["dance"]
   obs = np.asarray(state.obs)
   # q within Table II noise 0.01 of the true joints; last action zero; gravity ~ (0, 0, -1) upright.
@@ -72,37 +68,51 @@ def test_observation_layout(dfm_env):
   np.testing.assert_allclose(obs[49:57], np.sin(2 * np.pi * phase), atol=1e-5)
   np.testing.assert_allclose(obs[57:65], np.cos(2 * np.pi * phase), atol=1e-5)
   np.testing.assert_allclose(obs[65:73], env.table.frequency[info.clip, frame], atol=1e-6)
+  np.testing.assert_allclose(obs[73:81], env.table.amplitude[info.clip, frame], atol=1e-6)
+  np.testing.assert_allclose(obs[81:89], env.table.offset[info.clip, frame], atol=1e-6)
 
 
-def test_fall_terminates(dfm_env):
-  env, reset, step = dfm_env
-  state = reset(jax.random.key(3))
-  data = state.pipeline_state
-  upside_down = data.qpos.at[2].set(0.3).at[3:7].set(jnp.array([0.0, 1.0, 0.0, 0.0]))
-  state = state.replace(pipeline_state=data.replace(qpos=upside_down))
-  state = step(state, jnp.zeros(14))
-  assert float(state.done) == 1.0
+def test_fall_terminates(dfm_rollout):
+  _, _, _, flipped = dfm_rollout
+  assert float(flipped.done) == 1.0
 
 
-@pytest.mark.parametrize("conditioning", ["fld", "deepmimic"])
-def test_other_conditionings_reset_and_step(conditioning, clips, tiny_model):
-  env, reset, step = _make(conditioning, clips, tiny_model)
-  state = step(reset(jax.random.key(4)), jnp.zeros(14))
-  assert state.obs.shape == (env_lib.observation_size(conditioning),)
-  assert np.all(np.isfinite(state.obs)) and float(state.done) == 0.0
-  if conditioning == "deepmimic":  # q* = q_ref: the imitation target is the designer's frame.
-    np.testing.assert_array_equal(env.table.q_star, env.table.q_ref)
-  else:  # FLD starts on the grid and holds theta.
-    assert int(state.info["dance"].start) in (0, 40, 80)
+def test_fld_reset_and_step():
+  env = testing.tiny_env("fld")
+  state = jax.jit(lambda key: env.step(env.reset(key), jnp.zeros(14)))(jax.random.key(4))
+  assert state.obs.shape == (89,) and np.all(np.isfinite(state.obs)) and float(state.done) == 0.0
+  info = state.info["dance"]
+  # FLD starts on the grid and holds theta: the reference is the precomputed held-theta one, one step in.
+  assert int(info.start) == int(env.table.fld_starts[info.fld_start]) and int(info.start) in (0, 40, 80)
+  phase, freq, amp, off = reference.fld_latents_at(env.table.fld_latents0[info.clip, info.fld_start], 2,
+                                                   env.config.ctrl_dt)
+  np.testing.assert_allclose(state.obs[49:57], np.sin(2 * np.pi * phase), atol=1e-5)
+  np.testing.assert_allclose(state.obs[65:89], np.concatenate([freq, amp, off]), atol=1e-6)
 
 
-def test_fld_table_matches_propagation(clips, tiny_model):
+def test_deepmimic_observation_and_target():
+  """DeepMimic: q* = q_ref, and the observation carries q_ref and the clip phase of the next frame (no compile:
+  the mode's physics is the same program as the others'; its reset/step run in the wrapper and training tests)."""
+  env = testing.tiny_env("deepmimic")
+  np.testing.assert_array_equal(env.table.q_star, env.table.q_ref)
+  info = env_lib.DanceInfo(rng=jax.random.key(0), clip=jnp.int32(1), start=jnp.int32(118), fld_start=jnp.int32(0),
+                           step=jnp.int32(0), last_action=jnp.zeros(14), last_qvel=jnp.zeros(14),
+                           air_time=jnp.zeros(4), last_contact=jnp.ones(4, bool), yaw_rate_cmd=jnp.float32(0.0),
+                           head_cmd=jnp.zeros(2))
+  ref = np.asarray(env._reference_obs(info))  # pylint: disable=protected-access
+  assert ref.shape == (16,)
+  np.testing.assert_allclose(ref[:14], env.table.q_ref[1, 119])  # next target frame: 118 + 1
+  np.testing.assert_allclose(ref[14:], [np.sin(2 * np.pi * 119 / 120), np.cos(2 * np.pi * 119 / 120)], atol=1e-6)
+
+
+def test_fld_table_matches_propagation():
+  clips, model = testing.tiny_clips(), testing.tiny_pae_model()
   config = cfg_lib.DanceEnvConfig(conditioning="fld", episode_length=10, fld_start_stride=60)
-  table = reference.build_reference_table(clips, config, model=tiny_model)
+  table = reference.build_reference_table(clips, config, model=model)
   assert table.fld_q_star.shape == (2, 2, 11, 14)
-  lat = rep.encode_clip(tiny_model, clips[1].qpos, True)
+  lat = rep.encode_clip(model, clips[1].qpos, True)
   rolled = rep.propagate(lat[60], 11, config.ctrl_dt)
-  np.testing.assert_allclose(table.fld_q_star[1, 1], rep.reconstruct(tiny_model, rolled), atol=1e-5)
+  np.testing.assert_allclose(table.fld_q_star[1, 1], rep.reconstruct(model, rolled), atol=1e-5)
   phase, freq, _, _ = reference.fld_latents_at(table.fld_latents0[1, 1], 7, config.ctrl_dt)
   np.testing.assert_allclose(phase, rolled.phase[7], atol=1e-5)
   np.testing.assert_allclose(freq, rolled.frequency[7], atol=1e-6)
@@ -121,18 +131,24 @@ def test_bad_config_names_field():
     cfg_lib.DanceEnvConfig(conditioning="dmp")
   with pytest.raises(ValueError, match="unknown DanceEnvConfig fields"):
     cfg_lib.DanceEnvConfig.from_json({"episode_lenght": 3}, source="x.json")
+  with pytest.raises(ValueError, match="init_noise_std"):
+    cfg_lib.NetworkConfig(init_noise_std=0.0)
 
 
-def test_full_reset_wrapper_restarts_on_done(dfm_env):
-  env, _, _ = dfm_env
+def test_full_reset_wrapper_restarts_on_done():
+  env = testing.tiny_env("deepmimic")
   wrapped = env_lib.wrap_for_training(env, episode_length=2)
-  reset, step = jax.jit(wrapped.reset), jax.jit(wrapped.step)
-  state = reset(jax.random.split(jax.random.key(5), 2))
-  starts = [np.asarray(state.info["dance"].start)]
-  for _ in range(2):  # the second step hits the time limit and resets each env to a fresh clip/time
-    state = step(state, jnp.zeros((2, 14)))
+
+  @jax.jit
+  def run(keys):
+    state = wrapped.reset(keys)
+    # The second step hits the time limit and resets each env to a fresh clip/time.
+    return state, jax.lax.fori_loop(0, 2, lambda _, s: wrapped.step(s, jnp.zeros((2, 14))), state)
+
+  first, state = run(jax.random.split(jax.random.key(5), 2))
+  dance = state.info["dance"]
   assert np.all(np.asarray(state.done) == 1.0)
-  assert np.all(np.asarray(state.info["dance"].step) == 0)
-  assert not np.array_equal(np.asarray(state.info["dance"].start), starts[0])
-  np.testing.assert_allclose(state.pipeline_state.qpos[:, 7:],
-                             env.table.q_ref[state.info["dance"].clip, state.info["dance"].start], atol=1e-6)
+  assert np.all(np.asarray(dance.step) == 0)
+  assert not np.array_equal(np.asarray(dance.start), np.asarray(first.info["dance"].start))
+  np.testing.assert_allclose(state.pipeline_state.qpos[:, 7:], env.table.q_ref[dance.clip, dance.start], atol=1e-6)
+  np.testing.assert_array_equal(np.asarray(state.obs[:, 28:42]), 0.0)  # fresh episodes: last action reset

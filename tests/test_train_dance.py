@@ -1,8 +1,8 @@
-"""train_dance --tiny end to end on CPU: a run killed after one epoch resumes at its checkpoint and ends at the
-planned total; the exported policy loads without training code and rolls out in evaluate."""
+"""train_dance --tiny end to end on CPU (the session's `tiny_train_run`): a run killed after one epoch resumes at its
+checkpoint and ends at the planned total; the exported policy loads without training code and rolls out in
+evaluate."""
 
 import csv
-import json
 
 import numpy as np
 import pytest
@@ -12,22 +12,11 @@ from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning import train as train_lib
 
 
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-  out = tmp_path_factory.mktemp("tiny_run")
-  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic"]
-  assert train_dance.main(args + ["--max-epochs", "1"]) == 0  # "killed" after one epoch
-  first = json.loads((out / "summary.json").read_text())
-  assert train_dance.main(args) == 0  # resumes
-  return out, first
-
-
 @pytest.mark.slow
-def test_resume_continues_to_total(run_dir):
-  out, first = run_dir
+def test_resume_continues_to_total(tiny_train_run):
+  out, first, summary = tiny_train_run
   _, ppo = train_dance.configs("deepmimic", "tiny", None)
   plan = train_lib.plan_epochs(ppo)
-  summary = json.loads((out / "summary.json").read_text())
   assert first["env_steps"] == plan.epoch_steps and first["resumed_from_step"] == 0
   assert summary["resumed_from_step"] == plan.epoch_steps
   assert summary["env_steps"] == plan.total_steps
@@ -39,10 +28,10 @@ def test_resume_continues_to_total(run_dir):
 
 
 @pytest.mark.slow
-def test_policy_loads_and_evaluates(run_dir, tmp_path):
-  out, _ = run_dir
-  policy, env_cfg, meta = policy_lib.load_policy(out / "policy")
-  assert env_cfg.conditioning == "deepmimic" and meta["step"] > 0
+def test_policy_loads_and_evaluates(tiny_train_run, tmp_path):
+  out, _, _ = tiny_train_run
+  _, env_cfg, meta = policy_lib.load_policy(out / "policy")
+  assert env_cfg.conditioning == "deepmimic" and env_cfg.action_mode == "home" and meta["step"] > 0
   result = evaluate.rollout(out / "policy")
   assert result["q_sim"].shape == result["q_ref"].shape
   summary = evaluate.write_report(tmp_path, {"deepmimic": result})

@@ -2,7 +2,7 @@
 
     python -m dfm_jax.experiments.train_dance --out runs/dfm                 # GPU: full run (one 10-minute call)
     python -m dfm_jax.experiments.train_dance --out runs/fld --conditioning fld
-    python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: synthetic clips, tiny PAE
+    python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: a tiny learnable task
 
 With no GPU it runs a CPU-sized configuration (10 clips at speed 1.0, 32 envs) and says so. Re-running with the
 same --out resumes from the last checkpoint. Writes DIR/summary.json.
@@ -17,14 +17,22 @@ os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # TF32 hurts RL stability (mjx_performance.md 4a).
 
 import jax  # noqa: E402
+import numpy as np  # noqa: E402
 
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, testing, train  # noqa: E402
 
 
+# --tiny task: hold an offset pose (knees +0.2 rad, head +0.3 rad) with small sines on top, from the home-pose
+# action base (target = home + 0.25 a), so the untrained policy is measurably off and a known action fixes it.
+TINY_TASK_OFFSET = np.array([0.0, 0.0, 0.2] * 4 + [0.3, 0.3])
+TINY_TASK_AMPLITUDE = 0.1
+
+
 def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cfg_lib.DanceEnvConfig,
                                                                               cfg_lib.PPOConfig]:
-  """'gpu': paper/FLD defaults; 'cpu': ~15 min on 2 cores; 'tiny': seconds of training for tests."""
+  """'gpu': paper/FLD defaults; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task in seconds for tests
+  (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the lr)."""
   env = cfg_lib.DanceEnvConfig(conditioning=conditioning)
   ppo = cfg_lib.PPOConfig()
   if mode == "cpu":
@@ -32,23 +40,29 @@ def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cf
     ppo = ppo.replace(num_timesteps=300_000, num_envs=32, batch_size=8, unroll_length=24, episode_length=200,
                       num_evals=11)
   elif mode == "tiny":
-    env = env.replace(episode_length=20, fld_start_stride=50)
-    ppo = ppo.replace(num_timesteps=1_024, num_envs=8, batch_size=4, num_minibatches=2, unroll_length=16,
-                      num_updates_per_batch=2, episode_length=20, num_evals=3)
+    env = testing.tiny_env_config(conditioning, action_mode="home", action_scale=0.5)  # FLD's scale for "home".
+    ppo = ppo.replace(num_timesteps=12_800, num_envs=16, batch_size=4, num_minibatches=4, unroll_length=10,
+                      num_updates_per_batch=8, learning_rate=3e-3, learning_rate_schedule="NONE",
+                      episode_length=env.episode_length, num_evals=3, run_evals=True, num_eval_envs=16)
   if num_timesteps is not None:
     ppo = ppo.replace(num_timesteps=num_timesteps)
   return env, ppo
 
 
+def network_config(mode: str) -> cfg_lib.NetworkConfig:
+  """Paper nets except in tiny runs (2 x 32, initial std 0.5: fast on CPU, exploration fits the 0.25 rad scale)."""
+  return cfg_lib.NetworkConfig(hidden=(32, 32), init_noise_std=0.5) if mode == "tiny" else cfg_lib.NetworkConfig()
+
+
 def load_inputs(conditioning: str, mode: str):
   """(clips, PAE model or None, representation API or None, representation name)."""
   if mode == "tiny":
-    clips = testing.synthetic_clips(2, 120)
+    clips = testing.synthetic_clips(testing.TINY_NUM_CLIPS, testing.TINY_NUM_FRAMES, TINY_TASK_AMPLITUDE,
+                                    TINY_TASK_OFFSET)
     if conditioning == "deepmimic":
       return clips, None, None, ""
     from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-    model = rep.init_model(rep.PAEConfig(window=16, hidden=(8,)), jax.random.key(0))
-    return clips, model, rep, "tiny-untrained"
+    return clips, testing.tiny_pae_model(), rep, "tiny-untrained"
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   clips = library.all_clips()
   if mode == "cpu":
@@ -76,7 +90,7 @@ def main(argv=None) -> int:
   clips, model, rep, rep_name = load_inputs(args.conditioning, mode)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   train.train(args.out, env_cfg, ppo, table, [f"{c.name}@{c.speed:g}" for c in clips], rep_name,
-              max_epochs=args.max_epochs)
+              max_epochs=args.max_epochs, network=network_config(mode))
   return 0
 
 

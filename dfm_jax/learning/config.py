@@ -136,6 +136,9 @@ class PPOConfig:
   num_resets_per_eval: int = 0  # Our wrapper resets each env fully on done (see env.wrap_for_training).
   action_repeat: int = 1
   seed: int = 0
+  run_evals: bool = False  # brax's evaluator before training and after each epoch (tests of learning turn it on).
+  num_eval_envs: int = 16  # brax compiles the evaluator's reset even when run_evals is off: keep it small.
+  deterministic_eval: bool = True  # Evaluate the policy mean, so before/after numbers are not sampling noise.
 
   def __post_init__(self):
     if (self.batch_size * self.num_minibatches) % self.num_envs:
@@ -153,6 +156,33 @@ class PPOConfig:
   @classmethod
   def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "PPOConfig":
     _check_fields(cls, data, source)
+    return cls(**data)
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+  """Actor and critic MLPs: DFM Motion Learning 3 x 256 ELU; the initial action std is rsl_rl's (FLD) 1.0."""
+  hidden: tuple[int, ...] = (256, 256, 256)
+  init_noise_std: float = 1.0
+
+  def __post_init__(self):
+    if not self.hidden or min(self.hidden) < 1:
+      raise ValueError(f"NetworkConfig.hidden: found {self.hidden}; expected positive layer widths")
+    if self.init_noise_std <= 0:
+      raise ValueError(f"NetworkConfig.init_noise_std: found {self.init_noise_std}; expected > 0")
+
+  def replace(self, **changes) -> "NetworkConfig":
+    return dataclasses.replace(self, **changes)
+
+  def to_json(self) -> dict[str, Any]:
+    return {"hidden": list(self.hidden), "init_noise_std": self.init_noise_std}
+
+  @classmethod
+  def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "NetworkConfig":
+    _check_fields(cls, data, source)
+    data = dict(data)
+    if "hidden" in data:
+      data["hidden"] = tuple(int(h) for h in data["hidden"])
     return cls(**data)
 
 

@@ -192,7 +192,8 @@ class DanceEnv(brax_base.Env):
     info = info.replace(rng=rng, step=k, last_action=action, last_qvel=data.qvel[self._dadr], air_time=air_time,
                         last_contact=contact)
     obs = jnp.where(finite, self._observation(data, info, key_noise), 0.0)
-    metrics = {f"reward/{name}": jnp.where(finite, value, 0.0) for name, value in terms.items()}
+    # Keep wrappers' extra metrics (brax's EvalWrapper adds "reward" at reset and expects it back).
+    metrics = {**state.metrics, **{f"reward/{name}": jnp.where(finite, value, 0.0) for name, value in terms.items()}}
     return state.replace(pipeline_state=data, obs=obs, reward=jnp.where(finite, reward, 0.0),
                          done=done.astype(jnp.float32), metrics=metrics, info={**state.info, "dance": info})
 

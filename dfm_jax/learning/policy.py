@@ -12,25 +12,28 @@ import jax
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
-from dfm_jax.learning.config import DanceEnvConfig
+from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig
 
 ENV_CONFIG_FILE = "dance_env_config.json"
 META_FILE = "policy_meta.json"
 POLICIES_DIR = pathlib.Path(__file__).resolve().parent / "policies"
 
 
-def network_factory(hidden: tuple[int, ...] = (256, 256, 256)) -> Callable[..., ppo_networks.PPONetworks]:
-  """DFM Motion Learning: actor and critic MLPs of 3 x 256 with ELU."""
-  return functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=hidden,
-                           value_hidden_layer_sizes=hidden, activation=flax.linen.elu)
+def network_factory(hidden: tuple[int, ...] = NetworkConfig.hidden,
+                    init_noise_std: float = NetworkConfig.init_noise_std) -> Callable[..., ppo_networks.PPONetworks]:
+  """DFM Motion Learning: actor and critic MLPs of 3 x 256 with ELU (tests pass smaller ones)."""
+  return functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=tuple(hidden),
+                           value_hidden_layer_sizes=tuple(hidden), activation=flax.linen.elu,
+                           init_noise_std=init_noise_std)
 
 
 def save_policy(path: pathlib.Path, step: int, params: Any, env_config: DanceEnvConfig, observation_size: int,
-                normalize_observations: bool, meta: dict[str, Any]) -> pathlib.Path:
+                normalize_observations: bool, meta: dict[str, Any],
+                network: NetworkConfig = NetworkConfig()) -> pathlib.Path:
   """Writes `<path>/<step:012d>/` (orbax params, network config, env config, meta); returns that folder."""
   config = ppo_checkpoint.network_config(observation_size=observation_size, action_size=14,
                                          normalize_observations=normalize_observations,
-                                         network_factory=network_factory())
+                                         network_factory=network_factory(network.hidden, network.init_noise_std))
   params = jax.tree.map(jax.device_get, params)
   ppo_checkpoint.save(path, step, params, config)
   folder = pathlib.Path(path) / f"{step:012d}"

@@ -1,8 +1,12 @@
-"""Small synthetic inputs for tests and `--tiny` runs: sinusoidal clips around the home pose and, while the
-representation stage has no `encode_clip`, a shape-compatible stand-in for it (never used for real training)."""
+"""Small synthetic inputs for tests and `--tiny` runs: sinusoidal clips around the home pose, the ONE tiny PAE and
+tiny env every test builds (same sizes and values everywhere, so the persistent compilation cache serves all test
+files: a jitted env embeds its reference table, so any other clip count, length or PAE is a fresh ~20 s compile),
+and a shape-compatible stand-in representation for benchmarks (never used for real training)."""
 
 import dataclasses
+import functools
 import types
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -22,8 +26,19 @@ class SyntheticClip:
   fps: float = robot.MOTION_FPS
 
 
-def synthetic_clips(num_clips: int = 2, num_frames: int = 200, amplitude: float = 0.15) -> list[SyntheticClip]:
-  """Looping clips: home pose plus a sine per joint (clip i at (i + 1) * 0.5 Hz), inside the joint limits."""
+# The tiny sizes shared by all tests and `--tiny` runs (see the module docstring for why they must agree).
+TINY_NUM_CLIPS = 2
+TINY_NUM_FRAMES = 120
+TINY_PAE_WINDOW = 16
+TINY_PAE_HIDDEN = (8,)
+TINY_EPISODE_LENGTH = 20
+TINY_FLD_START_STRIDE = 40  # Start grid 0, 40, 80.
+
+
+def synthetic_clips(num_clips: int = 2, num_frames: int = 200, amplitude: float = 0.15,
+                    offset: Any = 0.0) -> list[SyntheticClip]:
+  """Looping clips: home pose + `offset` (scalar or [14]) plus a sine per joint (clip i at (i + 1) * 0.5 Hz),
+  inside the joint limits."""
   t = np.arange(num_frames) / robot.MOTION_FPS
   clips = []
   for i in range(num_clips):
@@ -31,10 +46,38 @@ def synthetic_clips(num_clips: int = 2, num_frames: int = 200, amplitude: float 
     freq = max(1, round((i + 1) * 0.5 * freq)) / freq  # whole cycles per clip, so it loops.
     phase = np.linspace(0.0, np.pi, robot.NUM_JOINTS)
     angle = 2 * np.pi * freq * t[:, None] + phase
-    qpos = robot.HOME_QPOS + amplitude * np.sin(angle)
+    qpos = robot.HOME_QPOS + np.asarray(offset) + amplitude * np.sin(angle)
     qvel = amplitude * 2 * np.pi * freq * np.cos(angle)
     clips.append(SyntheticClip(f"synthetic_{i}", np.clip(qpos, robot.JOINT_LOWER, robot.JOINT_UPPER), qvel))
   return clips
+
+
+def tiny_clips() -> list[SyntheticClip]:
+  return synthetic_clips(TINY_NUM_CLIPS, TINY_NUM_FRAMES)
+
+
+@functools.lru_cache(maxsize=1)
+def tiny_pae_model() -> Any:
+  """The untrained tiny PAE (`rep.init_model`, key 0) that tests and `--tiny` runs encode with."""
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  return rep.init_model(rep.PAEConfig(window=TINY_PAE_WINDOW, hidden=TINY_PAE_HIDDEN), jax.random.key(0))
+
+
+def tiny_env_config(conditioning: str = "dfm", **changes) -> Any:
+  """DanceEnvConfig with the tiny episode length and FLD start grid; `changes` override any field."""
+  from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
+  return DanceEnvConfig(conditioning=conditioning, episode_length=TINY_EPISODE_LENGTH,
+                        fld_start_stride=TINY_FLD_START_STRIDE).replace(**changes)
+
+
+@functools.lru_cache(maxsize=8)
+def tiny_env(conditioning: str = "dfm", **changes) -> Any:
+  """DanceEnv on `tiny_clips()` (and `tiny_pae_model()` unless DeepMimic); one instance per argument set."""
+  from dfm_jax.learning import env as env_lib  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import reference  # pylint: disable=import-outside-toplevel
+  config = tiny_env_config(conditioning, **changes)
+  model = None if conditioning == "deepmimic" else tiny_pae_model()
+  return env_lib.DanceEnv(config, reference.build_reference_table(tiny_clips(), config, model=model))
 
 
 @jax.tree_util.register_dataclass

@@ -22,7 +22,7 @@ import numpy as np
 
 from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)
 from dfm_jax.learning import policy as policy_lib
-from dfm_jax.learning.config import DanceEnvConfig, PPOConfig
+from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, PPOConfig
 from dfm_jax.learning.env import DanceEnv, wrap_for_training
 from dfm_jax.learning.reference import ReferenceTable
 
@@ -64,6 +64,7 @@ class RunLogger:
     self._t0 = self._t_last = time.time()
     self._start = self._step_last = start_step
     self.episode: dict[str, float] = {}
+    self.initial_eval: dict[str, float] = {}  # brax's evaluation of the untrained policy (run_evals only).
     self.rows: list[dict[str, float]] = []
     self._old: list[dict[str, str]] = []  # Rows of the interrupted run up to the resumed checkpoint.
     if start_step > 0 and self._csv_path.exists():
@@ -112,8 +113,10 @@ class RunLogger:
     self._writer.close()
 
 
-def _run_config(env_cfg: DanceEnvConfig, ppo: PPOConfig, clip_names: list[str], representation: str) -> dict:
-  return {"env": env_cfg.to_json(), "ppo": ppo.to_json(), "clips": clip_names, "representation": representation}
+def _run_config(env_cfg: DanceEnvConfig, ppo: PPOConfig, network: NetworkConfig, clip_names: list[str],
+                representation: str) -> dict:
+  return {"env": env_cfg.to_json(), "ppo": ppo.to_json(), "network": network.to_json(), "clips": clip_names,
+          "representation": representation}
 
 
 def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
@@ -136,14 +139,14 @@ def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
 
 def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table: ReferenceTable,
           clip_names: list[str], representation: str = "", print_fn: Callable[[str], None] = print,
-          max_epochs: Optional[int] = None) -> dict[str, Any]:
+          max_epochs: Optional[int] = None, network: NetworkConfig = NetworkConfig()) -> dict[str, Any]:
   """Trains (or resumes) PPO in `run_dir`; returns and writes the summary. `max_epochs` stops early (tests of
   resume: simulates a killed run)."""
   if ppo.episode_length != env_cfg.episode_length:
     raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
                      f"= {env_cfg.episode_length}; expected equal")
   run_dir = pathlib.Path(run_dir)
-  offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, clip_names, representation))
+  offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, network, clip_names, representation))
   plan = plan_epochs(ppo)
   done_epochs = offset // plan.epoch_steps
   epochs = plan.num_epochs - done_epochs if max_epochs is None else min(max_epochs, plan.num_epochs - done_epochs)
@@ -160,11 +163,13 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     del make_policy
     if step > 0:
       policy_lib.save_policy(run_dir / "checkpoints", offset + step, params, env_cfg, env.observation_size,
-                             ppo.normalize_observations, meta)
+                             ppo.normalize_observations, meta, network)
 
   def progress(step, metrics):
     if any(k.startswith("episode/") for k in metrics):
       logger.episode_metrics(metrics)
+    elif step == 0:  # brax's evaluation before the first epoch (run_evals only).
+      logger.initial_eval = {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
     else:
       logger.epoch(offset + step, metrics)
 
@@ -172,12 +177,20 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     restore = policy_lib.latest_checkpoint(run_dir / "checkpoints")
     kwargs = ppo.to_json()
     kwargs.update(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
-    ppo_train.train(environment=env, wrap_env_fn=wrap_for_training, network_factory=policy_lib.network_factory(),
-                    run_evals=False, log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
+    factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
+    ppo_train.train(environment=env, wrap_env_fn=wrap_for_training, network_factory=factory,
+                    log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
                     progress_fn=progress, policy_params_fn=save,
                     restore_checkpoint_path=str(restore[1]) if restore else None, **kwargs)
   logger.close()
   return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn)
+
+
+def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
+  """brax evaluator metrics as episode reward, length and imitation reward per step."""
+  length = metrics.get("eval/avg_episode_length", float("nan"))
+  return {"episode_reward": metrics.get("eval/episode_reward", float("nan")), "episode_length": length,
+          "imitation_per_step": metrics.get("eval/episode_reward/joint_pos_imitation", float("nan")) / length}
 
 
 def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn) -> dict[str, Any]:
@@ -198,6 +211,9 @@ def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn) -> dict[str, An
       "resumed_from_step": offset,
       "policy": str((run_dir / "policy").resolve()),
   }
+  if logger.initial_eval:  # Deterministic evaluations before and after this session's training.
+    summary["eval_before"] = _eval_summary(logger.initial_eval)
+    summary["eval_after"] = _eval_summary(last)
   tmp = run_dir / "summary.json.tmp"
   tmp.write_text(json.dumps(summary, indent=2, sort_keys=True, default=float))
   tmp.rename(run_dir / "summary.json")

@@ -1,0 +1,28 @@
+"""The committed, GPU-trained representation models load without training code and keep their headline property:
+DFM's fresh encoding reconstructs the rear-leg dance far better than FLD's encode-once propagation."""
+
+import numpy as np
+import pytest
+
+from dfm_jax import representation as rep
+from dfm_jax.motion import library
+
+
+@pytest.fixture(scope="module")
+def clip():
+  return library.build_clip("rear_leg_alternate", speed=1.0)
+
+
+@pytest.mark.slow
+def test_committed_models_reconstruct_and_dfm_beats_fld(clip):
+  dfm, fld = rep.load_committed("dfm"), rep.load_committed("fld")
+  assert dfm.config.forecast_steps == 0 and fld.config.forecast_steps == 100
+  assert (dfm.config.window, dfm.config.channels) == (100, 8)  # Table I: H = 100, c = 8
+  q_dfm, latents = rep.dfm_reconstruct_clip(dfm, clip.qpos, clip.loop)
+  q_fld, _ = rep.fld_reconstruct_clip(fld, clip.qpos)
+  assert latents.phase.shape == (clip.num_frames, 8)
+  mae_dfm = float(np.abs(np.asarray(q_dfm) - clip.qpos).mean())
+  mae_fld = float(np.abs(np.asarray(q_fld) - clip.qpos).mean())
+  # experiments/RESULTS.md (H100 run): 0.0355 rad (DFM) and 0.0966 rad (FLD) on this clip.
+  assert mae_dfm < 0.05, mae_dfm
+  assert mae_fld > 1.5 * mae_dfm, (mae_dfm, mae_fld)
