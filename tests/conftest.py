@@ -7,6 +7,9 @@ import pathlib
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# As `dfm_jax.experiments.train_dance` sets it for its own process (and so for the notebook kernels that the tests
+# start, which inherit this environment): one precision everywhere, so identical programs share the compilation cache.
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

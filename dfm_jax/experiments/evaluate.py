@@ -44,7 +44,7 @@ def _inputs(meta: dict, num_clips: int | None):
       model = rep.load_committed(representation.split(":", 1)[1])
   if num_clips:
     plot = [c for c in clips if getattr(c, "name", "") == PLOT_DANCE and c.speed == 1.0]
-    clips = (plot + [c for c in clips if c not in plot])[:num_clips]
+    clips = (plot + [c for c in clips if not any(c is p for p in plot)])[:num_clips]  # identity: clips hold arrays
   return clips, model, rep
 
 

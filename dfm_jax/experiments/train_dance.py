@@ -37,7 +37,7 @@ def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cf
   ppo = cfg_lib.PPOConfig()
   if mode == "cpu":
     env = env.replace(episode_length=200, fld_start_stride=50)
-    ppo = ppo.replace(num_timesteps=300_000, num_envs=32, batch_size=8, unroll_length=24, episode_length=200,
+    ppo = ppo.replace(num_timesteps=1_500_000, num_envs=32, batch_size=8, unroll_length=24, episode_length=200,
                       num_evals=11)
   elif mode == "tiny":
     env = testing.tiny_env_config(conditioning, action_mode="home", action_scale=0.5)  # FLD's scale for "home".
