@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dfm_jax import robot
-from dfm_jax.motion import MotionError, io, library, processing, speed_report
+from dfm_jax.motion import MotionError, io, library, speed_report
 from dfm_jax.motion.__main__ import main
 
 

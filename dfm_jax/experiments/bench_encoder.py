@@ -8,7 +8,6 @@ after compilation, with the device synchronised, as the median of --repeats time
 """
 
 import argparse
-import json
 import pathlib
 import time
 
@@ -16,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dfm_jax import atomic
 from dfm_jax import representation as rep
 from dfm_jax.representation import data, synthetic, training
 
@@ -138,10 +138,7 @@ def main(argv=None) -> dict:
   result = {"device": device, "jax": jax.__version__, "config": config.to_json(), "model": source,
             "training": train_rows, "encoding": enc_rows, "precision_difference": diff}
   if args.out is not None:
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.name + ".tmp")
-    tmp.write_text(json.dumps(result, indent=2))
-    tmp.replace(args.out)
+    atomic.write_json(args.out, result)
     print(f"[bench_encoder] wrote {args.out}")
   return result
 

@@ -17,7 +17,6 @@ os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from dfm_jax.learning import config as cfg_lib  # noqa: E402

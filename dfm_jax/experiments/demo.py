@@ -11,7 +11,6 @@ command that produces it.
 """
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -24,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import robot  # noqa: E402
+from dfm_jax import atomic, robot  # noqa: E402
 from dfm_jax.motion import library  # noqa: E402
 
 DEFAULT_DANCES = ("rear_leg_alternate", "paw_wave_left", "head_bob")
@@ -186,9 +185,7 @@ def main(argv=None) -> dict:
                                  "why": str(err), "command": TRAIN_COMMAND})
   summary.update(wall_s=time.perf_counter() - start, renderer=viz.gl.active_backend(),
                  command=" ".join(sys.argv) if argv is None else " ".join(["demo", *argv]))
-  tmp = out / "summary.json.tmp"
-  tmp.write_text(json.dumps(summary, indent=2))
-  tmp.replace(out / "summary.json")
+  atomic.write_json(out / "summary.json", summary)
   for item in summary["skipped"]:
     print(f"[demo] SKIPPED {item['what']}:\n         {item['why']}\n         produce it with: {item['command']}")
   print(f"[demo] {len(summary['videos'])} videos, {len(summary['figures'])} figures in {summary['wall_s']:.0f} s; "

@@ -11,7 +11,6 @@ training from the checkpoints under OUT/train/.
 """
 
 import argparse
-import csv
 import io
 import json
 import pathlib
@@ -24,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import robot  # noqa: E402
+from dfm_jax import atomic, robot  # noqa: E402
 from dfm_jax import representation as rep  # noqa: E402
 from dfm_jax.representation import synthetic  # noqa: E402
 
@@ -143,18 +142,8 @@ def pick_clips(clips: list, count: int | None) -> list:
 # --- Outputs ---------------------------------------------------------------------------------------------------
 
 
-def _write_atomic(path: pathlib.Path, data: str | bytes) -> None:
-  tmp = path.with_name(path.name + ".tmp")
-  tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-  tmp.replace(path)
-
-
 def write_tables(rows: list[dict], out: pathlib.Path) -> None:
-  buf = io.StringIO()
-  writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
-  writer.writeheader()
-  writer.writerows(rows)
-  _write_atomic(out / "per_clip.csv", buf.getvalue())
+  atomic.write_csv(out / "per_clip.csv", rows)
   cols = list(rows[0])
   lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
   for r in rows:
@@ -162,14 +151,14 @@ def write_tables(rows: list[dict], out: pathlib.Path) -> None:
                                    for k, v in r.items()) + " |")
   mean = {k: np.mean([r[k] for r in rows]) for k in cols if k.endswith("_rad")}
   lines.append("| **mean** | | | " + " | ".join(f"**{mean[k]:.4f}**" for k in cols if k in mean) + " |")
-  _write_atomic(out / "per_clip.md", "\n".join(lines) + "\n")
+  atomic.write(out / "per_clip.md", "\n".join(lines) + "\n")
 
 
 def _save_figure(fig, path: pathlib.Path) -> None:
   buf = io.BytesIO()
   fig.savefig(buf, format="png", dpi=110)
   plt.close(fig)
-  _write_atomic(path, buf.getvalue())
+  atomic.write(path, buf.getvalue())
 
 
 def plot_reconstruction(models, clip, out: pathlib.Path) -> pathlib.Path:
@@ -283,7 +272,7 @@ def main(argv=None) -> dict:
                 "figures": [str(f) for f in figures]},
       "command": " ".join(sys.argv) if argv is None else " ".join(["encode", *argv]),
   }
-  _write_atomic(out / "summary.json", json.dumps(summary, indent=2))
+  atomic.write(out / "summary.json", json.dumps(summary, indent=2))
   print(f"[encode] {len(rows)} clips: reconstruction MAE DFM {summary['dfm_recon_mae_rad']:.4f} rad, "
         f"FLD {summary['fld_recon_mae_rad']:.4f} rad "
         f"(FLD model, fresh encoding {summary['fld_model_fresh_encoding_mae_rad']:.4f}; "

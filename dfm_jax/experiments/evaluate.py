@@ -9,8 +9,6 @@ fig4_joint_tracking.png (reference, reconstruction and simulated angle for a rea
 """
 
 import argparse
-import csv
-import json
 import os
 import pathlib
 import sys
@@ -21,7 +19,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import robot  # noqa: E402
+from dfm_jax import atomic, robot  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
@@ -92,10 +90,7 @@ def mae_tables(results: dict[str, dict]) -> tuple[list[dict], dict[str, float]]:
 def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
   out.mkdir(parents=True, exist_ok=True)
   rows, overall = mae_tables(results)
-  with (out / "mae.csv").open("w", newline="") as f:
-    w = csv.DictWriter(f, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
+  atomic.write_csv(out / "mae.csv", rows)
   speeds = sorted({r["speed"] for r in rows})
   names = list(results)
   lines = ["| speed | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
@@ -106,9 +101,9 @@ def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
   falls = {n: int(sum(r["fell"] for r in rows if r["policy"] == n)) for n in names}
   text = ("# Tracking MAE (rad), designer reference vs simulated joints, all 14 joints, whole clip\n\n"
           + "\n".join(lines) + f"\n\nClips with a fall: {falls}. Paper (hardware): FLD 0.132, DFM 0.094.\n")
-  (out / "mae.md").write_text(text)
+  atomic.write(out / "mae.md", text)
   summary = {"mae_rad": overall, "falls": falls, "num_clips": {n: len(r["clips"]) for n, r in results.items()}}
-  (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
+  atomic.write_json(out / "summary.json", summary)
   _plot(out / "fig4_joint_tracking.png", results)
   print(text)
   return summary

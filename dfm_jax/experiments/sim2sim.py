@@ -19,7 +19,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # O
   os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import csv  # noqa: E402
 import json  # noqa: E402
 import pathlib  # noqa: E402
 import sys  # noqa: E402
@@ -31,7 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import robot  # noqa: E402
+from dfm_jax import atomic, robot  # noqa: E402
 from dfm_jax.inference import pieces as pieces_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
@@ -236,15 +235,8 @@ def _plot(path, name, q_ref, q_mj, q_mjx):
 
 
 def _write(out: pathlib.Path, summary: dict, rows: list[dict]) -> None:
-  tmp = out / "per_dance.csv.tmp"
-  with tmp.open("w", newline="") as f:
-    w = csv.DictWriter(f, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-  tmp.replace(out / "per_dance.csv")
-  tmp = out / "summary.json.tmp"
-  tmp.write_text(json.dumps(summary, indent=2, sort_keys=True))
-  tmp.replace(out / "summary.json")
+  atomic.write_csv(out / "per_dance.csv", rows)
+  atomic.write_json(out / "summary.json", summary)
 
 
 if __name__ == "__main__":

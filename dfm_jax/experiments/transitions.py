@@ -17,7 +17,6 @@ Outputs: summary.json (peak_head_velocity, falls, ...), per_pair.csv, fig7_trans
 """
 
 import argparse
-import csv
 import json
 import pathlib
 import sys
@@ -29,7 +28,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import robot  # noqa: E402
+from dfm_jax import atomic, robot  # noqa: E402
 
 WINDOW_S = 1.0  # Transition window after the switch: the 0.5 s blend plus 0.5 s of settling (dfm_jax choice).
 HEAD = (robot.JOINT_NAMES.index("head_pitch"), robot.JOINT_NAMES.index("head_yaw"))
@@ -313,16 +312,8 @@ def _plot_fig7(out: pathlib.Path, results, refs, pairs, names, dt) -> None:
 
 
 def _write(out: pathlib.Path, summary: dict, rows: list[dict]) -> None:
-  out.mkdir(parents=True, exist_ok=True)
-  tmp = out / "per_pair.csv.tmp"
-  with tmp.open("w", newline="") as f:
-    w = csv.DictWriter(f, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-  tmp.replace(out / "per_pair.csv")
-  tmp = out / "summary.json.tmp"
-  tmp.write_text(json.dumps(summary, indent=2, sort_keys=True))
-  tmp.replace(out / "summary.json")
+  atomic.write_csv(out / "per_pair.csv", rows)
+  atomic.write_json(out / "summary.json", summary)
 
 
 if __name__ == "__main__":

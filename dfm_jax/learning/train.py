@@ -17,7 +17,6 @@ import pathlib
 import time
 from typing import Any, Callable, Optional
 
-import jax
 import numpy as np
 
 from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)

@@ -15,7 +15,7 @@ the 6 s clip holds a whole number of cycles (its end then joins its start withou
 import functools
 
 from dfm_jax import robot
-from dfm_jax.motion.authoring import Dance, KeyTrack, keys, layer
+from dfm_jax.motion.authoring import Dance, KeyTrack, keys
 from dfm_jax.motion.clip import SPEEDS, MotionClip
 from dfm_jax.motion.poses import ALL, FRONT, HOME, REAR, bow, crouch, head, kick, lean, lift, raise_paw, rock, unload
 from dfm_jax.motion.authoring import combine as c

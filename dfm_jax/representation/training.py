@@ -16,6 +16,7 @@ import optax
 import orbax.checkpoint as ocp
 import tqdm
 
+from dfm_jax import atomic
 from dfm_jax.representation import data, pae
 from dfm_jax.representation.types import PAEConfig, PAEModel
 
@@ -208,7 +209,7 @@ def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | path
   if workdir is not None:
     history = [h for h in _read_history(workdir) if h["step"] <= start]  # Drop entries of steps redone now.
     if (workdir / "history.jsonl").exists():
-      _write_atomic(workdir / "history.jsonl", "".join(json.dumps(h) + "\n" for h in history))
+      atomic.write(workdir / "history.jsonl", "".join(json.dumps(h) + "\n" for h in history))
   stop = config.iterations if max_steps is None else min(config.iterations, max_steps)
   bar = tqdm.tqdm(total=config.iterations, initial=start, desc=desc, disable=not progress, dynamic_ncols=True)
   timer_start, timed_from = None, None
@@ -254,7 +255,7 @@ def _store_timing(workdir: pathlib.Path, timing: dict | None) -> dict | None:
   path = workdir / "timing.json"
   if timing is None:
     return json.loads(path.read_text()) if path.exists() else None
-  _write_atomic(path, json.dumps(timing, indent=2))
+  atomic.write(path, json.dumps(timing, indent=2))
   return timing
 
 
@@ -269,8 +270,3 @@ def _append_history(workdir: pathlib.Path, entry: dict) -> None:
     f.write(json.dumps(entry) + "\n")
 
 
-def _write_atomic(path: pathlib.Path, text: str) -> None:
-  path.parent.mkdir(parents=True, exist_ok=True)
-  tmp = path.with_suffix(path.suffix + ".tmp")
-  tmp.write_text(text)
-  tmp.replace(path)

@@ -31,4 +31,6 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
     *) echo "unknown step $s" ;;
   esac
 done
-tar czf "$OUT/runs.tgz" "$RUNS" dfm_jax/representation/models 2>/dev/null; ls -la "$OUT"
+# The tool returns files of at most 16 MB: leave training checkpoints out (each run folder keeps its final policy/
+# and the encode step writes its models to dfm_jax/representation/models).
+tar czf "$OUT/runs.tgz" --exclude='checkpoints' "$RUNS" dfm_jax/representation/models 2>/dev/null; ls -la "$OUT"
