@@ -1,10 +1,12 @@
 """PAE speed benchmark: training iterations/s (DFM N=0, FLD N) and encoding throughput vs batch size and precision.
 
     python -m dfm_jax.experiments.bench_encoder --out runs/bench_encoder.json
+    python -m dfm_jax.experiments.bench_encoder --out runs/bench_encoder.json --set pae.batch_size=256
 
 Encoding runs at the default matmul precision (TF32 on Ampere/Hopper GPUs) and at 'highest' (full float32); the
 reconstruction difference between the two tells whether TF32 is safe for the RL reference. Numbers are measured
-after compilation, with the device synchronised, as the median of --repeats timed calls.
+after compilation, with the device synchronised, as the median of --repeats timed calls. The effective PAEConfig
+is saved in the results file under "config".
 """
 
 import argparse
@@ -15,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dfm_jax import atomic
+from dfm_jax import atomic, overrides
 from dfm_jax import representation as rep
 from dfm_jax.representation import data, synthetic, training
 
@@ -35,7 +37,27 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--channels", type=int, default=None)
   p.add_argument("--hidden", type=lambda s: tuple(int(w) for w in s.split(",")), default=None)
   p.add_argument("--synthetic-dances", type=int, default=0, help="synthetic clips instead of dfm_jax.motion")
-  return p.parse_args(argv)
+  p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
+                 help="override any PAEConfig field after --window/--channels/--hidden, e.g. pae.batch_size=256 "
+                      "(section: pae; N comes from --fld-forecast-steps)")
+  args = p.parse_args(argv)
+  try:
+    args.config = pae_config(args)  # A typo in --set fails here, before any benchmark.
+  except ValueError as e:
+    p.error(str(e))
+  return args
+
+
+def pae_config(args: argparse.Namespace) -> rep.PAEConfig:
+  """Table I defaults <- --window/--channels/--hidden <- `--set pae.*`. Each benchmark sets its own N."""
+  flags = {k: getattr(args, k) for k in ("window", "channels", "hidden") if getattr(args, k) is not None}
+  for item in args.set:
+    if item.partition("=")[0].strip() in ("pae.forecast_steps", "pae.forecast_sample_steps"):
+      raise ValueError(f"--set {item}: the benchmark trains N = 0 and N = --fld-forecast-steps with exact Eq. 3; "
+                       "expected --fld-forecast-steps instead")
+  config = overrides.apply_all({"pae": rep.PAEConfig(**flags)}, args.set)["pae"]
+  config.replace(forecast_steps=args.fld_forecast_steps)  # Checks N before any work starts.
+  return config
 
 
 def _clips(args):
@@ -72,7 +94,7 @@ def bench_training(config: rep.PAEConfig, clips, steps: int) -> dict:
 
 
 def _model(args, config: rep.PAEConfig, clips) -> tuple[rep.PAEModel, str]:
-  if args.model == "committed" and args.window is None and args.channels is None and args.hidden is None:
+  if args.model == "committed" and config.network_only() == rep.PAEConfig().network_only():
     try:
       return rep.load_committed("dfm"), "committed:dfm"
     except FileNotFoundError:
@@ -107,8 +129,7 @@ def bench_encoding(model: rep.PAEModel, windows: np.ndarray, batches: list[int],
 
 def main(argv=None) -> dict:
   args = parse_args(argv)
-  overrides = {k: getattr(args, k) for k in ("window", "channels", "hidden") if getattr(args, k) is not None}
-  config = rep.PAEConfig(**overrides)
+  config = args.config
   clips = _clips(args)
   device = jax.devices()[0].device_kind
   print(f"[bench_encoder] device {device}, config window={config.window} channels={config.channels} "

@@ -1,9 +1,11 @@
 """Env throughput: physics-only rollouts with random actions, and the full step with reference lookup.
 
     python -m dfm_jax.experiments.bench_env --out runs/bench_env.json [--envs 1024 4096 8192] [--steps 200]
+    python -m dfm_jax.experiments.bench_env --out runs/bench_env.json --set env.sim_dt=0.005 env.action_mode=home
 
 Physics-only = 4 MJX substeps with random PD targets; full = DanceEnv.step (table lookup, rewards, obs) through the
 training wrappers (EpisodeWrapper, Vmap, full reset). Env steps/s = envs * steps / wall-clock of the timed scan.
+The effective DanceEnvConfig is saved in the results file under "env_config".
 """
 
 import argparse
@@ -19,6 +21,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 import jax  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
+from dfm_jax import atomic, overrides  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import reference, testing  # noqa: E402
@@ -67,18 +70,24 @@ def main(argv=None) -> int:
   parser.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
   parser.add_argument("--steps", type=int, default=200)
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
+                      help="override any DanceEnvConfig field after --conditioning, e.g. env.sim_dt=0.005 "
+                           "env.reward_scales.torque=0 (section: env)")
   args = parser.parse_args(argv)
-  config = cfg_lib.DanceEnvConfig(conditioning=args.conditioning)
+  try:
+    config = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(conditioning=args.conditioning)}, args.set)["env"]
+  except ValueError as e:
+    parser.error(str(e))
   # Lookup cost does not depend on the table's contents: 170 synthetic 600-frame clips, stand-in latents.
   table = reference.build_reference_table(testing.synthetic_clips(170, 600), config, model="standin",
                                           rep=testing.standin_representation())
   env = env_lib.DanceEnv(config, table)
-  results = {"device": str(jax.devices()[0]), "conditioning": args.conditioning, "runs": []}
+  results = {"device": str(jax.devices()[0]), "conditioning": config.conditioning, "env_config": config.to_json(),
+             "overrides": args.set, "runs": []}
   for n in args.envs:
     results["runs"].append(bench(env, n, args.steps))
     print(json.dumps(results["runs"][-1]))
-  args.out.parent.mkdir(parents=True, exist_ok=True)
-  args.out.write_text(json.dumps(results, indent=2))
+  atomic.write_json(args.out, results)
   return 0
 
 

@@ -7,7 +7,8 @@ Always: the designer's reference dances played kinematically (GIF). With the com
 With the committed DFM dance policy (dfm_jax/learning/policies/dfm/) as well: the policy dancing each clip beside its
 reference (GIF), a latent transition between two dances (GIF), Fig. 4 with the policy's joint angles and Fig. 7
 (head joint velocities through a transition). Anything missing is listed under `skipped` in summary.json with the
-command that produces it.
+command that produces it. The policy runs in its own env config with noise off; `--set env.FIELD=VALUE` changes it
+after that, and the effective one is written to config.json.
 """
 
 import argparse
@@ -23,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax import atomic, overrides, robot  # noqa: E402
 from dfm_jax.motion import library  # noqa: E402
 
 DEFAULT_DANCES = ("rear_leg_alternate", "paw_wave_left", "head_bob")
@@ -40,7 +41,15 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of one video panel")
   p.add_argument("--fps", type=float, default=25.0, help="video frame rate (GIF: 25 or 50 are exact)")
   p.add_argument("--tiny", action="store_true", help="smoke test: tiny videos, one dance")
+  p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
+                 help="override any DanceEnvConfig field of the policy's env (after noise off), e.g. "
+                      "env.noise_level=1 (section: env)")
   args = p.parse_args(argv)
+  from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
+  try:  # The policy's config loads later; names, values and the config's checks are tried on the defaults now.
+    overrides.apply_all({"env": DanceEnvConfig()}, args.set)
+  except ValueError as e:
+    p.error(str(e))
   unknown = [d for d in args.dances + list(TRANSITION) if d not in library.dance_names()]
   if unknown:
     p.error(f"--dances: unknown {unknown}; known: {', '.join(library.dance_names())}")
@@ -129,7 +138,8 @@ def policy_outputs(args, models, out: pathlib.Path) -> dict[str, list[str]]:
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
   from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
   policy, env_config, _ = ro.load_committed_policy("dfm")
-  env_config = env_config.replace(noise_level=0.0)
+  env_config = overrides.apply_all({"env": env_config.replace(noise_level=0.0)}, args.set)["env"]
+  atomic.write_json(out / "config.json", {"env": env_config.to_json(), "overrides": args.set})
   steps = int(round(args.seconds * robot.MOTION_FPS))
   clips = [library.build_clip(n) for n in args.dances]
   env = DanceEnv(env_config, build_reference_table(clips, env_config, models["dfm"]))

@@ -3,11 +3,13 @@
     python -m dfm_jax.experiments.encode --out runs/encode                    # train both, evaluate all 170 clips
     python -m dfm_jax.experiments.encode --out runs/encode --save-models dfm_jax/representation/models
     python -m dfm_jax.experiments.encode --out runs/eval --eval-only --clips 10  # the committed models
+    python -m dfm_jax.experiments.encode --out runs/encode --set pae.noise=0.05 fld.forecast_steps=50
 
 DFM reconstructs each frame from a fresh encoding of the latest H frames; FLD encodes the first window once and
 propagates φ with θ held (Eq. 1-2). Outputs: per_clip.csv/.md (MAE in rad against the designed reference, the
 'orange curves' of the paper's Fig. 4), fig4/fig5/fig6 PNGs and summary.json. Rerunning with the same --out resumes
-training from the checkpoints under OUT/train/.
+training from the checkpoints under OUT/train/. The effective PAE configs are written to OUT/config.json before
+training starts (and to summary.json at the end).
 """
 
 import argparse
@@ -23,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax import atomic, overrides, robot  # noqa: E402
 from dfm_jax import representation as rep  # noqa: E402
 from dfm_jax.representation import synthetic  # noqa: E402
 
@@ -61,17 +63,39 @@ def parse_args(argv=None) -> argparse.Namespace:
   g.add_argument("--fld-forecast-steps", type=int, default=100, help="FLD baseline N (paper: 100 at dt=0.01)")
   g.add_argument("--fld-forecast-sample-steps", type=int, default=0,
                  help="FLD: K random forecast steps per iteration instead of all N+1 (0 = exact Eq. 3)")
-  return p.parse_args(argv)
+  g.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
+                 help="override any PAEConfig field after the flags above: pae.FIELD (both models, not "
+                      "forecast_steps/forecast_sample_steps), dfm.FIELD or fld.FIELD (one model), e.g. pae.noise=0.05 "
+                      "fld.forecast_steps=50 (sections: pae, dfm, fld)")
+  args = p.parse_args(argv)
+  try:
+    model_configs(args)  # A typo in --set fails here, before the run folder exists.
+  except ValueError as e:
+    p.error(str(e))
+  return args
+
+
+PER_MODEL_FIELDS = ("forecast_steps", "forecast_sample_steps")  # Set per model below; `pae.` cannot set them.
 
 
 def model_configs(args: argparse.Namespace) -> dict[str, rep.PAEConfig]:
+  """Table I defaults <- explicit flags <- `--set pae.*` (both models) <- N per model <- `--set dfm.*`/`fld.*`."""
   fields = ("iterations", "window", "channels", "hidden", "batch_size", "learning_rate", "weight_decay", "noise",
             "seed", "val_every", "checkpoint_every")
-  overrides = {f: getattr(args, f) for f in fields if getattr(args, f) is not None}
-  base = rep.PAEConfig(**overrides)
-  return {"dfm": base.replace(forecast_steps=0),
-          "fld": base.replace(forecast_steps=args.fld_forecast_steps,
-                              forecast_sample_steps=args.fld_forecast_sample_steps)}
+  flags = {f: getattr(args, f) for f in fields if getattr(args, f) is not None}
+  base = rep.PAEConfig(**flags)
+  assignments = getattr(args, "set", None) or []
+  shared = [a for a in assignments if a.partition(".")[0].strip() == "pae"]
+  for item in shared:
+    if item.partition("=")[0].strip().partition(".")[2] in PER_MODEL_FIELDS:
+      raise ValueError(f"--set {item}: {', '.join(PER_MODEL_FIELDS)} differ per model; expected dfm.FIELD or "
+                       "fld.FIELD (or --fld-forecast-steps / --fld-forecast-sample-steps)")
+  base = overrides.apply_all({"pae": base}, shared)["pae"]
+  configs = {"pae": base, "dfm": base.replace(forecast_steps=0),
+             "fld": base.replace(forecast_steps=args.fld_forecast_steps,
+                                 forecast_sample_steps=args.fld_forecast_sample_steps)}
+  configs = overrides.apply_all(configs, [a for a in assignments if a not in shared])
+  return {name: configs[name] for name in MODELS}
 
 
 def clip_library(args: argparse.Namespace):
@@ -242,6 +266,8 @@ def main(argv=None) -> dict:
   out.mkdir(parents=True, exist_ok=True)
   print(f"[encode] run folder: {out}", flush=True)
   configs = model_configs(args)
+  if not args.eval_only:
+    atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
   library = clip_library(args)
   clips = library.all_clips()
   models, info = obtain_models(args, configs, clips, out)

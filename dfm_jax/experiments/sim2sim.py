@@ -3,6 +3,7 @@ steps of 2.5 ms) and should reach the tracking error of the same policy in MJX.
 
     python -m dfm_jax.experiments.sim2sim --out runs/sim2sim          # committed PAE, policy and bundle
     python -m dfm_jax.experiments.sim2sim --out runs/sim2sim-tiny --tiny --seconds 1 --dances head_bob
+    python -m dfm_jax.experiments.sim2sim --out runs/sim2sim --set runtime.gravity_filter.time_constant_s=0.25
 
 MuJoCo side: `runtime.DanceController` from the bundle, fed only from the model's sensors (joint positions and
 velocities, the paw contact switches, the imu accelerometer and gyro), pinned to one CPU core (the step time is
@@ -10,7 +11,9 @@ the latency figure). MJX side: `DanceEnv` (noise off) with the brax policy and t
 Both start from the env's reset state at frame 0. Tracking error: mean |q - q_ref| (rad) over joints and steps
 before a fall, q_ref the designed clip (the paper's Table IV measure). Tolerance (dfm_jax choice):
 |MAE_mujoco - MAE_mjx| <= 0.01 rad + 20 % of MAE_mjx; MJX's contact model and the filtered gravity differ.
-Outputs: summary.json (mujoco_mae_rad, mjx_mae_rad, control_step_ms, ...), per_dance.csv, tracking.png.
+Outputs: summary.json (mujoco_mae_rad, mjx_mae_rad, control_step_ms, ...), per_dance.csv, tracking.png and
+config.json (the controller's RuntimeConfig and the MJX env config). `--set runtime.FIELD=VALUE` changes the
+controller's RuntimeConfig; the env config is the policy's own (changing it would break the MJX/MuJoCo parity).
 """
 
 import os
@@ -19,6 +22,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # O
   os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import pathlib  # noqa: E402
 import sys  # noqa: E402
@@ -30,7 +34,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax import atomic, overrides, robot  # noqa: E402
 from dfm_jax.inference import pieces as pieces_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
@@ -50,7 +54,15 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--speed", type=float, default=1.0)
   p.add_argument("--seconds", type=float, default=5.0, help="per dance (<= 5 s: the env's 6 s clips)")
   p.add_argument("--cpu", type=int, default=None, help="core to pin the MuJoCo loop to (default: the first allowed)")
-  return p.parse_args(argv)
+  p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
+                 help="override any field of the controller's RuntimeConfig, e.g. runtime.speed_range=0.4,1.6 "
+                      "runtime.gravity_filter.time_constant_s=0.25 (section: runtime)")
+  args = p.parse_args(argv)
+  try:
+    args.runtime_config = overrides.apply_all({"runtime": runtime.RuntimeConfig()}, args.set)["runtime"]
+  except ValueError as e:
+    p.error(str(e))
+  return args
 
 
 def mjx_rollout(pieces, dances, speed: float, steps: int):
@@ -122,11 +134,12 @@ class MujocoRobot:
     return bool(np.any(self.data.sensordata[self.fall] > 0.5) or np.arccos(np.clip(up, -1, 1)) > tilt_limit)
 
 
-def mujoco_rollout(bundle, scene_xml, dance, speed, steps, qpos0, qvel0, tilt_limit):
+def mujoco_rollout(bundle, scene_xml, dance, speed, steps, qpos0, qvel0, tilt_limit,
+                   config: runtime.RuntimeConfig = runtime.RuntimeConfig()):
   """(q [steps, 14], fallen [steps], step_ms [steps], gravity error [steps]) of the controller in MuJoCo."""
   sim = MujocoRobot(scene_xml)
   sim.reset(qpos0, qvel0)
-  controller = runtime.DanceController(bundle)
+  controller = runtime.DanceController(bundle, config)
   controller.play(dance, speed=speed)
   qs, falls, ms, g_err = [], [], [], []
   for _ in range(steps):
@@ -163,7 +176,7 @@ def _mujoco_all(args, pieces, env, table, dances, steps, q_mjx, done_mjx, qpos0,
     idx = np.mod(frames, table.num_frames) if loop else np.minimum(frames, table.num_frames - 1)
     q_ref = np.asarray(table.q_ref[i])[idx]
     q_mj, fall_mj, ms, g_err = mujoco_rollout(pieces.bundle, env.config.scene_xml, name, args.speed, steps,
-                                              qpos0[i], qvel0[i], env.config.tilt_limit_rad)
+                                              qpos0[i], qvel0[i], env.config.tilt_limit_rad, args.runtime_config)
     all_ms.append(ms[1:])  # the first call builds lazily-initialised numpy state
     rows.append({"dance": name, "mujoco_mae_rad": tracking_mae(q_mj, q_ref, fall_mj),
                  "mjx_mae_rad": tracking_mae(q_mjx[i], q_ref, done_mjx[i]),
@@ -193,6 +206,8 @@ def main(argv=None) -> int:
   t0 = time.time()
   env, table, q_mjx, done_mjx, qpos0, qvel0 = mjx_rollout(pieces, dances, args.speed, steps)
   print(f"MJX rollout: {len(dances)} dances x {steps} steps in {time.time() - t0:.1f} s")
+  atomic.write_json(args.out / "config.json", {"runtime": dataclasses.asdict(args.runtime_config),
+                                               "env": env.config.to_json(), "overrides": args.set})
   core, allowed = _pin_to_one_core(args.cpu)
   try:
     rows, all_ms = _mujoco_all(args, pieces, env, table, dances, steps, q_mjx, done_mjx, qpos0, qvel0)

@@ -19,6 +19,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # TF32 hurts R
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
+from dfm_jax import overrides  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, testing, train  # noqa: E402
 
@@ -81,16 +82,28 @@ def main(argv=None) -> int:
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
   parser.add_argument("--num-timesteps", type=int, default=None)
   parser.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (tests)")
+  parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                      help="stop after the last epoch expected to end within this time (resume to go on)")
+  parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
+                      help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
+                           "network.hidden=512,256 (sections: env, ppo, network)")
   args = parser.parse_args(argv)
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
     print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "
           "cores); the paper-scale run needs a GPU.")
   env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps)
-  clips, model, rep, rep_name = load_inputs(args.conditioning, mode)
+  try:
+    cfgs = overrides.apply_all({"env": env_cfg, "ppo": ppo, "network": network_config(mode)}, args.set)
+  except ValueError as e:
+    parser.error(str(e))
+  env_cfg, ppo, network = cfgs["env"], cfgs["ppo"], cfgs["network"]
+  if "env.episode_length" in " ".join(args.set) and "ppo.episode_length" not in " ".join(args.set):
+    ppo = ppo.replace(episode_length=env_cfg.episode_length)  # One episode length: set once, used by both.
+  clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   train.train(args.out, env_cfg, ppo, table, [f"{c.name}@{c.speed:g}" for c in clips], rep_name,
-              max_epochs=args.max_epochs, network=network_config(mode))
+              max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
   return 0
 
 

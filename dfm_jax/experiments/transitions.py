@@ -2,6 +2,7 @@
 
     python -m dfm_jax.experiments.transitions --out runs/transitions            # committed PAE and policies
     python -m dfm_jax.experiments.transitions --out runs/tr-tiny --tiny --pairs 2 --seconds-after 0.6
+    python -m dfm_jax.experiments.transitions --out runs/transitions-noisy --set env.noise_level=1
 
 Each pair (A, B, t_s): A plays from its start; at t_s the command switches to B, which starts at its beginning.
 Conditions, all run in MJX (batched over pairs, jitted, noise off):
@@ -13,7 +14,9 @@ Metrics in the transition window [t_s, t_s + 1 s): peak and RMS joint angular ve
 head yaw and all joints (jerk: second difference of the measured joint velocity); falls; tracking error
 |q - q_ref_B| (rad) from t_s + 0.5 s to the end. The reference-level comparison (no physics) gives the same
 velocity figures for the decoded blended reference, the decoded hard-switched one and the raw hard-switched q_ref.
-Outputs: summary.json (peak_head_velocity, falls, ...), per_pair.csv, fig7_transition.png.
+Outputs: summary.json (peak_head_velocity, falls, ...), per_pair.csv, fig7_transition.png, config.json (the
+evaluation env configs and the run's settings). The env configs are the policies' own with noise off and the
+episode length of the run; `--set env.FIELD=VALUE` changes them after that (both policies' envs).
 """
 
 import argparse
@@ -28,7 +31,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax import atomic, overrides, robot  # noqa: E402
 
 WINDOW_S = 1.0  # Transition window after the switch: the 0.5 s blend plus 0.5 s of settling (dfm_jax choice).
 HEAD = (robot.JOINT_NAMES.index("head_pitch"), robot.JOINT_NAMES.index("head_yaw"))
@@ -46,7 +49,25 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--switch-range", type=float, nargs=2, default=(1.0, 2.5), help="t_s drawn uniformly, s")
   p.add_argument("--seconds-after", type=float, default=2.0, help="simulated time after the latest switch")
-  return p.parse_args(argv)
+  p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
+                 help="override any DanceEnvConfig field of the evaluation envs (after noise off), e.g. "
+                      "env.noise_level=1 env.tilt_limit_rad=1.0 (section: env)")
+  args = p.parse_args(argv)
+  try:  # The policies' configs load later; names, values and the config's checks are tried on the defaults now.
+    _env_overrides(args, _default_env_config())
+  except ValueError as e:
+    p.error(str(e))
+  return args
+
+
+def _default_env_config():
+  from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
+  return DanceEnvConfig()
+
+
+def _env_overrides(args: argparse.Namespace, config):
+  """`config` (a DanceEnvConfig) with the `--set env.*` assignments applied."""
+  return overrides.apply_all({"env": config}, args.set)["env"]
 
 
 # --- Metrics (pure NumPy; tests check them on known signals).
@@ -219,7 +240,13 @@ def main(argv=None) -> int:
           file=sys.stderr)
     return 2
   t0 = time.time()
-  cfg = pieces.env_config.replace(noise_level=0.0, episode_length=num_steps)
+  cfg = _env_overrides(args, pieces.env_config.replace(noise_level=0.0, episode_length=num_steps))
+  dm_cfg = None if deepmimic is None else _env_overrides(
+      args, deepmimic[1].replace(noise_level=0.0, episode_length=num_steps))
+  atomic.write_json(args.out / "config.json", {
+      "env": cfg.to_json(), "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set,
+      "pairs": args.pairs, "seed": args.seed, "switch_range_s": list(args.switch_range),
+      "seconds_after": args.seconds_after, "window_s": WINDOW_S})
   table = build_reference_table([library.build_clip(n, 1.0, 6.0) for n in names], cfg, pieces.model)
   env = DanceEnv(cfg, table)
   pairs = draw_pairs(names, args.pairs, args.seed, args.switch_range, dt)
@@ -243,8 +270,8 @@ def main(argv=None) -> int:
   reference_level["hard_switch_raw_q_ref"] = _mean(window_metrics(derivative(refs["q_ref"], dt, axis=1), dt, start,
                                                                   length))
   if deepmimic is not None:
-    dm_policy, dm_cfg = deepmimic
-    dm_env = DanceEnv(dm_cfg.replace(noise_level=0.0, episode_length=num_steps), table)
+    dm_env = DanceEnv(dm_cfg, table)
+    dm_policy = deepmimic[0]
     feats = np.concatenate([refs["q_ref"], np.sin(refs["clip_phase"])[..., None],
                             np.cos(refs["clip_phase"])[..., None]], -1)
     results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, dm_policy, refs["q_ref"], feats, clips_a)

@@ -8,6 +8,8 @@ from dfm_jax import robot
 
 CONDITIONINGS = ("dfm", "fld", "deepmimic")
 ACTION_MODES = ("residual", "home")
+TASKS = ("imitation", "locomotion", "gaze")  # What the command asks besides dancing: nothing, yaw rate, head angles.
+COMMAND_SIZE = {"imitation": 0, "locomotion": 1, "gaze": 2}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,10 +69,21 @@ class DanceEnvConfig:
   yaw_rate_sigma_sq: float = 0.06  # Table III: exp(-|w*_z - w_z|^2 / 0.06).
   head_orientation_gain: float = 4.0  # Table III: exp(-4 ||q*_h - q_h||^2).
   fld_start_stride: int = 20  # FLD: episodes start on this frame grid so held-theta references are precomputed.
+  # Curricula (issue #5; the paper gives no ranges, see dfm_jax.learning.env for the choices). The command is
+  # sampled at reset and resampled at Poisson times, and appended to the observation (imitation: no command).
+  task: str = "imitation"
+  yaw_rate_cmd_max: float = 0.6  # rad/s: w*_z ~ U(-max, max), an on-the-spot turn (paper Fig. 8).
+  head_pitch_cmd_min: float = -0.5  # rad: the paper's gaze figures command pitch 0.0, 0.3 and -0.5.
+  head_pitch_cmd_max: float = 0.4
+  head_yaw_cmd_max: float = 0.5  # rad: head yaw ~ U(-max, max).
+  zero_command_prob: float = 0.2  # Share of commands that are exactly zero (plain dancing stays in the data).
+  command_resample_mean_s: float = 3.0  # Mean time between command changes within an episode.
 
   def __post_init__(self):
     if self.conditioning not in CONDITIONINGS:
       raise ValueError(f"DanceEnvConfig.conditioning: found {self.conditioning!r}; expected one of {CONDITIONINGS}")
+    if self.task not in TASKS:
+      raise ValueError(f"DanceEnvConfig.task: found {self.task!r}; expected one of {TASKS}")
     if self.action_mode not in ACTION_MODES:
       raise ValueError(f"DanceEnvConfig.action_mode: found {self.action_mode!r}; expected one of {ACTION_MODES}")
     ratio = self.ctrl_dt / self.sim_dt
@@ -83,6 +96,10 @@ class DanceEnvConfig:
   @property
   def n_substeps(self) -> int:
     return int(round(self.ctrl_dt / self.sim_dt))
+
+  @property
+  def command_size(self) -> int:
+    return COMMAND_SIZE[self.task]
 
   def replace(self, **changes) -> "DanceEnvConfig":
     return dataclasses.replace(self, **changes)
@@ -102,6 +119,14 @@ class DanceEnvConfig:
       _check_fields(NoiseScales, data["noise"], f"{source}: noise")
       data["noise"] = NoiseScales(**data["noise"])
     return cls(**data)
+
+
+def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfig:
+  """The curriculum stage's env: the imitation env with `task`'s command and Table III curriculum scales."""
+  scales = {"locomotion": RewardScales.locomotion, "gaze": RewardScales.gaze}
+  if task not in scales:
+    raise ValueError(f"curriculum_env_config: task {task!r}; expected one of {sorted(scales)}")
+  return imitation.replace(task=task, reward_scales=scales[task]())
 
 
 @dataclasses.dataclass(frozen=True)

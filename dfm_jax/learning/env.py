@@ -19,6 +19,14 @@ Choices (the issue left them open):
   metrics hold the raw, unscaled terms, so `reward/joint_pos_imitation` is the exp term the 0.9 gate refers to.
 - Time: at control step k after the start frame s, the physics moves to frame s + k, the reward compares q with
   q*_{s+k}, and the observation carries the reference of the next target frame s + k + 1.
+- Curricula (config.task, issue #5; the paper gives no ranges): the command is drawn at reset and redrawn at
+  Poisson times (mean 3 s), a share of 0.2 exactly zero, and appended to the observation. Locomotion: yaw rate
+  U(-0.6, 0.6) rad/s about the trunk's z axis (an on-the-spot turn as in the paper's Fig. 8; the tracking width
+  sqrt(0.06) = 0.24 rad/s). Gaze: head pitch U(-0.5, 0.4) and yaw U(-0.5, 0.5) rad (Fig. 9 commands 0.0, 0.3 and
+  -0.5 pitch). The gaze reward compares the command with the head's orientation in the robot's heading frame
+  (gravity-levelled, turned with the trunk's yaw), not with the head joints, so legs that tilt the trunk help
+  the head, as the paper's Fig. 10 shows; with a level trunk and no head roll that orientation equals the
+  head joint angles (same signs: pitch up, yaw left positive).
 """
 
 from typing import Any, Optional
@@ -34,7 +42,7 @@ from mujoco import mjx
 
 from dfm_jax import robot
 from dfm_jax.learning import rewards
-from dfm_jax.learning.config import DanceEnvConfig
+from dfm_jax.learning.config import COMMAND_SIZE, DanceEnvConfig
 from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_index
 
 REWARD_TERMS = ("joint_pos_imitation", "yaw_rate_tracking", "head_orientation_tracking", "torque",
@@ -55,12 +63,13 @@ class DanceInfo:
   air_time: jax.Array  # [4] s since each paw left the floor.
   last_contact: jax.Array  # [4] bool
   yaw_rate_cmd: jax.Array  # [] rad/s (locomotion curriculum; 0 in dance imitation).
-  head_cmd: jax.Array  # [2] head pitch, yaw in rad (gaze curriculum; unused while its scale is 0).
+  head_cmd: jax.Array  # [2] head pitch, yaw in rad in the heading frame (gaze curriculum; 0 otherwise).
 
 
-def observation_size(conditioning: str, channels: int = 8) -> int:
-  """Table II: 49 proprioceptive dims + 5c latent dims (89 for c = 8); DeepMimic: + q_ref (14) + clip phase (2)."""
-  return PROPRIO_SIZE + (14 + 2 if conditioning == "deepmimic" else 5 * channels)
+def observation_size(conditioning: str, channels: int = 8, task: str = "imitation") -> int:
+  """Table II: 49 proprioceptive dims + 5c latent dims (89 for c = 8); DeepMimic: + q_ref (14) + clip phase (2);
+  curricula append their command (locomotion 1, gaze 2)."""
+  return PROPRIO_SIZE + (14 + 2 if conditioning == "deepmimic" else 5 * channels) + COMMAND_SIZE[task]
 
 
 class DanceEnv(brax_base.Env):
@@ -96,6 +105,7 @@ class DanceEnv(brax_base.Env):
     self._act = np.array([need(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in robot.JOINT_NAMES])
     self._imu = need(mujoco.mjtObj.mjOBJ_SITE, "imu")
     self._trunk = need(mujoco.mjtObj.mjOBJ_BODY, "trunk")
+    self._head = need(mujoco.mjtObj.mjOBJ_BODY, "head")
     self._feet = np.array([need(mujoco.mjtObj.mjOBJ_GEOM, f) for f in robot.FEET])
     self._foot_radius = float(np.max(m.geom_size[self._feet, 0]))
     self._contact_sensor = np.array([m.sensor_adr[need(mujoco.mjtObj.mjOBJ_SENSOR, f"{f}_contact")]
@@ -115,7 +125,7 @@ class DanceEnv(brax_base.Env):
   # --- brax Env interface.
   @property
   def observation_size(self) -> int:
-    return observation_size(self.config.conditioning, self.table.channels)
+    return observation_size(self.config.conditioning, self.table.channels, self.config.task)
 
   @property
   def action_size(self) -> int:
@@ -147,9 +157,11 @@ class DanceEnv(brax_base.Env):
     q0 = self.table.q_ref[clip, start]
     qd0 = self.table.qvel_ref[clip, start]
     data = self._initial_data(q0, qd0)
+    rng, key_cmd = jax.random.split(rng)
+    yaw_rate_cmd, head_cmd = self._sample_command(key_cmd)
     info = DanceInfo(rng=rng, clip=clip, start=start, fld_start=fld_start, step=jnp.int32(0),
                      last_action=jnp.zeros(14), last_qvel=qd0, air_time=jnp.zeros(4),
-                     last_contact=jnp.ones(4, bool), yaw_rate_cmd=jnp.float32(0.0), head_cmd=jnp.zeros(2))
+                     last_contact=jnp.ones(4, bool), yaw_rate_cmd=yaw_rate_cmd, head_cmd=head_cmd)
     rng, key_noise = jax.random.split(rng)
     info = info.replace(rng=rng)
     metrics = {f"reward/{name}": jnp.float32(0.0) for name in REWARD_TERMS}
@@ -168,10 +180,50 @@ class DanceEnv(brax_base.Env):
     data = data.replace(qpos=qpos.at[2].add(-lowest))
     return mjx.forward(self.mjx_model, data)
 
+  def _sample_command(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(yaw rate [], head pitch/yaw [2]) for config.task; zeros for the other task's command and in imitation."""
+    c = self.config
+    k_zero, k_yaw, k_pitch, k_head_yaw = jax.random.split(key, 4)
+    keep = jax.random.uniform(k_zero) >= c.zero_command_prob
+    yaw_rate = jax.random.uniform(k_yaw, minval=-c.yaw_rate_cmd_max, maxval=c.yaw_rate_cmd_max)
+    head = jnp.stack([jax.random.uniform(k_pitch, minval=c.head_pitch_cmd_min, maxval=c.head_pitch_cmd_max),
+                      jax.random.uniform(k_head_yaw, minval=-c.head_yaw_cmd_max, maxval=c.head_yaw_cmd_max)])
+    yaw_rate = jnp.where(keep & (c.task == "locomotion"), yaw_rate, 0.0).astype(jnp.float32)
+    head = jnp.where(keep & (c.task == "gaze"), head, 0.0).astype(jnp.float32)
+    return yaw_rate, head
+
+  def _resample_command(self, info: DanceInfo, key: jax.Array) -> DanceInfo:
+    """Redraws the command with probability ctrl_dt / command_resample_mean_s (Poisson change times)."""
+    if self.config.task == "imitation":
+      return info
+    k_when, k_cmd = jax.random.split(key)
+    change = jax.random.uniform(k_when) < self.config.ctrl_dt / self.config.command_resample_mean_s
+    yaw_rate, head = self._sample_command(k_cmd)
+    return info.replace(yaw_rate_cmd=jnp.where(change, yaw_rate, info.yaw_rate_cmd),
+                        head_cmd=jnp.where(change, head, info.head_cmd))
+
+  def command(self, info: DanceInfo) -> jax.Array:
+    """The command part of the observation: [] (imitation), [w*_z] (locomotion), [pitch*, yaw*] (gaze)."""
+    if self.config.task == "locomotion":
+      return info.yaw_rate_cmd[None]
+    if self.config.task == "gaze":
+      return info.head_cmd
+    return jnp.zeros((0,), jnp.float32)
+
+  def with_command(self, state: brax_base.State, yaw_rate: Any = 0.0, head: Any = (0.0, 0.0)) -> brax_base.State:
+    """The state with its command set (evaluation sweeps; a per-env state, vmap it for batches). The next step
+    may still redraw it unless command_resample_mean_s is inf."""
+    info: DanceInfo = state.info["dance"]
+    info = info.replace(yaw_rate_cmd=jnp.asarray(yaw_rate, jnp.float32) * (self.config.task == "locomotion"),
+                        head_cmd=jnp.asarray(head, jnp.float32) * (self.config.task == "gaze"))
+    n = self.config.command_size
+    obs = state.obs.at[state.obs.shape[-1] - n:].set(self.command(info)) if n else state.obs
+    return state.replace(obs=obs, info={**state.info, "dance": info})
+
   def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
     """One 100 Hz control step: PD targets, 4 physics substeps, Table III rewards, termination, Table II obs."""
     info: DanceInfo = state.info["dance"]
-    rng, key_noise = jax.random.split(info.rng)
+    rng, key_noise, key_cmd = jax.random.split(info.rng, 3)
     k = info.step + 1
     frame = frame_index(self.table, info.clip, info.start + k)
     q_star = self._q_star(info, frame, k)
@@ -191,6 +243,7 @@ class DanceEnv(brax_base.Env):
 
     info = info.replace(rng=rng, step=k, last_action=action, last_qvel=data.qvel[self._dadr], air_time=air_time,
                         last_contact=contact)
+    info = self._resample_command(info, key_cmd)
     obs = jnp.where(finite, self._observation(data, info, key_noise), 0.0)
     # Keep wrappers' extra metrics (brax's EvalWrapper adds "reward" at reset and expects it back).
     metrics = {**state.metrics, **{f"reward/{name}": jnp.where(finite, value, 0.0) for name, value in terms.items()}}
@@ -229,6 +282,20 @@ class DanceEnv(brax_base.Env):
   def _foot_contacts(self, data: mjx.Data) -> jax.Array:
     return data.sensordata[self._contact_sensor] > 0.5
 
+  def head_orientation(self, data: mjx.Data) -> jax.Array:
+    """[pitch, yaw] of the head's forward axis in the heading frame (levelled, turned by the trunk's yaw): the
+    gaze task's q_h. Pitch > 0 nose up, yaw > 0 to the left, as the head joints."""
+    trunk = data.xmat[self._trunk]
+    heading = jnp.arctan2(trunk[1, 0], trunk[0, 0])
+    fwd = data.xmat[self._head][:, 0]
+    c, s = jnp.cos(heading), jnp.sin(heading)
+    x, y = c * fwd[0] + s * fwd[1], -s * fwd[0] + c * fwd[1]
+    return jnp.stack([jnp.arctan2(fwd[2], jnp.hypot(x, y)), jnp.arctan2(y, x)])
+
+  def yaw_rate(self, data: mjx.Data) -> jax.Array:
+    """Trunk angular velocity about the body z axis (free-joint qvel[3:6] is already in the body frame)."""
+    return data.qvel[5]
+
   def _gravity(self, data: mjx.Data) -> jax.Array:
     """Unit gravity direction in the IMU (body) frame: R^T (0, 0, -1)."""
     return -data.site_xmat[self._imu][2, :]
@@ -258,7 +325,8 @@ class DanceEnv(brax_base.Env):
                             info.last_action,  # a* 14
                             contact,  # f_c 4
                             gravity,  # g 3
-                            self._reference_obs(info)])  # 5c = 40 (DeepMimic: 16)
+                            self._reference_obs(info),  # 5c = 40 (DeepMimic: 16)
+                            self.command(info)])  # locomotion 1, gaze 2, imitation 0
 
   def _reward_terms(self, data: mjx.Data, info: DanceInfo, action: jax.Array, q_star: jax.Array,
                     contact: jax.Array) -> tuple[dict[str, jax.Array], jax.Array]:
@@ -268,7 +336,7 @@ class DanceEnv(brax_base.Env):
     contact_filt = contact | info.last_contact
     first_contact = (info.air_time > 0.0) & contact_filt
     air_time = info.air_time + dt
-    yaw_rate = self._yaw_rate(data)
+    yaw_rate = self.yaw_rate(data)
     if self._foot_vel_sensor is not None:
       foot_vel = jnp.stack([data.sensordata[a:a + 2] for a in self._foot_vel_sensor])
     else:
@@ -276,7 +344,7 @@ class DanceEnv(brax_base.Env):
     terms = {
         "joint_pos_imitation": rewards.joint_pos_imitation(q_star, q),
         "yaw_rate_tracking": rewards.yaw_rate_tracking(info.yaw_rate_cmd, yaw_rate, self.config.yaw_rate_sigma_sq),
-        "head_orientation_tracking": rewards.head_orientation_tracking(info.head_cmd, q[12:14],
+        "head_orientation_tracking": rewards.head_orientation_tracking(info.head_cmd, self.head_orientation(data),
                                                                        self.config.head_orientation_gain),
         "torque": rewards.torque(data.actuator_force[self._act]),
         "joint_acceleration": rewards.joint_acceleration(qd, info.last_qvel, dt),
@@ -286,10 +354,6 @@ class DanceEnv(brax_base.Env):
         "feet_air_time": rewards.feet_air_time(air_time, first_contact, self.config.air_time_threshold_s),
     }
     return terms, air_time * ~contact_filt
-
-  def _yaw_rate(self, data: mjx.Data) -> jax.Array:
-    """Trunk angular velocity about the body z axis (free-joint qvel[3:6] is already in the body frame)."""
-    return data.qvel[5]
 
 
 class FullResetWrapper(brax_training.Wrapper):

@@ -29,6 +29,11 @@ from brax.training.agents.ppo import train as ppo_train  # noqa: E402  (after th
 
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
+IMITATION_GOAL = 0.9  # DFM: the curricula start once the imitation reward passes 0.9.
+
+
+class _TimeLimitReached(Exception):
+  """Raised after a checkpoint when the next epoch would end past the time limit; the run can be resumed."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,9 +143,14 @@ def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
 
 def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table: ReferenceTable,
           clip_names: list[str], representation: str = "", print_fn: Callable[[str], None] = print,
-          max_epochs: Optional[int] = None, network: NetworkConfig = NetworkConfig()) -> dict[str, Any]:
-  """Trains (or resumes) PPO in `run_dir`; returns and writes the summary. `max_epochs` stops early (tests of
-  resume: simulates a killed run)."""
+          max_epochs: Optional[int] = None, network: NetworkConfig = NetworkConfig(),
+          time_limit_s: Optional[float] = None) -> dict[str, Any]:
+  """Trains (or resumes) PPO in `run_dir`; returns and writes the summary.
+
+  `max_epochs` stops early (tests of resume: simulates a killed run). `time_limit_s` stops after the last epoch
+  that is expected to end within that many seconds of the start (a fixed device-time budget); the summary says so
+  and re-running with the same folder trains the remaining epochs.
+  """
   if ppo.episode_length != env_cfg.episode_length:
     raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
                      f"= {env_cfg.episode_length}; expected equal")
@@ -158,11 +168,19 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   env = DanceEnv(env_cfg, table)
   meta = {"conditioning": env_cfg.conditioning, "representation": representation, "clips": clip_names}
 
+  epoch_walls: list[float] = []
+
   def save(step, make_policy, params):
     del make_policy
     if step > 0:
       policy_lib.save_policy(run_dir / "checkpoints", offset + step, params, env_cfg, env.observation_size,
                              ppo.normalize_observations, meta, network)
+      epoch_walls.append(time.time())
+      if time_limit_s is not None and len(epoch_walls) < epochs:
+        # The next epoch is assumed to take as long as the last (the first one's time includes compilation).
+        last_epoch = epoch_walls[-1] - (epoch_walls[-2] if len(epoch_walls) > 1 else t_start)
+        if epoch_walls[-1] + last_epoch - t_start > time_limit_s:
+          raise _TimeLimitReached()
 
   def progress(step, metrics):
     if any(k.startswith("episode/") for k in metrics):
@@ -172,17 +190,22 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     else:
       logger.epoch(offset + step, metrics)
 
+  stopped = ""
   if epochs > 0:
     restore = policy_lib.latest_checkpoint(run_dir / "checkpoints")
     kwargs = ppo.to_json()
     kwargs.update(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
     factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
-    ppo_train.train(environment=env, wrap_env_fn=wrap_for_training, network_factory=factory,
-                    log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
-                    progress_fn=progress, policy_params_fn=save,
-                    restore_checkpoint_path=str(restore[1]) if restore else None, **kwargs)
+    try:
+      ppo_train.train(environment=env, wrap_env_fn=wrap_for_training, network_factory=factory,
+                      log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
+                      progress_fn=progress, policy_params_fn=save,
+                      restore_checkpoint_path=str(restore[1]) if restore else None, **kwargs)
+    except _TimeLimitReached:
+      stopped = f"time limit {time_limit_s:.0f} s: stopped after {len(epoch_walls)} of {epochs} epochs"
+      print_fn(f"{stopped}; run the same command again to train the rest")
   logger.close()
-  return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn)
+  return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped)
 
 
 def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
@@ -192,7 +215,15 @@ def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
           "imitation_per_step": metrics.get("eval/episode_reward/joint_pos_imitation", float("nan")) / length}
 
 
-def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn) -> dict[str, Any]:
+def _first_reaching(rows: list[dict[str, float]], goal: float) -> tuple[Optional[int], Optional[float]]:
+  """(env step, wall-clock s) of the first epoch whose training imitation reward per step reached `goal`."""
+  for row in rows:
+    if row.get("imitation_per_step", float("nan")) >= goal:
+      return int(row["step"]), float(row["wall_s"])
+  return None, None
+
+
+def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped) -> dict[str, Any]:
   latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
   if latest is None:
     raise RuntimeError(f"{run_dir}: training wrote no checkpoint")
@@ -208,8 +239,14 @@ def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn) -> dict[str, An
       "imitation_reward": last.get("imitation_per_step", float("nan")),
       "episode_length": last.get("episode_length", float("nan")),
       "resumed_from_step": offset,
+      "planned_env_steps": plan.total_steps,
+      "complete": latest[0] >= plan.total_steps,
+      "stopped_early": stopped,
       "policy": str((run_dir / "policy").resolve()),
   }
+  goal_step, goal_wall = _first_reaching(logger.rows, IMITATION_GOAL)
+  summary["steps_to_imitation_0.9"] = goal_step  # This session's rows only (None: not reached).
+  summary["time_to_imitation_0.9_s"] = goal_wall  # Wall-clock from this session's start, compilation included.
   if logger.initial_eval:  # Deterministic evaluations before and after this session's training.
     summary["eval_before"] = _eval_summary(logger.initial_eval)
     summary["eval_after"] = _eval_summary(last)

@@ -23,10 +23,16 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
          python3 -m pytest -q -x tests/test_brax_jax_compat.py 2>&1 | tail -3 ;;
     encode) timeout $(left) python3 -m dfm_jax.experiments.encode --out "$RUNS/encode" --save-models dfm_jax/representation/models ${ENCODE_ARGS:-} 2>&1 | tee "$OUT/encode.log" | tail -40 ;;
     bench-encoder) timeout $(left) python3 -m dfm_jax.experiments.bench_encoder --out "$RUNS/bench_encoder.json" ${BENCH_ARGS:-} 2>&1 | tail -40 ;;
-    bench-env) timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" 2>&1 | tail -40 ;;
+    bench-env) timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" ${BENCH_ENV_ARGS:-} 2>&1 | tail -40 ;;
     train-*) mode=${s#train-}
          timeout $(left) python3 -m dfm_jax.experiments.train_dance --conditioning "$mode" --out "$RUNS/train_$mode" ${TRAIN_ARGS:-} \
            2>&1 | tee "$OUT/train_$mode.log" | tail -30 ;;
+    train-parallel)  # dfm, fld and deepmimic at once: three compilations share the 16 CPU cores, then the GPU.
+         for mode in ${MODES:-dfm fld deepmimic}; do
+           timeout $(left) python3 -m dfm_jax.experiments.train_dance --conditioning "$mode" --out "$RUNS/train_$mode" \
+             ${TRAIN_ARGS:-} > "$OUT/train_$mode.log" 2>&1 &
+         done
+         wait; for mode in ${MODES:-dfm fld deepmimic}; do echo "--- $mode"; tail -6 "$OUT/train_$mode.log"; done ;;
     evaluate) timeout $(left) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;
     *) echo "unknown step $s" ;;
   esac
