@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs
 
-.PHONY: install test test-fast train-dance motion demo clean
+.PHONY: install test test-fast train-dance train-locomotion train-gaze bench motion demo clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,16 @@ motion: $(STAMP)  ## stage 1 only: export the 170 designed clips
 
 train-dance: $(STAMP)  ## the main job: train the DFM dance policy (small CPU config when no GPU is present)
 	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(OUT)/train-dance
+
+train-locomotion: $(STAMP)  ## imitate -> locomotion curriculum -> evaluation (small CPU config when no GPU)
+	$(BIN)/python -m dfm_jax.experiments.locomotion --out $(OUT)/locomotion
+
+train-gaze: $(STAMP)  ## imitate -> gaze curriculum -> evaluation (small CPU config when no GPU)
+	$(BIN)/python -m dfm_jax.experiments.gaze --out $(OUT)/gaze
+
+bench: $(STAMP)  ## env and encoder throughput (GPU figures in experiments/RESULTS.md); PPO speed: train-dance's summary
+	$(BIN)/python -m dfm_jax.experiments.bench_env --out $(OUT)/bench/bench_env.json
+	$(BIN)/python -m dfm_jax.experiments.bench_encoder --out $(OUT)/bench/bench_encoder.json
 
 demo: $(STAMP)  ## videos + paper-style figures from the committed models, on CPU (a few minutes)
 	$(BIN)/python -m dfm_jax.experiments.demo --out $(OUT)/demo

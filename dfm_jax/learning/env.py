@@ -290,7 +290,8 @@ class DanceEnv(brax_base.Env):
     fwd = data.xmat[self._head][:, 0]
     c, s = jnp.cos(heading), jnp.sin(heading)
     x, y = c * fwd[0] + s * fwd[1], -s * fwd[0] + c * fwd[1]
-    return jnp.stack([jnp.arctan2(fwd[2], jnp.hypot(x, y)), jnp.arctan2(y, x)])
+    # Angles in the head's own chain order (pitch, then yaw on the pitched head): f = (cy cp, sy, cy sp).
+    return jnp.stack([jnp.arctan2(fwd[2], x), jnp.arctan2(y, jnp.hypot(x, fwd[2]))])
 
   def yaw_rate(self, data: mjx.Data) -> jax.Array:
     """Trunk angular velocity about the body z axis (free-joint qvel[3:6] is already in the body frame)."""

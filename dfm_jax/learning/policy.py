@@ -9,6 +9,8 @@ from typing import Any, Callable
 
 import flax.linen
 import jax
+import jax.numpy as jnp
+import numpy as np
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
@@ -54,6 +56,34 @@ def load_policy(folder: pathlib.Path, deterministic: bool = True):
                                         source=str(folder / ENV_CONFIG_FILE))
   meta = json.loads((folder / META_FILE).read_text())
   return policy, env_config, meta
+
+
+def load_params(folder: pathlib.Path) -> list[Any]:
+  """brax's raw params [normaliser state, policy params, value params] of a policy folder."""
+  return ppo_checkpoint.load(pathlib.Path(folder).resolve())
+
+
+def extend_observation(params: list[Any], extra: int) -> list[Any]:
+  """Params for an observation `extra` dims wider at its end (a curriculum's command), acting exactly as before.
+
+  The normaliser gets mean 0 and std 1 on the new dims (the commands are O(1)) and keeps learning them; the first
+  layer of actor and critic gets zero rows for them, so the curriculum starts from the imitation policy itself.
+  """
+  normalizer, policy, value = params
+  def pad(x, fill):
+    x = np.asarray(x)
+    return jnp.asarray(np.concatenate([x, np.full((extra,) + x.shape[1:], fill, x.dtype)]))
+  count = normalizer.count
+  count = float(count.hi) * 2.0 ** 32 + float(count.lo) if hasattr(count, "hi") else float(count)
+  normalizer = normalizer.replace(mean=pad(normalizer.mean, 0.0), std=pad(normalizer.std, 1.0),
+                                  summed_variance=pad(normalizer.summed_variance, max(count, 1.0)))
+  def widen(net):
+    layers = dict(net["params"])
+    first = dict(layers["hidden_0"])
+    first["kernel"] = pad(first["kernel"], 0.0)
+    layers["hidden_0"] = first
+    return {**net, "params": layers}
+  return [normalizer, widen(policy), widen(value)]
 
 
 def latest_checkpoint(path: pathlib.Path) -> tuple[int, pathlib.Path] | None:

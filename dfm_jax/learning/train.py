@@ -32,8 +32,8 @@ METRICS_FILE = "metrics.csv"
 IMITATION_GOAL = 0.9  # DFM: the curricula start once the imitation reward passes 0.9.
 
 
-class _TimeLimitReached(Exception):
-  """Raised after a checkpoint when the next epoch would end past the time limit; the run can be resumed."""
+class _StopTraining(Exception):
+  """Raised after a checkpoint to end brax's loop early (time limit, imitation goal); the run can be resumed."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,12 +144,16 @@ def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
 def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table: ReferenceTable,
           clip_names: list[str], representation: str = "", print_fn: Callable[[str], None] = print,
           max_epochs: Optional[int] = None, network: NetworkConfig = NetworkConfig(),
-          time_limit_s: Optional[float] = None) -> dict[str, Any]:
+          time_limit_s: Optional[float] = None, stop_at_imitation: Optional[float] = None,
+          init_params: Optional[Any] = None) -> dict[str, Any]:
   """Trains (or resumes) PPO in `run_dir`; returns and writes the summary.
 
   `max_epochs` stops early (tests of resume: simulates a killed run). `time_limit_s` stops after the last epoch
   that is expected to end within that many seconds of the start (a fixed device-time budget); the summary says so
-  and re-running with the same folder trains the remaining epochs.
+  and re-running with the same folder trains the remaining epochs. `stop_at_imitation` ends training after the
+  first epoch whose imitation reward per step reaches it (DFM's 0.9 gate before a curriculum). `init_params`
+  (brax's [normaliser, policy, value]) start a fresh run, e.g. a curriculum from its imitation policy; a run
+  folder with checkpoints resumes from them instead.
   """
   if ppo.episode_length != env_cfg.episode_length:
     raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
@@ -175,20 +179,23 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     if step > 0:
       policy_lib.save_policy(run_dir / "checkpoints", offset + step, params, env_cfg, env.observation_size,
                              ppo.normalize_observations, meta, network)
-      epoch_walls.append(time.time())
-      if time_limit_s is not None and len(epoch_walls) < epochs:
-        # The next epoch is assumed to take as long as the last (the first one's time includes compilation).
-        last_epoch = epoch_walls[-1] - (epoch_walls[-2] if len(epoch_walls) > 1 else t_start)
-        if epoch_walls[-1] + last_epoch - t_start > time_limit_s:
-          raise _TimeLimitReached()
 
   def progress(step, metrics):
     if any(k.startswith("episode/") for k in metrics):
       logger.episode_metrics(metrics)
     elif step == 0:  # brax's evaluation before the first epoch (run_evals only).
       logger.initial_eval = {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
-    else:
-      logger.epoch(offset + step, metrics)
+    else:  # brax calls this after the epoch's checkpoint was saved, so stopping here loses nothing.
+      row = logger.epoch(offset + step, metrics)
+      epoch_walls.append(time.time())
+      if len(epoch_walls) >= epochs:
+        return
+      if stop_at_imitation is not None and row["imitation_per_step"] >= stop_at_imitation:
+        raise _StopTraining(f"imitation reward {row['imitation_per_step']:.3f} reached {stop_at_imitation}")
+      # The next epoch is assumed to take as long as the last (the first one's time includes compilation).
+      last_epoch = epoch_walls[-1] - (epoch_walls[-2] if len(epoch_walls) > 1 else t_start)
+      if time_limit_s is not None and epoch_walls[-1] + last_epoch - t_start > time_limit_s:
+        raise _StopTraining(f"time limit {time_limit_s:.0f} s: stopped after {len(epoch_walls)} of {epochs} epochs")
 
   stopped = ""
   if epochs > 0:
@@ -200,9 +207,10 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
       ppo_train.train(environment=env, wrap_env_fn=wrap_for_training, network_factory=factory,
                       log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
                       progress_fn=progress, policy_params_fn=save,
-                      restore_checkpoint_path=str(restore[1]) if restore else None, **kwargs)
-    except _TimeLimitReached:
-      stopped = f"time limit {time_limit_s:.0f} s: stopped after {len(epoch_walls)} of {epochs} epochs"
+                      restore_checkpoint_path=str(restore[1]) if restore else None,
+                      restore_params=None if restore else init_params, **kwargs)
+    except _StopTraining as stop:
+      stopped = str(stop)
       print_fn(f"{stopped}; run the same command again to train the rest")
   logger.close()
   return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped)

@@ -33,6 +33,12 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
              ${TRAIN_ARGS:-} > "$OUT/train_$mode.log" 2>&1 &
          done
          wait; for mode in ${MODES:-dfm fld deepmimic}; do echo "--- $mode"; tail -6 "$OUT/train_$mode.log"; done ;;
+    curricula)  # locomotion and gaze at once, from the imitation policy $FROM_POLICY.
+         for task in locomotion gaze; do
+           timeout $(left) python3 -m dfm_jax.experiments.$task --out "$RUNS/$task" --from-policy "$FROM_POLICY" \
+             ${CURRICULUM_ARGS:-} > "$OUT/$task.log" 2>&1 &
+         done
+         wait; for task in locomotion gaze; do echo "--- $task"; tail -12 "$OUT/$task.log"; done ;;
     evaluate) timeout $(left) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;
     *) echo "unknown step $s" ;;
   esac

@@ -1,0 +1,15 @@
+"""DFM gaze curriculum while dancing: encode -> imitate (imitation reward 0.9) -> gaze -> evaluation.
+
+    python -m dfm_jax.experiments.gaze --out runs/gaze                  # GPU: paper scale; CPU: a small config
+    python -m dfm_jax.experiments.gaze --out runs/gaze --from-policy dfm_jax/learning/policies/dfm
+    python -m dfm_jax.experiments.gaze --out runs/gaze_eval --eval-only  # the committed gaze policy
+
+See `dfm_jax.experiments.curriculum` for the stages, resume and run folder, `task_eval` for the metrics.
+"""
+
+import sys
+
+from dfm_jax.experiments import curriculum
+
+if __name__ == "__main__":
+  sys.exit(curriculum.main("gaze"))
