@@ -133,6 +133,7 @@ def main(task: str, argv=None) -> int:
   parser.add_argument("--baseline", type=pathlib.Path, default=None,
                       help="imitation-only policy to compare with (default: the run's stage 1 or the committed dfm)")
   parser.add_argument("--eval-clips", type=int, default=None, help="clips in the evaluation sweep (default 10)")
+  parser.add_argument("--no-eval", action="store_true", help="train only (evaluate later with --eval-only)")
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field (sections env, ppo, network), e.g. ppo.num_envs=2048")
   args = parser.parse_args(argv)
@@ -155,6 +156,9 @@ def main(task: str, argv=None) -> int:
     policy = run_chain(task, args.out, mode, args.conditioning, args.from_policy, args.imitation_steps,
                        args.curriculum_steps, tuple(args.set), args.time_limit)
     baseline = args.baseline or args.from_policy or args.out / "1_imitation" / "policy"
+    if args.no_eval:
+      print(f"trained: {policy}; evaluate with --eval-only --policy {policy} --baseline {baseline}")
+      return 0
   result = task_eval.evaluate(task, policy, baseline, args.out / "eval", args.eval_clips)
   summary = {SUMMARY_KEY[task]: result[SUMMARY_KEY[task]], "imitation_mae_rad": result["imitation_mae_rad"],
              "task": task, "policy": str(policy), "baseline": str(baseline), "eval": result}

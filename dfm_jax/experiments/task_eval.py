@@ -109,15 +109,16 @@ def _metrics(task: str, r: dict, q_ref: np.ndarray, commands: np.ndarray, settle
 
 
 def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out: pathlib.Path,
-             num_clips: int | None = None) -> dict[str, Any]:
+             num_clips: int | None = None, inputs: tuple | None = None) -> dict[str, Any]:
   """Sweep + schedule rollouts of `policy` and the imitation-only `baseline`; writes sweep.csv, figures and
-  returns the headline metrics (also in out/metrics.json)."""
+  returns the headline metrics (also in out/metrics.json). `inputs` = (clips, PAE model, representation API) the
+  policies were trained on; by default rebuilt from the policy's metadata (library clips, committed PAE)."""
   from dfm_jax.experiments import curriculum  # pylint: disable=import-outside-toplevel
   out.mkdir(parents=True, exist_ok=True)
   _, cur_cfg, meta = policy_lib.load_policy(policy)
   if cur_cfg.task != task:
     raise ValueError(f"{policy}: a '{cur_cfg.task}' policy (dance_env_config.json task); expected a {task} policy")
-  clips, model, rep, _ = curriculum.inputs_for(meta, cur_cfg.conditioning)
+  clips, model, rep = inputs or curriculum.inputs_for(meta, cur_cfg.conditioning)[:3]
   num_steps = clips[0].qpos.shape[0] - 1
   settle = min(int(SETTLE_S / cur_cfg.ctrl_dt), num_steps // 2)
   cmds = sweep_commands(task, cur_cfg)

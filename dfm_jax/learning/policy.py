@@ -47,7 +47,7 @@ def save_policy(path: pathlib.Path, step: int, params: Any, env_config: DanceEnv
 
 def load_policy(folder: pathlib.Path, deterministic: bool = True):
   """Returns (policy(obs, key) -> (action, extras), env config, meta) from a folder written by `save_policy`."""
-  folder = pathlib.Path(folder)
+  folder = pathlib.Path(folder).resolve()  # orbax needs absolute paths.
   for name in (ENV_CONFIG_FILE, META_FILE, "ppo_network_config.json"):
     if not (folder / name).exists():
       raise FileNotFoundError(f"{folder}: missing '{name}'; expected a policy folder written by save_policy")

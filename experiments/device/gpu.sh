@@ -39,6 +39,20 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
              ${CURRICULUM_ARGS:-} > "$OUT/$task.log" 2>&1 &
          done
          wait; for task in locomotion gaze; do echo "--- $task"; tail -12 "$OUT/$task.log"; done ;;
+    all-parallel)  # bench-env, the imitation runs ($MODES) and both curricula at once (one device call).
+         timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" ${BENCH_ENV_ARGS:-} \
+           > "$OUT/bench_env.log" 2>&1 &
+         for mode in ${MODES:-dfm fld deepmimic}; do
+           timeout $(left) python3 -m dfm_jax.experiments.train_dance --conditioning "$mode" --out "$RUNS/train_$mode" \
+             ${TRAIN_ARGS:-} > "$OUT/train_$mode.log" 2>&1 &
+         done
+         for task in ${TASKS:-locomotion gaze}; do
+           timeout $(left) python3 -m dfm_jax.experiments.$task --out "$RUNS/$task" --from-policy "$FROM_POLICY" \
+             ${CURRICULUM_ARGS:-} > "$OUT/$task.log" 2>&1 &
+         done
+         wait; tail -12 "$OUT/bench_env.log"
+         for f in ${MODES:-dfm fld deepmimic}; do echo "--- $f"; tail -4 "$OUT/train_$f.log"; done
+         for f in ${TASKS:-locomotion gaze}; do echo "--- $f"; tail -6 "$OUT/$f.log"; done ;;
     evaluate) timeout $(left) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;
     *) echo "unknown step $s" ;;
   esac
