@@ -26,9 +26,9 @@ def test_tiny_sim2sim_runs(tmp_path):
   assert s["within_tolerance"], s
 
 
-def test_missing_committed_models_say_so(capsys, tmp_path):
-  from dfm_jax import representation as rep
-  if (rep.MODELS_DIR / "dfm" / "config.json").exists():
-    pytest.skip("committed models present")
-  assert sim2sim.main(["--out", str(tmp_path)]) == 2
-  assert "python -m" in capsys.readouterr().err
+def test_missing_models_say_so(capsys, tmp_path):
+  missing = tmp_path / "nothing_here"
+  assert sim2sim.main(["--out", str(tmp_path / "out"), "--pae", str(missing), "--policy", str(missing),
+                       "--bundle", str(missing)]) == 2
+  err = capsys.readouterr().err
+  assert str(missing) in err and "python -m" in err

@@ -37,3 +37,22 @@ def test_policy_loads_and_evaluates(tiny_train_run, tmp_path):
   summary = evaluate.write_report(tmp_path, {"deepmimic": result})
   assert 0.0 < summary["mae_rad"]["deepmimic"] < 1.0
   assert (tmp_path / "mae.md").exists() and (tmp_path / "fig4_joint_tracking.png").exists()
+
+
+def test_stop_reason_time_limit_and_imitation_goal():
+  # Epochs of 10 s after a 100 s first epoch (compilation) that started at t = 0.
+  ends = [100.0, 110.0, 120.0]
+  assert train_lib.stop_reason(ends, 0.0, 10, 0.5, None, None) == ""
+  assert train_lib.stop_reason(ends, 0.0, 10, 0.5, 135.0, None) == ""  # 120 + 10 <= 135: one more fits.
+  assert "time limit" in train_lib.stop_reason(ends, 0.0, 10, 0.5, 125.0, None)
+  assert "time limit" in train_lib.stop_reason(ends[:1], 0.0, 10, 0.5, 150.0, None)  # 100 + 100 > 150.
+  assert "imitation reward 0.910" in train_lib.stop_reason(ends, 0.0, 10, 0.91, None, 0.9)
+  assert train_lib.stop_reason(ends, 0.0, 10, float("nan"), None, 0.9) == ""
+  assert train_lib.stop_reason(ends, 0.0, 3, 0.95, 1.0, 0.9) == ""  # The planned last epoch ends anyway.
+
+
+def test_first_epoch_reaching_goal():
+  rows = [{"step": 10, "wall_s": 5.0, "imitation_per_step": 0.8},
+          {"step": 20, "wall_s": 9.0, "imitation_per_step": 0.92}]
+  assert train_lib._first_reaching(rows, 0.9) == (20, 9.0)  # pylint: disable=protected-access
+  assert train_lib._first_reaching(rows[:1], 0.9) == (None, None)  # pylint: disable=protected-access

@@ -58,10 +58,9 @@ def test_tiny_experiment_runs(tmp_path):
   assert (tmp_path / "per_pair.csv").read_text().count("\n") == 1 + 3 * 2
 
 
-def test_missing_committed_models_say_so(capsys):
-  from dfm_jax import representation as rep
-  if (rep.MODELS_DIR / "dfm" / "config.json").exists():
-    pytest.skip("committed models present")
-  assert tr.main(["--out", "/tmp/unused-transitions"]) == 2
+def test_missing_models_say_so(capsys, tmp_path):
+  missing = tmp_path / "nothing_here"
+  assert tr.main(["--out", str(tmp_path / "out"), "--pae", str(missing), "--policy", str(missing)]) == 2
   err = capsys.readouterr().err
-  assert "dfm" in err and "python -m" in err
+  assert str(missing) in err and "python -m" in err
+  assert not (tmp_path / "out").exists()

@@ -188,14 +188,9 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     else:  # brax calls this after the epoch's checkpoint was saved, so stopping here loses nothing.
       row = logger.epoch(offset + step, metrics)
       epoch_walls.append(time.time())
-      if len(epoch_walls) >= epochs:
-        return
-      if stop_at_imitation is not None and row["imitation_per_step"] >= stop_at_imitation:
-        raise _StopTraining(f"imitation reward {row['imitation_per_step']:.3f} reached {stop_at_imitation}")
-      # The next epoch is assumed to take as long as the last (the first one's time includes compilation).
-      last_epoch = epoch_walls[-1] - (epoch_walls[-2] if len(epoch_walls) > 1 else t_start)
-      if time_limit_s is not None and epoch_walls[-1] + last_epoch - t_start > time_limit_s:
-        raise _StopTraining(f"time limit {time_limit_s:.0f} s: stopped after {len(epoch_walls)} of {epochs} epochs")
+      reason = stop_reason(epoch_walls, t_start, epochs, row["imitation_per_step"], time_limit_s, stop_at_imitation)
+      if reason:
+        raise _StopTraining(reason)
 
   stopped = ""
   if epochs > 0:
@@ -221,6 +216,22 @@ def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
   length = metrics.get("eval/avg_episode_length", float("nan"))
   return {"episode_reward": metrics.get("eval/episode_reward", float("nan")), "episode_length": length,
           "imitation_per_step": metrics.get("eval/episode_reward/joint_pos_imitation", float("nan")) / length}
+
+
+def stop_reason(epoch_ends: list[float], t_start: float, epochs: int, imitation: float,
+                time_limit_s: Optional[float], imitation_goal: Optional[float]) -> str:
+  """Why training should stop after the epoch that ended at epoch_ends[-1] ("" to go on): the imitation goal was
+  reached, or the next epoch, assumed as long as the last (the first one's time includes compilation), would end
+  past the time limit. Never after the planned last epoch, which ends anyway."""
+  done = len(epoch_ends)
+  if done >= epochs:
+    return ""
+  if imitation_goal is not None and imitation >= imitation_goal:
+    return f"imitation reward {imitation:.3f} reached {imitation_goal}"
+  last_epoch = epoch_ends[-1] - (epoch_ends[-2] if done > 1 else t_start)
+  if time_limit_s is not None and epoch_ends[-1] + last_epoch - t_start > time_limit_s:
+    return f"time limit {time_limit_s:.0f} s: stopped after {done} of {epochs} epochs"
+  return ""
 
 
 def _first_reaching(rows: list[dict[str, float]], goal: float) -> tuple[Optional[int], Optional[float]]:

@@ -58,7 +58,8 @@ def load_model(path: str | pathlib.Path) -> PAEModel:
   path = pathlib.Path(path).absolute()
   config_path = path / _CONFIG
   if not config_path.exists():
-    raise FileNotFoundError(f"{config_path}: no PAE model here (expected {_CONFIG} written by save_model)")
+    raise FileNotFoundError(f"{config_path}: no PAE model here (expected {_CONFIG} written by save_model; train "
+                            "and save one with python -m dfm_jax.experiments.encode --out DIR --save-models DIR)")
   meta = json.loads(config_path.read_text())
   if meta.get("format") not in _FORMATS or "config" not in meta:
     raise ValueError(f"{config_path}: expected keys 'format' in {_FORMATS} and 'config', got {sorted(meta)}")
