@@ -3,6 +3,7 @@ parameter transfer, and both entry points end to end at the tiny size (locomotio
 gaze starts from locomotion's stage-1 policy)."""
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -124,18 +125,17 @@ def test_locomotion_chain_end_to_end_and_resume(locomotion_run):
 
 
 @pytest.mark.slow
-def test_gaze_from_imitation_policy(locomotion_run, tmp_path):
+def test_gaze_from_imitation_policy(locomotion_run, tmp_path, monkeypatch):
   loco, _, _ = locomotion_run
-  args = ["--out", str(tmp_path), "--tiny", "--from-policy", str(loco / "1_imitation" / "policy"),
-          "--eval-clips", "2"]
-  assert curriculum.main("gaze", args) == 0
-  summary = json.loads((tmp_path / "summary.json").read_text())
-  assert not (tmp_path / "1_imitation").exists()
+  monkeypatch.chdir(tmp_path)  # Relative run and policy folders (orbax itself accepts only absolute paths).
+  imitation = os.path.relpath(loco / "1_imitation" / "policy", tmp_path)
+  assert curriculum.main("gaze", ["--out", "run", "--tiny", "--from-policy", imitation, "--eval-clips", "2"]) == 0
+  summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+  assert not (tmp_path / "run" / "1_imitation").exists()
   assert np.isfinite(summary["head_angle_rmse_rad"]) and 0.0 < summary["imitation_mae_rad"] < 1.0
-  assert (tmp_path / "eval" / "fig10_gaze.png").exists()
-  assert curriculum.main("gaze", ["--out", str(tmp_path / "e"), "--eval-only", "--policy",
-                                  str(tmp_path / "2_gaze" / "policy"), "--baseline",
-                                  str(loco / "1_imitation" / "policy"), "--eval-clips", "2"]) == 0
+  assert (tmp_path / "run" / "eval" / "fig10_gaze.png").exists()
+  assert curriculum.main("gaze", ["--out", "e", "--eval-only", "--policy", "run/2_gaze/policy", "--baseline",
+                                  imitation, "--eval-clips", "2"]) == 0
   assert json.loads((tmp_path / "e" / "summary.json").read_text())["head_angle_rmse_rad"] == pytest.approx(
       summary["head_angle_rmse_rad"], rel=1e-6)
 

@@ -74,6 +74,17 @@ def load_inputs(conditioning: str, mode: str):
   return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
 
 
+def init_distributed() -> None:
+  """jax.distributed.initialize() before any other JAX call, so brax's ppo.train spans every process's devices.
+  jax reads JAX_COORDINATOR_ADDRESS itself; JAX_NUM_PROCESSES and JAX_PROCESS_ID are read here (on SLURM and other
+  clusters jax detects all three when they are unset)."""
+  env = {k: os.environ.get(k) for k in ("JAX_NUM_PROCESSES", "JAX_PROCESS_ID")}
+  jax.distributed.initialize(num_processes=int(env["JAX_NUM_PROCESSES"]) if env["JAX_NUM_PROCESSES"] else None,
+                             process_id=int(env["JAX_PROCESS_ID"]) if env["JAX_PROCESS_ID"] else None)
+  print(f"jax.distributed: process {jax.process_index()} of {jax.process_count()}, "
+        f"{jax.local_device_count()} local / {jax.device_count()} devices")
+
+
 def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder (resumed if it exists)")
@@ -84,10 +95,15 @@ def main(argv=None) -> int:
   parser.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (tests)")
   parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                       help="stop after the last epoch expected to end within this time (resume to go on)")
+  parser.add_argument("--distributed", action="store_true",
+                      help="multi-host run: jax.distributed.initialize() from JAX_COORDINATOR_ADDRESS, "
+                           "JAX_NUM_PROCESSES, JAX_PROCESS_ID (see experiments/MULTI_GPU.md)")
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
   args = parser.parse_args(argv)
+  if args.distributed:
+    init_distributed()
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
     print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "

@@ -198,7 +198,7 @@ def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
                             f"runs/train-dance/policy to {policy_dir}")
   _, env_config, meta = policy_lib.load_policy(policy_dir)
   config = ppo_checkpoint.load_config(policy_dir)  # brax appends ppo_network_config.json
-  params = ppo_checkpoint.load(policy_dir)
+  params = ppo_checkpoint.load(pathlib.Path(policy_dir).resolve())  # orbax needs absolute paths.
   policy = NumpyPolicy.from_brax_params(params, bool(config.normalize_observations))
   bundle = make_bundle(NumpyPAE.from_model(model), policy, env_config, dance_tracks(),
                        {"pae": str(pae_dir or rep.MODELS_DIR / "dfm"), "policy": str(policy_dir),

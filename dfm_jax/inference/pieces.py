@@ -37,7 +37,7 @@ def load_policy_params(policy_dir: Optional[pathlib.Path], name: str = "dfm") ->
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
   folder = _policy_folder(policy_dir, name)
   inference, env_config, _ = policy_lib.load_policy(folder)
-  return ppo_checkpoint.load(folder), inference, env_config
+  return ppo_checkpoint.load(pathlib.Path(folder).resolve()), inference, env_config
 
 
 def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir: Optional[pathlib.Path] = None,

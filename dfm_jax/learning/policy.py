@@ -36,6 +36,7 @@ def save_policy(path: pathlib.Path, step: int, params: Any, env_config: DanceEnv
   config = ppo_checkpoint.network_config(observation_size=observation_size, action_size=14,
                                          normalize_observations=normalize_observations,
                                          network_factory=network_factory(network.hidden, network.init_noise_std))
+  path = pathlib.Path(path).resolve()  # orbax writes only to absolute paths.
   params = jax.tree.map(jax.device_get, params)
   ppo_checkpoint.save(path, step, params, config)
   folder = pathlib.Path(path) / f"{step:012d}"
@@ -60,7 +61,7 @@ def load_policy(folder: pathlib.Path, deterministic: bool = True):
 
 def load_params(folder: pathlib.Path) -> list[Any]:
   """brax's raw params [normaliser state, policy params, value params] of a policy folder."""
-  return ppo_checkpoint.load(pathlib.Path(folder).resolve())
+  return ppo_checkpoint.load(pathlib.Path(folder).resolve())  # orbax needs absolute paths.
 
 
 def extend_observation(params: list[Any], extra: int) -> list[Any]:

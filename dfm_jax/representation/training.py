@@ -1,4 +1,5 @@
-"""PAE/FLD training: Eq. 3 loss, a jitted optax step, validation, and resumable orbax checkpoints."""
+"""PAE/FLD training: Eq. 3 loss, a jitted optax step (data-parallel over the local devices), validation, and
+resumable orbax checkpoints."""
 
 import dataclasses
 import functools
@@ -15,6 +16,7 @@ import numpy as np
 import optax
 import orbax.checkpoint as ocp
 import tqdm
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from dfm_jax import atomic
 from dfm_jax.representation import data, pae
@@ -41,7 +43,8 @@ class TrainResult:
   final_step: int
   resumed_from: int | None  # Step of the checkpoint the run continued from, None for a fresh start.
   history: list[dict]  # {'step', 'loss', 'val_mae_rad', 'val_last_frame_mae_rad'} at each validation.
-  timing: dict | None  # {'iterations_per_s', 'windows_per_s', 'steps_timed'}, compile excluded; None if untimed.
+  timing: dict | None  # {'iterations_per_s', 'windows_per_s', 'steps_timed', 'device', 'num_devices'}, compile
+  # excluded; None if untimed.
 
 
 def make_optimizer(config: PAEConfig) -> optax.GradientTransformation:
@@ -97,17 +100,41 @@ def forecast_loss(params, batch_stats, config: PAEConfig, frames: jax.Array, sta
   return loss, (new_stats, per_step)
 
 
+def batch_sharding(config: PAEConfig) -> NamedSharding | None:
+  """How a training batch is split: along its batch axis over a 1-D mesh ('data') of the local devices.
+
+  None on one device, so that case compiles exactly the single-device program. Everything else (params, optimiser
+  state, clip bank) is replicated, so jit's partitioner gives each device batch_size / n windows and all-reduces the
+  gradients; BatchNorm statistics remain those of the whole batch, hence the same numerics on any device count.
+  """
+  devices = jax.local_devices()
+  if len(devices) == 1:
+    return None
+  if config.batch_size % len(devices):
+    multiple = max(len(devices), len(devices) * round(config.batch_size / len(devices)))
+    raise ValueError(f"PAEConfig.batch_size={config.batch_size} is not divisible by the {len(devices)} local devices "
+                     f"that training batches are split over; set batch_size to a multiple of {len(devices)} "
+                     f"(e.g. {multiple}) or expose fewer devices (CUDA_VISIBLE_DEVICES)")
+  return NamedSharding(Mesh(np.array(devices), ("data",)), PartitionSpec("data"))
+
+
+def _replicated(sharding: NamedSharding) -> NamedSharding:
+  return NamedSharding(sharding.mesh, PartitionSpec())
+
+
 def _step_config(config: PAEConfig) -> PAEConfig:
   """The fields a step depends on; the rest are reset so runs of different length share one compilation."""
   return config.replace(iterations=1, val_every=1, checkpoint_every=1, val_windows=1, val_fraction=0.0, seed=0)
 
 
-@functools.partial(jax.jit, static_argnames=("config",))
+@functools.partial(jax.jit, static_argnames=("config", "sharding"))
 def _train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array, seed: jax.Array,
-                config: PAEConfig) -> tuple[TrainState, dict]:
+                config: PAEConfig, sharding: NamedSharding | None) -> tuple[TrainState, dict]:
   key = jax.random.fold_in(jax.random.key(seed), state.step)  # Data depend only on (seed, step): resumable.
   key_data, key_steps, key_noise = jax.random.split(key, 3)
   frames = data.sample_windows(bank, key_data, config.batch_size, config.window, config.forecast_steps)
+  if sharding is not None:
+    frames = jax.lax.with_sharding_constraint(frames, sharding)
   steps = forecast_steps_for(config, key_steps)
   grad_fn = jax.value_and_grad(forecast_loss, has_aux=True)
   (loss, (batch_stats, _)), grads = grad_fn(state.params, state.batch_stats, config, frames, state_std, steps,
@@ -115,14 +142,21 @@ def _train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array, 
   updates, opt_state = make_optimizer(config).update(grads, state.opt_state, state.params)
   params = optax.apply_updates(state.params, updates)
   new_state = TrainState(step=state.step + 1, params=params, batch_stats=batch_stats, opt_state=opt_state)
+  if sharding is not None:  # Keep the state replicated, as it came in.
+    new_state = jax.lax.with_sharding_constraint(new_state, _replicated(sharding))
   return new_state, {"loss": loss, "grad_norm": optax.tree.norm(grads)}
 
 
-def train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array,
-               config: PAEConfig) -> tuple[TrainState, dict]:
-  """One jitted optimiser step on `batch_size` windows drawn from fold_in(key(seed), step)."""
+def train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array, config: PAEConfig,
+               sharding: NamedSharding | None = None) -> tuple[TrainState, dict]:
+  """One jitted optimiser step on `batch_size` windows drawn from fold_in(key(seed), step).
+
+  Args:
+    sharding: `batch_sharding(config)` to split the batch over several devices (state, bank and std replicated on
+      its mesh, as `train` places them); None: one device.
+  """
   return _train_step(state, bank, jnp.asarray(state_std), jnp.asarray(config.seed, jnp.uint32),
-                     _step_config(config))
+                     _step_config(config), sharding)
 
 
 @jax.jit
@@ -195,6 +229,7 @@ def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | path
   Args:
     max_steps: stop before this step without a final checkpoint, as a kill would (for tests of resumption).
   """
+  sharding = batch_sharding(config)  # Checked first: a batch size that does not split fails before any work.
   mean, std = data.state_statistics(clips, config)
   bank = data.build_bank(clips, config, mean, std)
   val_windows = data.validation_windows(clips, config)
@@ -205,6 +240,9 @@ def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | path
     manager = _manager(workdir)
     if manager.latest_step() is not None:
       state, resumed_from = _restore(manager, state, config, mean, std)
+  step_std = std
+  if sharding is not None:  # Placed once, so steps do not copy them to every device again.
+    state, bank, step_std = jax.device_put((state, bank, std), _replicated(sharding))
   start = int(state.step)
   if workdir is not None:
     history = [h for h in _read_history(workdir) if h["step"] <= start]  # Drop entries of steps redone now.
@@ -214,7 +252,7 @@ def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | path
   bar = tqdm.tqdm(total=config.iterations, initial=start, desc=desc, disable=not progress, dynamic_ncols=True)
   timer_start, timed_from = None, None
   for step in range(start, stop):
-    state, metrics = train_step(state, bank, std, config)
+    state, metrics = train_step(state, bank, step_std, config, sharding)
     done = step + 1
     if timer_start is None:  # Time from the end of the first (compiling) step.
       jax.block_until_ready(state)
@@ -247,7 +285,7 @@ def _timing(config: PAEConfig, timer_start, timed_from, final_step: int) -> dict
     return None
   rate = steps / (time.perf_counter() - timer_start)
   return {"iterations_per_s": rate, "windows_per_s": rate * config.batch_size, "steps_timed": steps,
-          "device": jax.devices()[0].device_kind}
+          "device": jax.devices()[0].device_kind, "num_devices": jax.local_device_count()}
 
 
 def _store_timing(workdir: pathlib.Path, timing: dict | None) -> dict | None:

@@ -1,0 +1,94 @@
+"""Training on several local devices (issue #8), on CPU: subprocesses with 2 host devices, since JAX fixes its device
+count at start-up (XLA_FLAGS=--xla_force_host_platform_device_count=N)."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from dfm_jax import representation as rep
+from dfm_jax.learning import testing
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TIMEOUT_S = 900
+# The tiny PAE's sizes; a few steps (batch 50, Table I's, splits over 2 devices), the loss recorded at each.
+TINY_PAE = rep.PAEConfig(window=testing.TINY_PAE_WINDOW, hidden=testing.TINY_PAE_HIDDEN, iterations=5, val_every=1,
+                         checkpoint_every=5)
+
+
+def _run_on_host_devices(args: list[str], num_devices: int) -> subprocess.CompletedProcess:
+  env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={num_devices}", JAX_PLATFORMS="cpu",
+             JAX_COMPILATION_CACHE_DIR=os.environ.get("DFM_JAX_CACHE", str(ROOT / ".cache" / "jax")),
+             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
+  start = time.perf_counter()
+  result = subprocess.run([sys.executable] + args, env=env, cwd=ROOT, capture_output=True, text=True,
+                          timeout=TIMEOUT_S)
+  print(f"{' '.join(args[:3])}... on {num_devices} host devices: {time.perf_counter() - start:.1f} s")
+  assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
+  return result
+
+
+# Trains the PAEConfig of argv[2] (JSON) on 2 host devices and saves its parameters and losses to argv[1]; also checks
+# that the step is partitioned (gradients all-reduced across devices) and that an indivisible batch size is refused.
+_TWO_DEVICE_PAE_SCRIPT = """
+import json, sys
+import jax, jax.numpy as jnp, numpy as np
+from dfm_jax import representation as rep
+from dfm_jax.learning import testing
+from dfm_jax.representation import data, training
+assert jax.local_device_count() == 2, jax.devices()
+cfg, clips = rep.PAEConfig.from_json(json.loads(sys.argv[2])), testing.tiny_clips()
+result = rep.train(cfg, clips, progress=False)
+leaves = jax.tree.leaves(result.model.variables)
+assert all(len(x.sharding.device_set) == 2 for x in leaves), [x.sharding for x in leaves]
+assert result.timing["num_devices"] == 2
+sharding = training.batch_sharding(cfg)
+mean, std = data.state_statistics(clips, cfg)
+args = jax.device_put((training.init_train_state(cfg), data.build_bank(clips, cfg, mean, std), std),
+                      training._replicated(sharding))
+hlo = training._train_step.lower(*args, jnp.uint32(0), training._step_config(cfg), sharding).compile().as_text()
+assert "all-reduce" in hlo, "the step is not split over the devices"
+try:
+  training.batch_sharding(cfg.replace(batch_size=51))
+  raise SystemExit("batch_size 51 on 2 devices was accepted")
+except ValueError as e:
+  assert "PAEConfig.batch_size=51" in str(e) and "2 local devices" in str(e), e
+np.savez(sys.argv[1], *[np.asarray(x) for x in leaves], losses=np.array([h["loss"] for h in result.history]))
+print("ok")
+"""
+
+
+@pytest.mark.slow
+def test_pae_training_on_two_devices_matches_one_device(tmp_path):
+  """The batch split over 2 devices gives the 1-device parameters: BatchNorm and the loss see the whole batch."""
+  assert jax.local_device_count() == 1  # The in-process reference is the unsharded program.
+  out = tmp_path / "two_devices.npz"
+  _run_on_host_devices(["-c", _TWO_DEVICE_PAE_SCRIPT, str(out), json.dumps(TINY_PAE.to_json())], num_devices=2)
+  sharded = np.load(out)
+  reference = rep.train(TINY_PAE, testing.tiny_clips(), progress=False)
+  losses = np.array([h["loss"] for h in reference.history])
+  assert np.all(np.isfinite(sharded["losses"]))
+  np.testing.assert_allclose(sharded["losses"], losses, rtol=1e-4)
+  leaves = jax.tree.leaves(reference.model.variables)
+  assert len(sharded.files) == len(leaves) + 1 and len(losses) == TINY_PAE.iterations
+  # atol: conv biases ahead of a BatchNorm have zero true gradient, so they hold rounding noise that Adam scales up
+  # to ~1e-6 (differently for each summation order); a tenth of one Adam step (lr) bounds it.
+  for i, leaf in enumerate(leaves):
+    np.testing.assert_allclose(sharded[f"arr_{i}"], np.asarray(leaf), rtol=1e-4, atol=0.1 * TINY_PAE.learning_rate)
+
+
+@pytest.mark.slow
+def test_train_dance_runs_on_two_devices(tmp_path):
+  """brax's ppo.train pmaps the 16 tiny envs over both devices (8 each) and the run writes its policy and summary."""
+  out = tmp_path / "run"
+  _run_on_host_devices(["-m", "dfm_jax.experiments.train_dance", "--tiny", "--conditioning", "deepmimic",
+                        "--out", str(out), "--max-epochs", "1"], num_devices=2)
+  assert (out / "policy" / "policy_meta.json").exists()
+  summary = json.loads((out / "summary.json").read_text())
+  assert summary["env_steps"] > 0, summary
