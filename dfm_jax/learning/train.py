@@ -158,6 +158,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   if ppo.episode_length != env_cfg.episode_length:
     raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
                      f"= {env_cfg.episode_length}; expected equal")
+  _check_devices(ppo)
   run_dir = pathlib.Path(run_dir).resolve()  # orbax writes only to absolute paths.
   offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, network, clip_names, representation))
   plan = plan_epochs(ppo)
@@ -209,6 +210,17 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
       print_fn(f"{stopped}; run the same command again to train the rest")
   logger.close()
   return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped)
+
+
+def _check_devices(ppo: PPOConfig) -> None:
+  """brax splits num_envs, and each update's batch_size, over all devices (pmap; processes too)."""
+  import jax  # pylint: disable=import-outside-toplevel
+  n = jax.device_count()
+  for name in ("num_envs", "batch_size"):
+    if getattr(ppo, name) % n:
+      raise ValueError(f"PPOConfig.{name} = {getattr(ppo, name)} is not divisible by the {n} devices brax splits it "
+                       f"over; set --set ppo.{name}=<a multiple of {n}> or expose fewer devices "
+                       "(CUDA_VISIBLE_DEVICES)")
 
 
 def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
