@@ -23,7 +23,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 
-from dfm_jax import atomic, overrides  # noqa: E402
+from dfm_jax import atomic  # noqa: E402
 from dfm_jax.experiments import task_eval, train_dance  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
@@ -66,8 +66,8 @@ def run_chain(task: str, out: pathlib.Path, mode: str, conditioning: str = "dfm"
   out.mkdir(parents=True, exist_ok=True)
   print(f"run folder: {out.resolve()}  ({task} curriculum, {mode} configuration)")
   env_cfg, ppo = train_dance.configs(conditioning, mode, imitation_steps)
-  cfgs = overrides.apply_all({"env": env_cfg, "ppo": ppo, "network": train_dance.network_config(mode)}, assignments)
-  env_cfg, ppo, network = cfgs["env"], cfgs["ppo"], cfgs["network"]
+  env_cfg, ppo, network = train_dance.apply_overrides(env_cfg, ppo, train_dance.network_config(mode),
+                                                     list(assignments))
   stage1 = out / "1_imitation"
   if from_policy is not None:
     _, env_cfg, meta = policy_lib.load_policy(from_policy)
@@ -139,7 +139,7 @@ def main(task: str, argv=None) -> int:
   args = parser.parse_args(argv)
   try:
     env_cfg, ppo = train_dance.configs(args.conditioning, "tiny" if args.tiny else "cpu", None)
-    overrides.apply_all({"env": env_cfg, "ppo": ppo, "network": train_dance.network_config("cpu")}, args.set)
+    train_dance.apply_overrides(env_cfg, ppo, train_dance.network_config("cpu"), args.set)
   except ValueError as e:
     parser.error(str(e))
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")

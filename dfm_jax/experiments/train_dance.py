@@ -55,6 +55,18 @@ def network_config(mode: str) -> cfg_lib.NetworkConfig:
   return cfg_lib.NetworkConfig(hidden=(32, 32), init_noise_std=0.5) if mode == "tiny" else cfg_lib.NetworkConfig()
 
 
+def apply_overrides(env: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network: cfg_lib.NetworkConfig,
+                    assignments: list[str]) -> tuple[cfg_lib.DanceEnvConfig, cfg_lib.PPOConfig,
+                                                     cfg_lib.NetworkConfig]:
+  """`--set` assignments on the three sections; env.episode_length alone also sets PPO's (they must agree)."""
+  cfgs = overrides.apply_all({"env": env, "ppo": ppo, "network": network}, assignments)
+  env, ppo, network = cfgs["env"], cfgs["ppo"], cfgs["network"]
+  fields = {a.partition("=")[0].strip() for a in assignments}
+  if "env.episode_length" in fields and "ppo.episode_length" not in fields:
+    ppo = ppo.replace(episode_length=env.episode_length)
+  return env, ppo, network
+
+
 def load_inputs(conditioning: str, mode: str):
   """(clips, PAE model or None, representation API or None, representation name)."""
   if mode == "tiny":
@@ -110,12 +122,9 @@ def main(argv=None) -> int:
           "cores); the paper-scale run needs a GPU.")
   env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps)
   try:
-    cfgs = overrides.apply_all({"env": env_cfg, "ppo": ppo, "network": network_config(mode)}, args.set)
+    env_cfg, ppo, network = apply_overrides(env_cfg, ppo, network_config(mode), args.set)
   except ValueError as e:
     parser.error(str(e))
-  env_cfg, ppo, network = cfgs["env"], cfgs["ppo"], cfgs["network"]
-  if "env.episode_length" in " ".join(args.set) and "ppo.episode_length" not in " ".join(args.set):
-    ppo = ppo.replace(episode_length=env_cfg.episode_length)  # One episode length: set once, used by both.
   clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   train.train(args.out, env_cfg, ppo, table, [f"{c.name}@{c.speed:g}" for c in clips], rep_name,
