@@ -56,3 +56,11 @@ def test_first_epoch_reaching_goal():
           {"step": 20, "wall_s": 9.0, "imitation_per_step": 0.92}]
   assert train_lib._first_reaching(rows, 0.9) == (20, 9.0)  # pylint: disable=protected-access
   assert train_lib._first_reaching(rows[:1], 0.9) == (None, None)  # pylint: disable=protected-access
+
+
+def test_evaluate_on_the_trained_clips():
+  meta = {"conditioning": "deepmimic", "representation": "", "clips": ["head_bob@1", "rear_leg_alternate@0.5"]}
+  clips, model, _ = evaluate._inputs(meta, None, trained_clips=True)  # pylint: disable=protected-access
+  assert [(c.name, c.speed) for c in clips] == [("head_bob", 1.0), ("rear_leg_alternate", 0.5)] and model is None
+  all_clips, _, _ = evaluate._inputs(meta, None)  # pylint: disable=protected-access
+  assert len(all_clips) == 170

@@ -28,8 +28,9 @@ PLOT_DANCE = "rear_leg_alternate"
 PLOT_JOINTS = ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")
 
 
-def _inputs(meta: dict, num_clips: int | None):
-  """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE)."""
+def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
+  """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE); all 170
+  library clips, or with `trained_clips` the ones the policy was trained on."""
   representation = meta.get("representation", "")
   if representation == "tiny-untrained" or all(n.startswith("synthetic_") for n in meta.get("clips", [])):
     from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
@@ -37,6 +38,8 @@ def _inputs(meta: dict, num_clips: int | None):
   else:
     from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
     clips, model, rep = library.all_clips(), None, None
+    if trained_clips:
+      clips = [library.build_clip(n.rsplit("@", 1)[0], float(n.rsplit("@", 1)[1])) for n in meta["clips"]]
     if representation.startswith("committed:"):
       from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
       model = rep.load_committed(representation.split(":", 1)[1])
@@ -46,10 +49,10 @@ def _inputs(meta: dict, num_clips: int | None):
   return clips, model, rep
 
 
-def rollout(folder: pathlib.Path, num_clips: int | None = None) -> dict:
+def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False) -> dict:
   """Simulated joints [N, T, 14] with reference and reconstruction, for every clip, noise off, no resets."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
-  clips, model, rep = _inputs(meta, num_clips)
+  clips, model, rep = _inputs(meta, num_clips, trained_clips)
   num_frames = clips[0].qpos.shape[0]
   env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
@@ -139,6 +142,8 @@ def main(argv=None) -> int:
   parser.add_argument("--policy", type=pathlib.Path, action="append",
                       help="policy folder (repeatable); default: committed dfm, fld, deepmimic")
   parser.add_argument("--clips", type=int, default=None, help="evaluate only the first N clips")
+  parser.add_argument("--trained-clips", action="store_true",
+                      help="evaluate each policy on the clips it was trained on (default: all 170 clips)")
   parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/evaluate"))
   args = parser.parse_args(argv)
   folders = args.policy or [policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic")
@@ -148,7 +153,7 @@ def main(argv=None) -> int:
                             "python -m dfm_jax.experiments.train_dance and pass --policy DIR/policy")
   results = {}
   for folder in folders:
-    r = rollout(folder, args.clips)
+    r = rollout(folder, args.clips, args.trained_clips)
     name = folder.name if folder.name != "policy" else f"{r['conditioning']}:{folder.parent.name}"
     results[name] = r
   write_report(args.out, results)
