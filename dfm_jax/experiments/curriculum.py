@@ -66,16 +66,15 @@ def run_chain(task: str, out: pathlib.Path, mode: str, conditioning: str = "dfm"
   out.mkdir(parents=True, exist_ok=True)
   print(f"run folder: {out.resolve()}  ({task} curriculum, {mode} configuration)")
   env_cfg, ppo = train_dance.configs(conditioning, mode, imitation_steps)
-  env_cfg, ppo, network = train_dance.apply_overrides(env_cfg, ppo, train_dance.network_config(mode),
-                                                     list(assignments))
   stage1 = out / "1_imitation"
-  if from_policy is not None:
+  meta = None
+  imitation_policy = stage1 / "policy"
+  if from_policy is not None:  # The curriculum keeps the imitation policy's env (its observation and clips).
     _, env_cfg, meta = policy_lib.load_policy(from_policy)
     imitation_policy = pathlib.Path(from_policy)
     print(f"stage 1 skipped: starting from the imitation policy {imitation_policy}")
-  else:
-    meta = None
-    imitation_policy = stage1 / "policy"
+  env_cfg, ppo, network = train_dance.apply_overrides(env_cfg, ppo, train_dance.network_config(mode),
+                                                     list(assignments))
   clips, model, rep, rep_name = (inputs_for(meta, env_cfg.conditioning, mode) if meta else
                                  train_dance.load_inputs(env_cfg.conditioning, mode))
   names = [f"{c.name}@{c.speed:g}" for c in clips]
