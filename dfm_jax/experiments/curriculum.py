@@ -49,7 +49,7 @@ def inputs_for(meta: dict, conditioning: str, mode: str = ""):
   if mode == "tiny" or all(n.startswith("synthetic_") for n in meta.get("clips", [])):
     return train_dance.load_inputs(conditioning, "tiny")
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  clips = [library.build_clip(n.rsplit("@", 1)[0], float(n.rsplit("@", 1)[1])) for n in meta["clips"]]
+  clips = library.clips_from_labels(meta["clips"])
   rep_name = meta.get("representation", "")
   if conditioning == "deepmimic":
     return clips, None, None, ""
@@ -77,7 +77,8 @@ def run_chain(task: str, out: pathlib.Path, mode: str, conditioning: str = "dfm"
                                                      list(assignments))
   clips, model, rep, rep_name = (inputs_for(meta, env_cfg.conditioning, mode) if meta else
                                  train_dance.load_inputs(env_cfg.conditioning, mode))
-  names = [f"{c.name}@{c.speed:g}" for c in clips]
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  names = [library.clip_label(c) for c in clips]
   if from_policy is None and _stage_done(stage1) is None:
     print(f"stage 1: dance imitation until the imitation reward passes {IMITATION_GATE}")
     table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)

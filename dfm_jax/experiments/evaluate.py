@@ -39,7 +39,7 @@ def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
     from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
     clips, model, rep = library.all_clips(), None, None
     if trained_clips:
-      clips = [library.build_clip(n.rsplit("@", 1)[0], float(n.rsplit("@", 1)[1])) for n in meta["clips"]]
+      clips = library.clips_from_labels(meta["clips"])
     if representation.startswith("committed:"):
       from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
       model = rep.load_committed(representation.split(":", 1)[1])

@@ -127,7 +127,8 @@ def main(argv=None) -> int:
     parser.error(str(e))
   clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
-  train.train(args.out, env_cfg, ppo, table, [f"{c.name}@{c.speed:g}" for c in clips], rep_name,
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
               max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
   return 0
 

@@ -267,6 +267,22 @@ def build_clip(name: str, speed: float = 1.0, duration_s: float = 6.0, fps: floa
   return get(name).to_clip(speed=speed, duration_s=duration_s, fps=fps)
 
 
+def clip_label(clip) -> str:
+  """'name@speed', how run configs and policy metadata name a library clip (e.g. 'head_bob@1.25')."""
+  return f"{clip.name}@{clip.speed:g}"
+
+
+def clips_from_labels(labels) -> list[MotionClip]:
+  """The library clips that `clip_label` named, in order."""
+  clips = []
+  for label in labels:
+    name, at, speed = str(label).rpartition("@")
+    if not at:
+      raise ValueError(f"clip label {label!r}: expected 'name@speed', e.g. 'head_bob@1'")
+    clips.append(build_clip(name, float(speed)))
+  return clips
+
+
 def all_clips(speeds=SPEEDS, duration_s: float = 6.0, fps: float = robot.MOTION_FPS) -> list[MotionClip]:
   """Every dance at every speed, dance-major (34 x 5 = 170 clips by default). Clips are immutable and cached."""
   return [build_clip(name, float(s), duration_s, fps) for name in dance_names() for s in speeds]
