@@ -26,3 +26,23 @@ def test_committed_models_reconstruct_and_dfm_beats_fld(clip):
   # experiments/RESULTS.md (H100 run): 0.0355 rad (DFM) and 0.0966 rad (FLD) on this clip.
   assert mae_dfm < 0.05, mae_dfm
   assert mae_fld > 1.5 * mae_dfm, (mae_dfm, mae_fld)
+
+
+def _committed_policy_folders():
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  return sorted(p.parent for p in policy_lib.POLICIES_DIR.rglob(policy_lib.META_FILE))
+
+
+@pytest.mark.parametrize("folder", _committed_policy_folders(), ids=lambda p: p.name if p.parent.name == "policies"
+                         else f"{p.parent.name}/{p.name}")
+def test_committed_policies_load_and_act(folder):
+  """Every committed policy loads without training code, names library clips, and acts on its observation size."""
+  import jax  # pylint: disable=import-outside-toplevel
+  import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import env as env_lib  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  policy, env_cfg, meta = policy_lib.load_policy(folder)
+  assert len(library.clips_from_labels(meta["clips"])) == len(meta["clips"]) > 0
+  obs_size = env_lib.observation_size(env_cfg.conditioning, 8, env_cfg.task)
+  action, _ = policy(jnp.zeros(obs_size), jax.random.key(0))
+  assert action.shape == (14,) and bool(jnp.all(jnp.abs(action) <= 1.0))

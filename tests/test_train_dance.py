@@ -20,6 +20,8 @@ def test_resume_continues_to_total(tiny_train_run):
   assert first["env_steps"] == plan.epoch_steps and first["resumed_from_step"] == 0
   assert summary["resumed_from_step"] == plan.epoch_steps
   assert summary["env_steps"] == plan.total_steps
+  # The time spent compiling (counted from jax.monitoring's events) is part of the session's wall-clock time.
+  assert 0.0 < first["compile_s"] < first["wall_time_s"]
   assert np.isfinite(summary["imitation_reward"]) and 0.0 < summary["imitation_reward"] <= 1.0
   steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir())
   assert steps == [plan.epoch_steps * (i + 1) for i in range(plan.num_epochs)]
@@ -34,6 +36,10 @@ def test_policy_loads_and_evaluates(tiny_train_run, tmp_path):
   assert env_cfg.conditioning == "deepmimic" and env_cfg.action_mode == "home" and meta["step"] > 0
   result = evaluate.rollout(out / "policy")
   assert result["q_sim"].shape == result["q_ref"].shape
+  # Clips rolled out one at a time (the batching that all 170 clips need on CPU) give the same joints.
+  one_by_one = evaluate.rollout(out / "policy", batch=1)
+  np.testing.assert_allclose(one_by_one["q_sim"], result["q_sim"], atol=1e-5)
+  np.testing.assert_array_equal(one_by_one["fell"], result["fell"])
   summary = evaluate.write_report(tmp_path, {"deepmimic": result})
   assert 0.0 < summary["mae_rad"]["deepmimic"] < 1.0
   assert (tmp_path / "mae.md").exists() and (tmp_path / "fig4_joint_tracking.png").exists()
@@ -46,6 +52,9 @@ def test_stop_reason_time_limit_and_imitation_goal():
   assert train_lib.stop_reason(ends, 0.0, 10, 0.5, 135.0, None) == ""  # 120 + 10 <= 135: one more fits.
   assert "time limit" in train_lib.stop_reason(ends, 0.0, 10, 0.5, 125.0, None)
   assert "time limit" in train_lib.stop_reason(ends[:1], 0.0, 10, 0.5, 150.0, None)  # 100 + 100 > 150.
+  # The same first epoch, 90 s of it compiling: the next one is estimated at 10 s and fits.
+  assert train_lib.stop_reason(ends[:1], 0.0, 10, 0.5, 150.0, None, compile_s=90.0) == ""
+  assert "time limit" in train_lib.stop_reason(ends[:1], 0.0, 10, 0.5, 105.0, None, compile_s=90.0)
   assert "imitation reward 0.910" in train_lib.stop_reason(ends, 0.0, 10, 0.91, None, 0.9)
   assert train_lib.stop_reason(ends, 0.0, 10, float("nan"), None, 0.9) == ""
   assert train_lib.stop_reason(ends, 0.0, 3, 0.95, 1.0, 0.9) == ""  # The planned last epoch ends anyway.

@@ -12,6 +12,7 @@ import argparse
 import os
 import pathlib
 import sys
+import time
 
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
@@ -26,6 +27,7 @@ from dfm_jax.learning import reference  # noqa: E402
 
 PLOT_DANCE = "rear_leg_alternate"
 PLOT_JOINTS = ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")
+ROLLOUT_BATCH = 24  # clips per compiled rollout (envs in one vmap)
 
 
 def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
@@ -49,34 +51,50 @@ def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
   return clips, model, rep
 
 
-def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False) -> dict:
-  """Simulated joints [N, T, 14] with reference and reconstruction, for every clip, noise off, no resets."""
+def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False,
+            batch: int = ROLLOUT_BATCH) -> dict:
+  """Simulated joints [N, T, 14] with reference and reconstruction, for every clip, noise off, no resets.
+
+  Clips run `batch` at a time through one compiled rollout (the last batch padded): on the 2-core CPU machine one
+  rollout of all 170 clips at once never returned (XLA's CPU runtime sat idle waiting on it, 2026-12-13)."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
   clips, model, rep = _inputs(meta, num_clips, trained_clips)
   num_frames = clips[0].qpos.shape[0]
-  env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1)
+  # Every rollout starts at frame 0, so FLD's held-latent reference is needed for that start only (the training
+  # grid of starts would decode a whole clip per start and clip: over an hour for 170 clips on CPU).
+  env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1, fld_start_stride=num_frames)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   env = env_lib.DanceEnv(env_cfg, table)
   n = len(clips)
+  batch = min(batch, n)
 
   @jax.jit
-  def run(keys):
-    state = jax.vmap(env.reset_to)(keys, jnp.arange(n), jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.int32))
+  def run(keys, clip_ids):
+    zeros = jnp.zeros(batch, jnp.int32)
+    state = jax.vmap(env.reset_to)(keys, clip_ids, zeros, zeros)
 
     def body(state, key):
-      action, _ = jax.vmap(policy)(state.obs, jax.random.split(key, n))
+      action, _ = jax.vmap(policy)(state.obs, jax.random.split(key, batch))
       state = jax.vmap(env.step)(state, action)
       return state, (state.pipeline_state.qpos[:, 7:], state.done)
 
     _, (q, done) = jax.lax.scan(body, state, jax.random.split(keys[0], num_frames - 1))
     return state.pipeline_state.qpos[:, 7:], q, done
 
-  q0, q, done = run(jax.random.split(jax.random.key(0), n))
-  q_sim = np.concatenate([np.asarray(q0)[:, None], np.swapaxes(np.asarray(q), 0, 1)], axis=1)  # [N, T, 14]
+  keys = jax.random.split(jax.random.key(0), n)
+  q_sim, fell = [], []
+  for start in range(0, n, batch):
+    ids = np.minimum(np.arange(start, start + batch), n - 1)  # Pad the last batch with the last clip.
+    keep = min(batch, n - start)
+    q0, q, done = run(keys[ids], jnp.asarray(ids, jnp.int32))
+    q_sim.append(np.concatenate([np.asarray(q0)[:, None], np.swapaxes(np.asarray(q), 0, 1)], axis=1)[:keep])
+    fell.append(np.asarray(done).any(axis=0)[:keep])
+    if n > batch:
+      print(f"      clips {start + keep}/{n}", flush=True)
   fld = env_cfg.conditioning == "fld"  # FLD's reference from frame 0 is the held-theta one of start 0.
   q_star = np.asarray(table.fld_q_star[:, 0, :num_frames] if fld else table.q_star)
-  return {"clips": clips, "q_sim": q_sim, "q_ref": np.asarray(table.q_ref), "q_star": q_star,
-          "fell": np.asarray(done).any(axis=0), "conditioning": env_cfg.conditioning}
+  return {"clips": clips, "q_sim": np.concatenate(q_sim), "q_ref": np.asarray(table.q_ref), "q_star": q_star,
+          "fell": np.concatenate(fell), "conditioning": env_cfg.conditioning}
 
 
 def mae_tables(results: dict[str, dict]) -> tuple[list[dict], dict[str, float]]:
@@ -152,9 +170,13 @@ def main(argv=None) -> int:
     raise FileNotFoundError(f"No committed policies under {policy_lib.POLICIES_DIR}; train one with "
                             "python -m dfm_jax.experiments.train_dance and pass --policy DIR/policy")
   results = {}
-  for folder in folders:
+  for i, folder in enumerate(folders):
+    print(f"[{i + 1}/{len(folders)}] rolling out {folder} ...", flush=True)
+    t0 = time.time()
     r = rollout(folder, args.clips, args.trained_clips)
     name = folder.name if folder.name != "policy" else f"{r['conditioning']}:{folder.parent.name}"
+    print(f"      {name}: {len(r['clips'])} clips x {r['q_sim'].shape[1]} frames in {time.time() - t0:.0f} s",
+          flush=True)
     results[name] = r
   write_report(args.out, results)
   return 0

@@ -17,6 +17,7 @@ import pathlib
 import time
 from typing import Any, Callable, Optional
 
+import jax.monitoring
 import numpy as np
 
 from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)
@@ -30,6 +31,19 @@ from brax.training.agents.ppo import train as ppo_train  # noqa: E402  (after th
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 IMITATION_GOAL = 0.9  # DFM: the curricula start once the imitation reward passes 0.9.
+
+
+_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/backend_compile_duration")
+_compile_seconds = [0.0]  # Tracing, lowering and XLA compilation in this process so far (all threads).
+
+
+def _count_compile_time(event: str, duration_s: float, **_) -> None:
+  if event in _COMPILE_EVENTS:
+    _compile_seconds[0] += duration_s
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_compile_time)
 
 
 class _StopTraining(Exception):
@@ -174,6 +188,8 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   meta = {"conditioning": env_cfg.conditioning, "representation": representation, "clips": clip_names}
 
   epoch_walls: list[float] = []
+  epoch_compile_s: list[float] = []  # compilation time inside each epoch (the first compiles brax's programs).
+  compile_at_start = _compile_seconds[0]
 
   def save(step, make_policy, params):
     del make_policy
@@ -189,7 +205,9 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     else:  # brax calls this after the epoch's checkpoint was saved, so stopping here loses nothing.
       row = logger.epoch(offset + step, metrics)
       epoch_walls.append(time.time())
-      reason = stop_reason(epoch_walls, t_start, epochs, row["imitation_per_step"], time_limit_s, stop_at_imitation)
+      epoch_compile_s.append(_compile_seconds[0] - sum(epoch_compile_s) - compile_at_start)
+      reason = stop_reason(epoch_walls, t_start, epochs, row["imitation_per_step"], time_limit_s, stop_at_imitation,
+                           epoch_compile_s[-1])
       if reason:
         raise _StopTraining(reason)
 
@@ -209,7 +227,10 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
       stopped = str(stop)
       print_fn(f"{stopped}; run the same command again to train the rest")
   logger.close()
-  return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped)
+  timing = {"compile_s": sum(epoch_compile_s)}
+  if len(epoch_walls) > 1:  # Epochs after the first, which compiles: PPO training speed without compilation.
+    timing["steady_env_steps_per_s"] = plan.epoch_steps * (len(epoch_walls) - 1) / (epoch_walls[-1] - epoch_walls[0])
+  return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped, timing)
 
 
 def _check_devices(ppo: PPOConfig) -> None:
@@ -231,17 +252,19 @@ def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
 
 
 def stop_reason(epoch_ends: list[float], t_start: float, epochs: int, imitation: float,
-                time_limit_s: Optional[float], imitation_goal: Optional[float]) -> str:
+                time_limit_s: Optional[float], imitation_goal: Optional[float], compile_s: float = 0.0) -> str:
   """Why training should stop after the epoch that ended at epoch_ends[-1] ("" to go on): the imitation goal was
-  reached, or the next epoch, assumed as long as the last (the first one's time includes compilation), would end
-  past the time limit. Never after the planned last epoch, which ends anyway."""
+  reached, or the next epoch, assumed as long as the last one less the `compile_s` seconds it spent compiling (the
+  first epoch compiles brax's programs, minutes for a big env), would end past the time limit. Never after the
+  planned last epoch, which ends anyway."""
   done = len(epoch_ends)
   if done >= epochs:
     return ""
   if imitation_goal is not None and imitation >= imitation_goal:
     return f"imitation reward {imitation:.3f} reached {imitation_goal}"
   last_epoch = epoch_ends[-1] - (epoch_ends[-2] if done > 1 else t_start)
-  if time_limit_s is not None and epoch_ends[-1] + last_epoch - t_start > time_limit_s:
+  next_epoch = max(last_epoch - compile_s, 0.0)
+  if time_limit_s is not None and epoch_ends[-1] + next_epoch - t_start > time_limit_s:
     return f"time limit {time_limit_s:.0f} s: stopped after {done} of {epochs} epochs"
   return ""
 
@@ -254,7 +277,7 @@ def _first_reaching(rows: list[dict[str, float]], goal: float) -> tuple[Optional
   return None, None
 
 
-def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped) -> dict[str, Any]:
+def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped, timing) -> dict[str, Any]:
   latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
   if latest is None:
     raise RuntimeError(f"{run_dir}: training wrote no checkpoint")
@@ -274,6 +297,7 @@ def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped) 
       "complete": latest[0] >= plan.total_steps,
       "stopped_early": stopped,
       "policy": str((run_dir / "policy").resolve()),
+      **timing,
   }
   goal_step, goal_wall = _first_reaching(logger.rows, IMITATION_GOAL)
   summary["steps_to_imitation_0.9"] = goal_step  # This session's rows only (None: not reached).

@@ -40,7 +40,7 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
          done
          wait; for task in locomotion gaze; do echo "--- $task"; tail -12 "$OUT/$task.log"; done ;;
     all-parallel)  # bench-env, the imitation runs ($MODES) and both curricula at once (one device call).
-         timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" ${BENCH_ENV_ARGS:-} \
+         [ "${BENCH_ENV:-1}" = 1 ] && timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" ${BENCH_ENV_ARGS:-} \
            > "$OUT/bench_env.log" 2>&1 &
          for mode in ${MODES:-dfm fld deepmimic}; do
            timeout $(left) python3 -m dfm_jax.experiments.train_dance --conditioning "$mode" --out "$RUNS/train_$mode" \
@@ -50,13 +50,17 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
            timeout $(left) python3 -m dfm_jax.experiments.$task --out "$RUNS/$task" --from-policy "$FROM_POLICY" \
              ${CURRICULUM_ARGS:-} > "$OUT/$task.log" 2>&1 &
          done
-         wait; tail -12 "$OUT/bench_env.log"
+         wait; tail -12 "$OUT/bench_env.log" 2>/dev/null
          for f in ${MODES:-dfm fld deepmimic}; do echo "--- $f"; tail -4 "$OUT/train_$f.log"; done
          for f in ${TASKS:-locomotion gaze}; do echo "--- $f"; tail -6 "$OUT/$f.log"; done ;;
     evaluate) timeout $(left) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;
     *) echo "unknown step $s" ;;
   esac
 done
-# The tool returns files of at most 16 MB: leave training checkpoints out (each run folder keeps its final policy/
-# and the encode step writes its models to dfm_jax/representation/models).
-tar czf "$OUT/runs.tgz" --exclude='checkpoints' "$RUNS" dfm_jax/representation/models 2>/dev/null; ls -la "$OUT"
+# The tool returns files of at most 16 MB: of each run's checkpoints keep only the latest (enough to resume it in a
+# later call: carry runs/gpu back), and the PAE models only when the encode step wrote them.
+keep=$(for c in $(find "$RUNS" -type d -name checkpoints); do ls -d "$c"/*/ 2>/dev/null | sort -V | tail -1; done)
+skip=$(for c in $(find "$RUNS" -type d -name checkpoints); do ls -d "$c"/*/ 2>/dev/null | sort -V | head -n -1; done)
+models=$([ -d "$RUNS/encode" ] && echo dfm_jax/representation/models)
+tar czf "$OUT/runs.tgz" $(for d in $skip; do echo --exclude="${d%/}"; done) "$RUNS" $models 2>/dev/null
+ls -la "$OUT"; echo "kept checkpoints:"; echo "$keep"
