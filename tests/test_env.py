@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from dfm_jax import representation as rep
+from dfm_jax import robot
 from dfm_jax.learning import config as cfg_lib
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import reference, testing
@@ -133,6 +134,15 @@ def test_bad_config_names_field():
     cfg_lib.DanceEnvConfig.from_json({"episode_lenght": 3}, source="x.json")
   with pytest.raises(ValueError, match="init_noise_std"):
     cfg_lib.NetworkConfig(init_noise_std=0.0)
+
+
+def test_saved_config_from_another_checkout_finds_this_robot(tmp_path):
+  saved = cfg_lib.DanceEnvConfig().to_json() | {"scene_xml": "/elsewhere/clone/robots/aibo/scene.xml"}
+  assert cfg_lib.DanceEnvConfig.from_json(saved).scene_xml == str(robot.SCENE_XML)
+  own = tmp_path / "scene.xml"  # A scene outside any robots/ folder, or one that exists, is kept as saved.
+  own.write_text("<mujoco/>")
+  for path in (str(own), "/nowhere/scene.xml"):
+    assert cfg_lib.DanceEnvConfig.from_json(saved | {"scene_xml": path}).scene_xml == path
 
 
 def test_full_reset_wrapper_restarts_on_done():

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import pathlib
 from typing import Any
 
 from dfm_jax import robot
@@ -118,7 +119,19 @@ class DanceEnvConfig:
     if "noise" in data:
       _check_fields(NoiseScales, data["noise"], f"{source}: noise")
       data["noise"] = NoiseScales(**data["noise"])
+    if "scene_xml" in data:
+      data["scene_xml"] = _local_robot_path(data["scene_xml"])
     return cls(**data)
+
+
+def _local_robot_path(path: str) -> str:
+  """A saved config names the scene by absolute path, in the checkout that trained it; where that path is missing
+  here, the same file under this checkout's robots/ folder (committed policies load in any clone)."""
+  parts = pathlib.PurePath(path).parts
+  if pathlib.Path(path).exists() or "robots" not in parts:
+    return path
+  local = robot.ROBOTS_DIR.joinpath(*parts[len(parts) - parts[::-1].index("robots"):])
+  return str(local) if local.exists() else path
 
 
 def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfig:
