@@ -59,8 +59,11 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
 done
 # The tool returns files of at most 16 MB: of each run's checkpoints keep only the latest (enough to resume it in a
 # later call: carry runs/gpu back), and the PAE models only when the encode step wrote them.
-keep=$(for c in $(find "$RUNS" -type d -name checkpoints); do ls -d "$c"/*/ 2>/dev/null | sort -V | tail -1; done)
-skip=$(for c in $(find "$RUNS" -type d -name checkpoints); do ls -d "$c"/*/ 2>/dev/null | sort -V | head -n -1; done)
+excludes=(); echo "kept checkpoints:"
+for c in $(find "$RUNS" -type d -name checkpoints); do
+  steps=$(ls -d "$c"/*/ 2>/dev/null | sort); [ -n "$steps" ] || continue
+  echo "  $(echo "$steps" | tail -1)"
+  for d in $(echo "$steps" | head -n -1); do excludes+=(--exclude="${d%/}"); done
+done
 models=$([ -d "$RUNS/encode" ] && echo dfm_jax/representation/models)
-tar czf "$OUT/runs.tgz" $(for d in $skip; do echo --exclude="${d%/}"; done) "$RUNS" $models 2>/dev/null
-ls -la "$OUT"; echo "kept checkpoints:"; echo "$keep"
+tar czf "$OUT/runs.tgz" "${excludes[@]}" "$RUNS" $models 2>/dev/null; ls -la "$OUT"
