@@ -134,6 +134,26 @@ def test_bad_config_names_field():
     cfg_lib.DanceEnvConfig.from_json({"episode_lenght": 3}, source="x.json")
   with pytest.raises(ValueError, match="init_noise_std"):
     cfg_lib.NetworkConfig(init_noise_std=0.0)
+  with pytest.raises(ValueError, match="DanceEnvConfig.head_action_gain"):
+    cfg_lib.DanceEnvConfig(head_action_gain=0.0)
+
+
+def test_joint_targets_scale_the_head_by_its_gain(tiny_dfm_env):
+  """target = clip(q* + scale * action) per joint; head_action_gain widens only the head joints' scale (no compile:
+  the mapping alone, which DanceEnv.step and the transition rollouts both call)."""
+  base = tiny_dfm_env
+  wide = env_lib.DanceEnv(base.config.replace(head_action_gain=2.4), base.table)
+  head = np.isin(robot.JOINT_NAMES, robot.HEAD_JOINTS)
+  assert head.sum() == 2
+  q_star, action = robot.HOME_QPOS.astype(np.float32), np.full(14, 0.5, np.float32)
+  scale = base.config.action_scale
+  np.testing.assert_allclose(base.joint_targets(q_star, action),
+                             np.clip(q_star + 0.5 * scale, robot.JOINT_LOWER, robot.JOINT_UPPER), atol=1e-6)
+  np.testing.assert_allclose(wide.joint_targets(q_star, action),
+                             np.clip(q_star + 0.5 * scale * np.where(head, 2.4, 1.0), robot.JOINT_LOWER,
+                                     robot.JOINT_UPPER), atol=1e-6)
+  far = np.asarray(wide.joint_targets(robot.JOINT_UPPER.astype(np.float32), np.ones(14, np.float32)))
+  np.testing.assert_allclose(far, robot.JOINT_UPPER, atol=1e-6)  # Clipped to the joint limits.
 
 
 def test_saved_config_from_another_checkout_finds_this_robot(tmp_path):

@@ -176,28 +176,29 @@ def _plot(task, out, results, rows, command, q_ref, dt, dance) -> None:
     _sweep_axis(bx, rows, "cmd_yaw_rate", "achieved_yaw_rate", colors, "yaw rate (rad/s)")
     name = "fig8_yaw_rate.png"
   else:
-    fig, axes = plt.subplots(len(GAZE_PLOT_JOINTS) + 1, 2, figsize=(11, 9), gridspec_kw={"width_ratios": [2, 1]})
+    fig = plt.figure(figsize=(11, 9))
+    grid = fig.add_gridspec(len(GAZE_PLOT_JOINTS) + 1, 2, width_ratios=[2, 1])
+    left = [fig.add_subplot(grid[row, 0]) for row in range(len(GAZE_PLOT_JOINTS) + 1)]
+    pitch_ax, yaw_ax = fig.add_subplot(grid[0:2, 1]), fig.add_subplot(grid[2:4, 1])  # Tall: labels don't collide.
     shades = {0.0: "#fff3b0", 0.3: "#ffc9c9", -0.5: "#c9d8ff"}  # Fig. 10: yellow 0.0, red 0.3, blue -0.5.
-    for ax in axes[:, 0]:
+    for ax in left:
       for level, color in shades.items():
         on = np.isclose(command[:, 1], level)
         if on.any():
           ax.axvspan(t[on].min(), t[on].max(), color=color, lw=0)
-    axes[0, 0].plot(t, command[:, 1], "k--", label="command")
+    left[0].plot(t, command[:, 1], "k--", label="command")
     for name, r in results.items():
-      axes[0, 0].plot(t, r["head"][-1, :, 0], color=colors[name], label=name, lw=0.8)
-    axes[0, 0].set(ylabel="head pitch (rad)", title=f"gaze while dancing {dance} (Fig. 10 style)")
+      left[0].plot(t, r["head"][-1, :, 0], color=colors[name], label=name, lw=0.8)
+    left[0].set(ylabel="head pitch (rad)", title=f"gaze while dancing {dance} (Fig. 10 style)")
     for row, joint in enumerate(GAZE_PLOT_JOINTS, start=1):
       j = robot.JOINT_NAMES.index(joint)
-      axes[row, 0].plot(t, q_ref[1:, j], "k:", label="reference", lw=0.8)
+      left[row].plot(t, q_ref[1:, j], "k:", label="reference", lw=0.8)
       for name, r in results.items():
-        axes[row, 0].plot(t, r["q"][-1, 1:, j], color=colors[name], label=name, lw=0.8)
-      axes[row, 0].set(ylabel=f"{joint} (rad)")
-    axes[-1, 0].set_xlabel("s")
-    _sweep_axis(axes[0, 1], rows, "cmd_head_pitch", "achieved_head_pitch", colors, "head pitch (rad)")
-    _sweep_axis(axes[1, 1], rows, "cmd_head_yaw", "achieved_head_yaw", colors, "head yaw (rad)")
-    for ax in axes[2:, 1]:
-      ax.axis("off")
+        left[row].plot(t, r["q"][-1, 1:, j], color=colors[name], label=name, lw=0.8)
+      left[row].set(ylabel=f"{joint} (rad)")
+    left[-1].set_xlabel("s")
+    _sweep_axis(pitch_ax, rows, "cmd_head_pitch", "achieved_head_pitch", colors, "head pitch (rad)")
+    _sweep_axis(yaw_ax, rows, "cmd_head_yaw", "achieved_head_yaw", colors, "head yaw (rad)")
     name = "fig10_gaze.png"
   for ax in fig.axes:
     if ax.lines:

@@ -157,15 +157,13 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
   """Closed loop in MJX with per-step references: (q, qd [P, T, 14], fallen [P, T]).
 
   At control step k (1..T) the policy sees the proprioception after step k-1 and the reference features of step
-  k; the target is clip(q_target_k + action_scale * action), as DanceEnv.step. Proprioception comes from the env's
+  k; the target is env.joint_targets(q_target_k, action), as in DanceEnv.step. Proprioception comes from the env's
   own `_observation` (its first PROPRIO_SIZE entries), so the layout is the env's."""
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from mujoco import mjx  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.env import PROPRIO_SIZE  # pylint: disable=import-outside-toplevel
   cfg = env.config
-  lower, upper = jnp.asarray(robot.JOINT_LOWER, jnp.float32), jnp.asarray(robot.JOINT_UPPER, jnp.float32)
-  home = jnp.asarray(robot.HOME_QPOS, jnp.float32)
   key = jax.random.PRNGKey(0)
 
   def one(clip, q_tgt, feats):
@@ -176,8 +174,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
     def body(carry, k):
       data, info, obs = carry
       action = policy(obs, key)[0]
-      base = q_tgt[k] if cfg.action_mode == "residual" else home
-      target = jnp.clip(base + cfg.action_scale * action, lower, upper)
+      target = env.joint_targets(q_tgt[k], action)
       data = data.replace(ctrl=data.ctrl.at[env._act].set(target))  # pylint: disable=protected-access
       data = jax.lax.fori_loop(0, cfg.n_substeps, lambda _, d: mjx.step(env.mjx_model, d), data)
       info = info.replace(step=k, last_action=action)

@@ -111,6 +111,9 @@ def make_bundle(pae: NumpyPAE, policy: NumpyPolicy, env_config: Any, dances: Seq
   if env_json["conditioning"] != "dfm":
     raise ValueError(f"make_bundle: env conditioning {env_json['conditioning']!r}; the runtime runs 'dfm' policies "
                      "(fresh encoding of the played window)")
+  if env_json.get("head_action_gain", 1.0) != 1.0:
+    raise ValueError(f"make_bundle: env head_action_gain {env_json['head_action_gain']}; the runtime applies one "
+                     "action_scale to every joint (export a dance policy trained with head_action_gain 1.0)")
   expected = 14 * 3 + 4 + 3 + 5 * pae.channels
   if policy.observation_size != expected:
     raise ValueError(f"make_bundle: policy takes {policy.observation_size} observations; expected {expected} "

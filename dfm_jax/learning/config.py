@@ -5,6 +5,8 @@ import json
 import pathlib
 from typing import Any
 
+import numpy as np
+
 from dfm_jax import robot
 
 CONDITIONINGS = ("dfm", "fld", "deepmimic")
@@ -60,6 +62,9 @@ class DanceEnvConfig:
   episode_length: int = 500  # Control steps (5 s); clips are 6 s long.
   action_mode: str = "residual"  # "residual": target = q*_t + scale*a; "home": target = HOME_QPOS + scale*a.
   action_scale: float = 0.25  # rad per unit action (legged_gym ANYmal 0.25; FLD 0.5 on a non-residual target).
+  # The head joints' scale is action_scale * head_action_gain. brax squashes actions into [-1, 1], so with gain 1 the
+  # head can leave the dance's reference by at most 0.25 rad: too little for a 0.5 rad gaze command.
+  head_action_gain: float = 1.0
   reward_scales: RewardScales = RewardScales()
   reward_dt_scaling: bool = True  # Multiply scaled terms by ctrl_dt as legged_gym / FLD do.
   only_positive_rewards: bool = True  # Clip the step total at 0 as FLD (legged_gym) does.
@@ -93,10 +98,19 @@ class DanceEnvConfig:
     for name in ("episode_length", "fld_start_stride"):
       if getattr(self, name) < 1:
         raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected >= 1")
+    for name in ("action_scale", "head_action_gain"):
+      if not getattr(self, name) > 0:
+        raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected > 0")
 
   @property
   def n_substeps(self) -> int:
     return int(round(self.ctrl_dt / self.sim_dt))
+
+  @property
+  def joint_action_scale(self) -> np.ndarray:
+    """[14] rad per unit action in robot.JOINT_NAMES order: action_scale, times head_action_gain on the head."""
+    head = np.isin(robot.JOINT_NAMES, robot.HEAD_JOINTS)
+    return np.where(head, self.action_scale * self.head_action_gain, self.action_scale).astype(np.float32)
 
   @property
   def command_size(self) -> int:

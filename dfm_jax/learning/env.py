@@ -227,8 +227,7 @@ class DanceEnv(brax_base.Env):
     k = info.step + 1
     frame = frame_index(self.table, info.clip, info.start + k)
     q_star = self._q_star(info, frame, k)
-    base = q_star if self.config.action_mode == "residual" else jnp.asarray(robot.HOME_QPOS, jnp.float32)
-    target = jnp.clip(base + self.config.action_scale * action, self._lower, self._upper)
+    target = self.joint_targets(q_star, action)
     data = state.pipeline_state.replace(ctrl=state.pipeline_state.ctrl.at[self._act].set(target))
     data = jax.lax.fori_loop(0, self.config.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
 
@@ -249,6 +248,12 @@ class DanceEnv(brax_base.Env):
     metrics = {**state.metrics, **{f"reward/{name}": jnp.where(finite, value, 0.0) for name, value in terms.items()}}
     return state.replace(pipeline_state=data, obs=obs, reward=jnp.where(finite, reward, 0.0),
                          done=done.astype(jnp.float32), metrics=metrics, info={**state.info, "dance": info})
+
+  def joint_targets(self, q_star: jax.Array, action: jax.Array) -> jax.Array:
+    """PD targets: q* (residual mode) or the home pose, plus the per-joint action scale times the action, clipped
+    to the joint limits."""
+    base = q_star if self.config.action_mode == "residual" else jnp.asarray(robot.HOME_QPOS, jnp.float32)
+    return jnp.clip(base + jnp.asarray(self.config.joint_action_scale) * action, self._lower, self._upper)
 
   # --- Reference lookup.
   def _q_star(self, info: DanceInfo, frame: jax.Array, k: jax.Array) -> jax.Array:

@@ -33,12 +33,12 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
              ${TRAIN_ARGS:-} > "$OUT/train_$mode.log" 2>&1 &
          done
          wait; for mode in ${MODES:-dfm fld deepmimic}; do echo "--- $mode"; tail -6 "$OUT/train_$mode.log"; done ;;
-    curricula)  # locomotion and gaze at once, from the imitation policy $FROM_POLICY.
-         for task in locomotion gaze; do
+    curricula)  # $TASKS (default locomotion and gaze) at once, from the imitation policy $FROM_POLICY.
+         for task in ${TASKS:-locomotion gaze}; do
            timeout $(left) python3 -m dfm_jax.experiments.$task --out "$RUNS/$task" --from-policy "$FROM_POLICY" \
              ${CURRICULUM_ARGS:-} > "$OUT/$task.log" 2>&1 &
          done
-         wait; for task in locomotion gaze; do echo "--- $task"; tail -12 "$OUT/$task.log"; done ;;
+         wait; for task in ${TASKS:-locomotion gaze}; do echo "--- $task"; tail -12 "$OUT/$task.log"; done ;;
     all-parallel)  # bench-env, the imitation runs ($MODES) and both curricula at once (one device call).
          [ "${BENCH_ENV:-1}" = 1 ] && timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" ${BENCH_ENV_ARGS:-} \
            > "$OUT/bench_env.log" 2>&1 &
