@@ -209,3 +209,11 @@ def test_load_bundle_errors_name_file_and_field(tmp_path):
   np.savez(tmp_path / "bad.npz", header=np.asarray('{"format_version": 99}'))
   with pytest.raises(ValueError, match="bad.npz: format_version 99"):
     bundle_lib.load_bundle(tmp_path / "bad.npz")
+
+
+def test_bundle_refuses_a_wider_head_scale():
+  """The runtime applies one action_scale to every joint, so a policy trained with head_action_gain != 1 would be
+  replayed with the wrong head targets: make_bundle says so instead."""
+  from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
+  with pytest.raises(ValueError, match="head_action_gain 2.4"):
+    testing.tiny_bundle(env_config=DanceEnvConfig(head_action_gain=2.4))
