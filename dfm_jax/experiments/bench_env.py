@@ -4,7 +4,9 @@
     python -m dfm_jax.experiments.bench_env --out runs/bench_env.json --set env.sim_dt=0.005 env.action_mode=home
 
 Physics-only = 4 MJX substeps with random PD targets; full = DanceEnv.step (table lookup, rewards, obs) through the
-training wrappers (EpisodeWrapper, Vmap, full reset). Env steps/s = envs * steps / wall-clock of the timed scan.
+training wrappers (EpisodeWrapper, Vmap, full reset); no-reset = the same without the full-reset wrapper (ended
+episodes step on), so full vs no-reset is the cost of computing a fresh reset for every env at every step.
+Env steps/s = envs * steps / wall-clock of the timed scan.
 The effective DanceEnvConfig is saved in the results file under "env_config".
 """
 
@@ -57,11 +59,19 @@ def bench(env: env_lib.DanceEnv, num_envs: int, steps: int) -> dict:
       return wrapped.step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
     return jax.lax.scan(body, state, jax.random.split(key, steps))[0].obs
 
+  @jax.jit
+  def no_reset(state, key):  # The full step without the full-reset wrapper: what the per-step fresh reset costs.
+    def body(s, k):
+      return wrapped.env.step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
+    return jax.lax.scan(body, state, jax.random.split(key, steps))[0].obs
+
   key = jax.random.PRNGKey(1)
   compile_p, t_p = _time(physics, state.pipeline_state, key)
   compile_f, t_f = _time(full, state, key)
+  compile_n, t_n = _time(no_reset, state, key)
   return {"num_envs": num_envs, "steps": steps, "physics_env_steps_per_s": num_envs * steps / t_p,
-          "full_env_steps_per_s": num_envs * steps / t_f, "physics_compile_s": compile_p, "full_compile_s": compile_f}
+          "full_env_steps_per_s": num_envs * steps / t_f, "no_reset_env_steps_per_s": num_envs * steps / t_n,
+          "physics_compile_s": compile_p, "full_compile_s": compile_f, "no_reset_compile_s": compile_n}
 
 
 def main(argv=None) -> int:
