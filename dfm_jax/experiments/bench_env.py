@@ -53,17 +53,17 @@ def bench(env: env_lib.DanceEnv, num_envs: int, steps: int) -> dict:
       return d, ()
     return jax.lax.scan(body, data, jax.random.split(key, steps))[0].qpos
 
-  @jax.jit
-  def full(state, key):
-    def body(s, k):
-      return wrapped.step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
-    return jax.lax.scan(body, state, jax.random.split(key, steps))[0].obs
+  def rollout(step):
+    """`steps` env steps of `step` with random actions, jitted."""
+    @jax.jit
+    def run(state, key):
+      def body(s, k):
+        return step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
+      return jax.lax.scan(body, state, jax.random.split(key, steps))[0].obs
+    return run
 
-  @jax.jit
-  def no_reset(state, key):  # The full step without the full-reset wrapper: what the per-step fresh reset costs.
-    def body(s, k):
-      return wrapped.env.step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
-    return jax.lax.scan(body, state, jax.random.split(key, steps))[0].obs
+  # The full step, and the same without the full-reset wrapper (what the per-step fresh reset costs).
+  full, no_reset = rollout(wrapped.step), rollout(wrapped.env.step)
 
   key = jax.random.PRNGKey(1)
   compile_p, t_p = _time(physics, state.pipeline_state, key)
