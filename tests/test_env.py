@@ -177,8 +177,39 @@ def test_full_reset_wrapper_restarts_on_done():
 
   first, state = run(jax.random.split(jax.random.key(5), 2))
   dance = state.info["dance"]
+  np.testing.assert_array_equal(np.asarray(first.info["steps"]), 0)  # No pool: no staggered time limits.
   assert np.all(np.asarray(state.done) == 1.0)
   assert np.all(np.asarray(dance.step) == 0)
   assert not np.array_equal(np.asarray(dance.start), np.asarray(first.info["dance"].start))
   np.testing.assert_allclose(state.pipeline_state.qpos[:, 7:], env.table.q_ref[dance.clip, dance.start], atol=1e-6)
   np.testing.assert_array_equal(np.asarray(state.obs[:, 28:42]), 0.0)  # fresh episodes: last action reset
+
+
+def test_reset_pool_staggers_time_limits_and_restarts_ended_envs_from_the_pool():
+  """reset_pool_size P: time limits spread over the steps, and the envs that end on a step share P fresh resets,
+  each on its reference pose, with a random stream of its own."""
+  env = testing.tiny_env("deepmimic")
+  env = env_lib.DanceEnv(env.config.replace(reset_pool_size=2), env.table)
+  num_envs, length = 8, 3
+  wrapped = env_lib.wrap_for_training(env, episode_length=length)
+  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.key(3), num_envs))
+  first_steps = np.asarray(state.info["steps"])
+  assert set(first_steps) <= set(range(length)) and len(set(first_steps)) > 1
+  step = jax.jit(lambda s: wrapped.step(s, jnp.zeros((num_envs, 14))))
+  ends = np.zeros(num_envs, int)
+  for k in range(length):
+    before = state.info["dance"]
+    state = step(state)
+    done, dance = np.asarray(state.done) > 0.5, state.info["dance"]
+    np.testing.assert_array_equal(done, first_steps == length - 1 - k)  # Each env's time limit, none fell.
+    ends += done
+    np.testing.assert_array_equal(np.asarray(dance.step), np.where(done, 0, np.asarray(before.step) + 1))
+    np.testing.assert_array_equal(np.asarray(dance.start)[~done], np.asarray(before.start)[~done])
+    restarts = {(int(c), int(s)) for c, s in zip(np.asarray(dance.clip)[done], np.asarray(dance.start)[done])}
+    assert len(restarts) <= 2
+    np.testing.assert_allclose(state.pipeline_state.qpos[done, 7:], env.table.q_ref[dance.clip, dance.start][done],
+                               atol=1e-6)
+    keys = np.asarray(jax.random.key_data(dance.rng) if jnp.issubdtype(dance.rng.dtype, jax.dtypes.prng_key)
+                      else dance.rng).reshape(num_envs, -1)
+    assert len({k.tobytes() for k in keys}) == num_envs
+  np.testing.assert_array_equal(ends, 1)

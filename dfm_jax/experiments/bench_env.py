@@ -5,7 +5,8 @@
 
 Physics-only = 4 MJX substeps with random PD targets; full = DanceEnv.step (table lookup, rewards, obs) through the
 training wrappers (EpisodeWrapper, Vmap, full reset); no-reset = the same without the full-reset wrapper (ended
-episodes step on), so full vs no-reset is the cost of computing a fresh reset for every env at every step.
+episodes step on), so full vs no-reset is the cost of computing a fresh reset for every env at every step; pool = the
+full step with `--reset-pool` fresh resets per step shared among the ended envs (DanceEnvConfig.reset_pool_size).
 Env steps/s = envs * steps / wall-clock of the timed scan.
 The effective DanceEnvConfig is saved in the results file under "env_config".
 """
@@ -39,8 +40,9 @@ def _time(fn, *args) -> tuple[float, float]:
   return first, time.time() - t
 
 
-def bench(env: env_lib.DanceEnv, num_envs: int, steps: int) -> dict:
+def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int) -> dict:
   wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
+  pooled = env_lib.FullResetWrapper(wrapped.env, reset_pool, env.config.episode_length)
   state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), num_envs))
   m = env.mjx_model
 
@@ -63,15 +65,18 @@ def bench(env: env_lib.DanceEnv, num_envs: int, steps: int) -> dict:
     return run
 
   # The full step, and the same without the full-reset wrapper (what the per-step fresh reset costs).
-  full, no_reset = rollout(wrapped.step), rollout(wrapped.env.step)
+  full, no_reset, pool = rollout(wrapped.step), rollout(wrapped.env.step), rollout(pooled.step)
 
   key = jax.random.PRNGKey(1)
   compile_p, t_p = _time(physics, state.pipeline_state, key)
   compile_f, t_f = _time(full, state, key)
   compile_n, t_n = _time(no_reset, state, key)
-  return {"num_envs": num_envs, "steps": steps, "physics_env_steps_per_s": num_envs * steps / t_p,
-          "full_env_steps_per_s": num_envs * steps / t_f, "no_reset_env_steps_per_s": num_envs * steps / t_n,
-          "physics_compile_s": compile_p, "full_compile_s": compile_f, "no_reset_compile_s": compile_n}
+  compile_r, t_r = _time(pool, state, key)
+  return {"num_envs": num_envs, "steps": steps, "reset_pool": reset_pool,
+          "physics_env_steps_per_s": num_envs * steps / t_p, "full_env_steps_per_s": num_envs * steps / t_f,
+          "no_reset_env_steps_per_s": num_envs * steps / t_n, "pool_env_steps_per_s": num_envs * steps / t_r,
+          "physics_compile_s": compile_p, "full_compile_s": compile_f, "no_reset_compile_s": compile_n,
+          "pool_compile_s": compile_r}
 
 
 def main(argv=None) -> int:
@@ -79,6 +84,7 @@ def main(argv=None) -> int:
   parser.add_argument("--out", type=pathlib.Path, required=True)
   parser.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
   parser.add_argument("--steps", type=int, default=200)
+  parser.add_argument("--reset-pool", type=int, default=256, help="fresh resets per step for the pool figure")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any DanceEnvConfig field after --conditioning, e.g. env.sim_dt=0.005 "
@@ -95,7 +101,7 @@ def main(argv=None) -> int:
   results = {"device": str(jax.devices()[0]), "conditioning": config.conditioning, "env_config": config.to_json(),
              "overrides": args.set, "runs": []}
   for n in args.envs:
-    results["runs"].append(bench(env, n, args.steps))
+    results["runs"].append(bench(env, n, args.steps, args.reset_pool))
     print(json.dumps(results["runs"][-1]))
   atomic.write_json(args.out, results)
   return 0

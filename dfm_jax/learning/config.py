@@ -84,6 +84,11 @@ class DanceEnvConfig:
   head_yaw_cmd_max: float = 0.5  # rad: head yaw ~ U(-max, max).
   zero_command_prob: float = 0.2  # Share of commands that are exactly zero (plain dancing stays in the data).
   command_resample_mean_s: float = 3.0  # Mean time between command changes within an episode.
+  # Training's auto-reset (env.wrap_for_training). 0: every step computes a fresh reset for every env and keeps it
+  # where an episode ended (exact, but a reset costs about one physics substep per env per step). P > 0: only P
+  # fresh resets per step, shared among the envs that ended, and the first episodes' time limits staggered so that
+  # ends spread over the steps; not part of the paper, and the committed policies trained with 0.
+  reset_pool_size: int = 0
 
   def __post_init__(self):
     if self.conditioning not in CONDITIONINGS:
@@ -98,6 +103,8 @@ class DanceEnvConfig:
     for name in ("episode_length", "fld_start_stride"):
       if getattr(self, name) < 1:
         raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected >= 1")
+    if self.reset_pool_size < 0:
+      raise ValueError(f"DanceEnvConfig.reset_pool_size: found {self.reset_pool_size}; expected >= 0 (0: full reset)")
     for name in ("action_scale", "head_action_gain"):
       if not getattr(self, name) > 0:
         raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected > 0")

@@ -365,30 +365,55 @@ class DanceEnv(brax_base.Env):
 class FullResetWrapper(brax_training.Wrapper):
   """Auto-reset that starts an ended env on a fresh random clip and time (brax's replays the first state).
 
-  Wraps a batched env (EpisodeWrapper inside VmapWrapper); keeps brax's episode bookkeeping in `info`."""
+  Wraps a batched env (EpisodeWrapper inside VmapWrapper); keeps brax's episode bookkeeping in `info`.
+  pool_size 0: every step computes a fresh reset for every env and keeps it where the episode ended.
+  pool_size P > 0: every step computes P fresh resets; the k-th env that ended this step takes reset k mod P (with
+  a random stream of its own), and `reset` starts brax's step counters at U{0, ..., episode_length - 1}, so that
+  time limits, and with them resets, spread over the steps instead of all falling on one."""
+
+  def __init__(self, env: brax_base.Env, pool_size: int = 0, episode_length: int = 1):
+    super().__init__(env)
+    self.pool_size = pool_size
+    self.episode_length = episode_length
+
+  def reset(self, rng: jax.Array) -> brax_base.State:
+    state = self.env.reset(rng)
+    if self.pool_size and "steps" in state.info:
+      keys = jax.vmap(lambda k: jax.random.fold_in(k, 2))(rng)
+      steps = jax.vmap(lambda k: jax.random.randint(k, (), 0, self.episode_length))(keys)
+      state.info.update(steps=steps.astype(state.info["steps"].dtype))
+    return state
 
   def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
     if "steps" in state.info:
       state.info.update(steps=jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"]))
     state = self.env.step(state, action)
     keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.info["dance"].rng)
-    fresh = self.env.reset(keys)
+    done = state.done > 0.5
+    if self.pool_size and self.pool_size < done.shape[0]:
+      pool = self.env.reset(keys[:self.pool_size])
+      slot = (jnp.cumsum(done) - 1) % self.pool_size
+      fresh = jax.tree.map(lambda x: x[slot], (pool.pipeline_state, pool.obs, pool.info["dance"]))
+      fresh = (fresh[0], fresh[1], fresh[2].replace(rng=keys))
+    else:
+      pool = self.env.reset(keys)
+      fresh = (pool.pipeline_state, pool.obs, pool.info["dance"])
 
     def where_done(x, y):
-      done = state.done.reshape(state.done.shape + (1,) * (x.ndim - state.done.ndim))
-      return jnp.where(done > 0.5, x, y)
+      return jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y)
 
-    pipeline_state = jax.tree.map(where_done, fresh.pipeline_state, state.pipeline_state)
-    obs = where_done(fresh.obs, state.obs)
-    dance = jax.tree.map(where_done, fresh.info["dance"], state.info["dance"])
+    pipeline_state, obs, dance = jax.tree.map(where_done, fresh, (state.pipeline_state, state.obs,
+                                                                 state.info["dance"]))
     return state.replace(pipeline_state=pipeline_state, obs=obs, info={**state.info, "dance": dance})
 
 
 def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
                       randomization_fn: Optional[Any] = None) -> brax_base.Env:
-  """ppo.train `wrap_env_fn`: EpisodeWrapper -> VmapWrapper -> FullResetWrapper (no domain randomisation)."""
+  """ppo.train `wrap_env_fn`: EpisodeWrapper -> VmapWrapper -> FullResetWrapper (no domain randomisation), with
+  the DanceEnv's `config.reset_pool_size`."""
   if randomization_fn is not None:
     raise NotImplementedError("DanceEnv has no domain randomisation; pass randomization_fn=None")
+  pool_size = env.config.reset_pool_size
   env = brax_training.EpisodeWrapper(env, episode_length, action_repeat)
   env = brax_training.VmapWrapper(env)
-  return FullResetWrapper(env)
+  return FullResetWrapper(env, pool_size, episode_length)

@@ -218,7 +218,10 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     kwargs.update(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
     factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
     try:
-      ppo_train.train(environment=env, wrap_env_fn=wrap_for_training, network_factory=factory,
+      # brax wraps its evaluator's env with wrap_env_fn too: give it no reset pool, whose staggered time limits
+      # would cut the evaluation episodes short.
+      eval_env = DanceEnv(env_cfg.replace(reset_pool_size=0), table) if env_cfg.reset_pool_size else None
+      ppo_train.train(environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, network_factory=factory,
                       log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
                       progress_fn=progress, policy_params_fn=save,
                       restore_checkpoint_path=str(restore[1]) if restore else None,
