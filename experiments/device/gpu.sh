@@ -39,6 +39,11 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
              ${CURRICULUM_ARGS:-} > "$OUT/$task.log" 2>&1 &
          done
          wait; for task in ${TASKS:-locomotion gaze}; do echo "--- $task"; tail -12 "$OUT/$task.log"; done ;;
+    chain-*)  # The whole chain for one task (committed PAE, imitation until 0.9, curriculum), in the background:
+         # it shares the GPU with the steps after it, and the script waits for it before packing.
+         task=${s#chain-}
+         timeout $(left) python3 -m dfm_jax.experiments.$task --out "$RUNS/${task}_chain" ${CHAIN_ARGS:-} \
+           > "$OUT/${task}_chain.log" 2>&1 & ;;
     all-parallel)  # bench-env, the imitation runs ($MODES) and both curricula at once (one device call).
          [ "${BENCH_ENV:-1}" = 1 ] && timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" ${BENCH_ENV_ARGS:-} \
            > "$OUT/bench_env.log" 2>&1 &
@@ -57,6 +62,7 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
     *) echo "unknown step $s" ;;
   esac
 done
+wait; for f in "$OUT"/*_chain.log; do [ -f "$f" ] && { echo "--- $f"; tail -12 "$f"; }; done
 # The tool returns files of at most 16 MB: of each run's checkpoints keep only the latest (enough to resume it in a
 # later call: carry runs/gpu back), and the PAE models only when the encode step wrote them.
 excludes=(); echo "kept checkpoints:"
