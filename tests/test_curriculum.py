@@ -31,6 +31,13 @@ def test_curriculum_configs_use_table_iii_scales():
       1.0, -0.15, 2.0)
   assert gaze.task == "gaze" and gaze.command_size == 2 and gaze.reward_scales.head_orientation_tracking == 0.7
   assert gaze.reward_scales.joint_pos_imitation == 1.0 and gaze.reward_scales.foot_slip == 0.0
+  assert (loco.head_action_gain, gaze.head_action_gain) == (1.0, cfg_lib.GAZE_HEAD_ACTION_GAIN)
+  # Explicit --set env.* assignments win over the curriculum's own settings; other sections do not touch the env.
+  mine = curriculum.stage2_env_config(base, "gaze", ("env.head_action_gain=1.5", "env.reward_scales.torque=0",
+                                                     "ppo.num_envs=8"))
+  assert (mine.head_action_gain, mine.reward_scales.torque, mine.reward_scales.head_orientation_tracking) == (
+      1.5, 0.0, 0.7)
+  assert curriculum.stage2_env_config(base, "gaze") == gaze
   assert env_lib.observation_size("dfm", 8, "locomotion") == 90 and env_lib.observation_size("dfm", 8, "gaze") == 91
   with pytest.raises(ValueError, match="DanceEnvConfig.task"):
     base.replace(task="walk")
@@ -132,6 +139,8 @@ def test_gaze_from_imitation_policy(locomotion_run, tmp_path, monkeypatch):
   assert curriculum.main("gaze", ["--out", "run", "--tiny", "--from-policy", imitation, "--eval-clips", "2"]) == 0
   summary = json.loads((tmp_path / "run" / "summary.json").read_text())
   assert not (tmp_path / "run" / "1_imitation").exists()
+  saved = json.loads((tmp_path / "run" / "2_gaze" / "config.json").read_text())["env"]
+  assert saved["task"] == "gaze" and saved["head_action_gain"] == cfg_lib.GAZE_HEAD_ACTION_GAIN
   assert np.isfinite(summary["head_angle_rmse_rad"]) and 0.0 < summary["imitation_mae_rad"] < 1.0
   assert (tmp_path / "run" / "eval" / "fig10_gaze.png").exists()
   assert curriculum.main("gaze", ["--out", "e", "--eval-only", "--policy", "run/2_gaze/policy", "--baseline",

@@ -23,7 +23,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 
-from dfm_jax import atomic  # noqa: E402
+from dfm_jax import atomic, overrides  # noqa: E402
 from dfm_jax.experiments import task_eval, train_dance  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
@@ -92,7 +92,7 @@ def run_chain(task: str, out: pathlib.Path, mode: str, conditioning: str = "dfm"
     print(f"warning: stage 1 trained its whole budget at imitation reward {gate['imitation_reward']:.3f} < "
           f"{IMITATION_GATE}; the curriculum starts anyway")
 
-  cur_cfg = cfg_lib.curriculum_env_config(env_cfg, task)
+  cur_cfg = stage2_env_config(env_cfg, task, assignments)
   steps = curriculum_steps if curriculum_steps is not None else CURRICULUM_STEPS[mode]
   cur_ppo = ppo.replace(num_timesteps=steps, episode_length=cur_cfg.episode_length)
   table = reference.build_reference_table(clips, cur_cfg, model=model, rep=rep)
@@ -103,6 +103,14 @@ def run_chain(task: str, out: pathlib.Path, mode: str, conditioning: str = "dfm"
   train.train(out / f"2_{task}", cur_cfg, cur_ppo, table, names, rep_name, network=network,
               time_limit_s=remaining, init_params=init)
   return out / f"2_{task}" / "policy"
+
+
+def stage2_env_config(imitation: cfg_lib.DanceEnvConfig, task: str,
+                      assignments: tuple[str, ...] = ()) -> cfg_lib.DanceEnvConfig:
+  """The curriculum's env (`curriculum_env_config`), with the `--set env.*` assignments applied again on top, so
+  that what the user set explicitly wins over the curriculum's own settings (Table III scales, the gaze head gain)."""
+  env_assignments = [a for a in assignments if a.strip().startswith("env.")]
+  return overrides.apply_all({"env": cfg_lib.curriculum_env_config(imitation, task)}, env_assignments)["env"]
 
 
 def _network_of(policy_folder: pathlib.Path, default: cfg_lib.NetworkConfig) -> cfg_lib.NetworkConfig:

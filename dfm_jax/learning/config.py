@@ -63,7 +63,8 @@ class DanceEnvConfig:
   action_mode: str = "residual"  # "residual": target = q*_t + scale*a; "home": target = HOME_QPOS + scale*a.
   action_scale: float = 0.25  # rad per unit action (legged_gym ANYmal 0.25; FLD 0.5 on a non-residual target).
   # The head joints' scale is action_scale * head_action_gain. brax squashes actions into [-1, 1], so with gain 1 the
-  # head can leave the dance's reference by at most 0.25 rad: too little for a 0.5 rad gaze command.
+  # head can leave the dance's reference by at most 0.25 rad: too little for a 0.5 rad gaze command, so the gaze
+  # curriculum sets GAZE_HEAD_ACTION_GAIN.
   head_action_gain: float = 1.0
   reward_scales: RewardScales = RewardScales()
   reward_dt_scaling: bool = True  # Multiply scaled terms by ctrl_dt as legged_gym / FLD do.
@@ -155,12 +156,20 @@ def _local_robot_path(path: str) -> str:
   return str(local) if local.exists() else path
 
 
+# Gaze curriculum's head action scale: 2.4 x 0.25 = 0.6 rad, so the head can leave the dance by the 0.5 rad a gaze
+# command asks (experiments/RESULTS.md, sessions 4 and 5: with 0.25 rad the head reached 50-70 % of its command,
+# with 0.6 rad 80-85 %). The paper gives no action scale.
+GAZE_HEAD_ACTION_GAIN = 2.4
+
+
 def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfig:
-  """The curriculum stage's env: the imitation env with `task`'s command and Table III curriculum scales."""
+  """The curriculum stage's env: the imitation env with `task`'s command and Table III curriculum scales; gaze also
+  widens the head's action scale (GAZE_HEAD_ACTION_GAIN)."""
   scales = {"locomotion": RewardScales.locomotion, "gaze": RewardScales.gaze}
   if task not in scales:
     raise ValueError(f"curriculum_env_config: task {task!r}; expected one of {sorted(scales)}")
-  return imitation.replace(task=task, reward_scales=scales[task]())
+  config = imitation.replace(task=task, reward_scales=scales[task]())
+  return config.replace(head_action_gain=GAZE_HEAD_ACTION_GAIN) if task == "gaze" else config
 
 
 @dataclasses.dataclass(frozen=True)

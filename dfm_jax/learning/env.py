@@ -26,7 +26,8 @@ Choices (the issue left them open):
   -0.5 pitch). The gaze reward compares the command with the head's orientation in the robot's heading frame
   (gravity-levelled, turned with the trunk's yaw), not with the head joints, so legs that tilt the trunk help
   the head, as the paper's Fig. 10 shows; with a level trunk and no head roll that orientation equals the
-  head joint angles (same signs: pitch up, yaw left positive).
+  head joint angles (same signs: pitch up, yaw left positive). The gaze curriculum gives the head joints a 0.6 rad
+  action scale (config.GAZE_HEAD_ACTION_GAIN): with the legs' 0.25 rad the head could not reach a 0.5 rad command.
 """
 
 from typing import Any, Optional
@@ -390,8 +391,8 @@ class FullResetWrapper(brax_training.Wrapper):
     state = self.env.step(state, action)
     keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.info["dance"].rng)
     done = state.done > 0.5
-    if self.pool_size and self.pool_size < done.shape[0]:
-      pool = self.env.reset(keys[:self.pool_size])
+    if self.pool_size and self.pool_size < done.shape[0]:  # Pool keys of their own: an env's new stream is keys.
+      pool = self.env.reset(jax.vmap(lambda k: jax.random.fold_in(k, 3))(state.info["dance"].rng[:self.pool_size]))
       slot = (jnp.cumsum(done) - 1) % self.pool_size
       fresh = jax.tree.map(lambda x: x[slot], (pool.pipeline_state, pool.obs, pool.info["dance"]))
       fresh = (fresh[0], fresh[1], fresh[2].replace(rng=keys))
