@@ -158,7 +158,7 @@ def _local_robot_path(path: str) -> str:
 
 # Gaze curriculum's head action scale: 2.4 x 0.25 = 0.6 rad, so the head can leave the dance by the 0.5 rad a gaze
 # command asks (experiments/RESULTS.md, sessions 4 and 5: with 0.25 rad the head reached 50-70 % of its command,
-# with 0.6 rad 80-85 %). The paper gives no action scale.
+# with 0.6 rad 79-85 %). The paper gives no action scale.
 GAZE_HEAD_ACTION_GAIN = 2.4
 
 
