@@ -209,7 +209,6 @@ def test_reset_pool_staggers_time_limits_and_restarts_ended_envs_from_the_pool()
     assert len(restarts) <= 2
     np.testing.assert_allclose(state.pipeline_state.qpos[done, 7:], env.table.q_ref[dance.clip, dance.start][done],
                                atol=1e-6)
-    keys = np.asarray(jax.random.key_data(dance.rng) if jnp.issubdtype(dance.rng.dtype, jax.dtypes.prng_key)
-                      else dance.rng).reshape(num_envs, -1)
+    keys = np.asarray(jax.random.key_data(dance.rng)).reshape(num_envs, -1)  # Typed keys: jax.random.key above.
     assert len({k.tobytes() for k in keys}) == num_envs
   np.testing.assert_array_equal(ends, 1)

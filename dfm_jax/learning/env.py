@@ -394,8 +394,8 @@ class FullResetWrapper(brax_training.Wrapper):
     if self.pool_size and self.pool_size < done.shape[0]:  # Pool keys of their own: an env's new stream is keys.
       pool = self.env.reset(jax.vmap(lambda k: jax.random.fold_in(k, 3))(state.info["dance"].rng[:self.pool_size]))
       slot = (jnp.cumsum(done) - 1) % self.pool_size
-      fresh = jax.tree.map(lambda x: x[slot], (pool.pipeline_state, pool.obs, pool.info["dance"]))
-      fresh = (fresh[0], fresh[1], fresh[2].replace(rng=keys))
+      pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], (pool.pipeline_state, pool.obs, pool.info["dance"]))
+      fresh = (pipeline_state, obs, dance.replace(rng=keys))
     else:
       pool = self.env.reset(keys)
       fresh = (pool.pipeline_state, pool.obs, pool.info["dance"])
