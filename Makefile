@@ -33,9 +33,10 @@ train-locomotion: $(STAMP)  ## imitate -> locomotion curriculum -> evaluation (s
 train-gaze: $(STAMP)  ## imitate -> gaze curriculum -> evaluation (small CPU config when no GPU)
 	$(BIN)/python -m dfm_jax.experiments.gaze --out $(OUT)/gaze
 
-bench: $(STAMP)  ## env and encoder throughput (GPU figures in experiments/RESULTS.md); PPO speed: train-dance's summary
+bench: $(STAMP)  ## env, encoder and PPO-iteration throughput (GPU figures in experiments/RESULTS.md); PPO speed: train-dance's summary
 	$(BIN)/python -m dfm_jax.experiments.bench_env --out $(OUT)/bench/bench_env.json
 	$(BIN)/python -m dfm_jax.experiments.bench_encoder --out $(OUT)/bench/bench_encoder.json
+	$(BIN)/python -m dfm_jax.experiments.bench_ppo --out $(OUT)/bench/bench_ppo.json --set ppo.num_envs=8192 ppo.batch_size=2048
 
 demo: $(STAMP)  ## videos + paper-style figures from the committed models, on CPU (a few minutes)
 	$(BIN)/python -m dfm_jax.experiments.demo --out $(OUT)/demo
