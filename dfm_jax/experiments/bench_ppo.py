@@ -144,9 +144,10 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   results = {"num_envs": ppo.num_envs, "unrolls_per_iteration": num_unrolls, "unroll_length": ppo.unroll_length,
              "env_steps_per_iteration": num_unrolls * ppo.unroll_length * ppo.num_envs,
              "gradient_steps_per_iteration": ppo.num_updates_per_batch * ppo.num_minibatches, "repeats": repeats}
-  def timed(name, fn, *args):
+
+  def timed(name, fn, *args):  # name ends in "_s"
     first, median = _median_s(fn, args, repeats)
-    results[name], results[name.replace("_s", "_first_run_s")] = median, first
+    results[name], results[name[:-2] + "_first_run_s"] = median, first
     print(f"  {name:11s} {median * 1e3:9.1f} ms  (first run, with compilation: {first:.1f} s)", flush=True)
 
   timed("env_s", env_only, state, key_run)
