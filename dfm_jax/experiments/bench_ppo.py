@@ -12,8 +12,9 @@ ppo_losses.compute_ppo_loss, the adaptive-KL rule, running_statistics) with the 
   sgd_s       the gradient steps and the normaliser update at the run's matmul precision (`highest`, as training)
   sgd_tf32_s  the same at TF32 (what the nets would cost if only the MJX physics kept `highest`)
   callback_s  the episode-metrics callback alone, on the unroll's data
-Each is the median of `--repeats` runs after one compiling run. Their sum is the iteration's modelled cost; compare it
-with a measured iteration (`PPO training env steps/s` in experiments/RESULTS.md: steps per iteration / rate).
+Each is the median of `--repeats` runs after one compiling run. unroll_s + sgd_s + callback_s is the iteration's
+modelled cost (`iteration_model_s`); compare it with a measured iteration (`PPO training env steps/s` in
+experiments/RESULTS.md: env steps per iteration / rate), and unroll_s with env_s for the policy's share.
 """
 
 import argparse
