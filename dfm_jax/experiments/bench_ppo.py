@@ -127,11 +127,10 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
     return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
 
   sgd = jax.jit(_sgd_fn(nets, ppo, optimizer))
-  sgd_tf32_jit = jax.jit(_sgd_fn(nets, ppo, optimizer))
 
-  def sgd_tf32(*args):  # The precision is part of jit's cache key: called under TF32, traced under TF32.
+  def sgd_tf32(*args):  # The precision is part of jit's cache key: under TF32, `sgd` traces and compiles anew.
     with jax.default_matmul_precision("tensorfloat32"):
-      return sgd_tf32_jit(*args)
+      return sgd(*args)
 
   episode_logger = brax_logger.EpisodeMetricsLogger(steps_between_logging=2**62, progress_fn=lambda *_: None)
 
