@@ -19,6 +19,7 @@ import numpy as np
 
 from dfm_jax import atomic, overrides
 from dfm_jax import representation as rep
+from dfm_jax.experiments import timing
 from dfm_jax.representation import data, synthetic, training
 
 PRECISIONS = ("default", "highest")
@@ -67,16 +68,6 @@ def _clips(args):
   return library.all_clips()
 
 
-def _timed(fn, repeats: int) -> float:
-  jax.block_until_ready(fn())  # Compile and warm up.
-  times = []
-  for _ in range(repeats):
-    start = time.perf_counter()
-    jax.block_until_ready(fn())
-    times.append(time.perf_counter() - start)
-  return float(np.median(times))
-
-
 def bench_training(config: rep.PAEConfig, clips, steps: int) -> dict:
   mean, std = data.state_statistics(clips, config)
   bank = data.build_bank(clips, config, mean, std)
@@ -112,8 +103,8 @@ def bench_encoding(model: rep.PAEModel, windows: np.ndarray, batches: list[int],
       roundtrip = jax.jit(lambda m, w: rep.decode(m, rep.encode(m, w))[..., -1, :])
       for b in batches:
         w = jnp.asarray(windows[:b])
-        t_enc = _timed(lambda: encode(model, w), repeats)
-        t_rt = _timed(lambda: roundtrip(model, w), repeats)
+        _, t_enc = timing.time_calls(encode, model, w, repeats=repeats)  # The first call compiles.
+        _, t_rt = timing.time_calls(roundtrip, model, w, repeats=repeats)
         rows.append({"precision": precision, "batch": b, "encode_windows_per_s": b / t_enc,
                      "encode_ms": 1e3 * t_enc, "encode_decode_windows_per_s": b / t_rt, "encode_decode_ms": 1e3 * t_rt})
       b = min(4096, windows.shape[0])

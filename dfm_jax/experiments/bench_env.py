@@ -16,7 +16,6 @@ import json
 import os
 import pathlib
 import sys
-import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
@@ -25,19 +24,10 @@ import jax  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from dfm_jax import atomic, overrides  # noqa: E402
+from dfm_jax.experiments import timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import reference, testing  # noqa: E402
-
-
-def _time(fn, *args) -> tuple[float, float]:
-  """(compile + first run s, second run s)."""
-  t = time.time()
-  jax.block_until_ready(fn(*args))
-  first = time.time() - t
-  t = time.time()
-  jax.block_until_ready(fn(*args))
-  return first, time.time() - t
 
 
 def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int) -> dict:
@@ -68,10 +58,10 @@ def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int) -> 
   full, no_reset, pool = rollout(wrapped.step), rollout(wrapped.env.step), rollout(pooled.step)
 
   key = jax.random.PRNGKey(1)
-  compile_p, t_p = _time(physics, state.pipeline_state, key)
-  compile_f, t_f = _time(full, state, key)
-  compile_n, t_n = _time(no_reset, state, key)
-  compile_r, t_r = _time(pool, state, key)
+  compile_p, t_p = timing.time_calls(physics, state.pipeline_state, key)
+  compile_f, t_f = timing.time_calls(full, state, key)
+  compile_n, t_n = timing.time_calls(no_reset, state, key)
+  compile_r, t_r = timing.time_calls(pool, state, key)
   return {"num_envs": num_envs, "steps": steps, "reset_pool": reset_pool,
           "physics_env_steps_per_s": num_envs * steps / t_p, "full_env_steps_per_s": num_envs * steps / t_f,
           "no_reset_env_steps_per_s": num_envs * steps / t_n, "pool_env_steps_per_s": num_envs * steps / t_r,

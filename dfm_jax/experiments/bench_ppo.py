@@ -21,9 +21,7 @@ import argparse
 import functools
 import os
 import pathlib
-import statistics
 import sys
-import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
@@ -39,25 +37,13 @@ from brax.training.agents.ppo import networks as ppo_networks  # noqa: E402
 from brax.training.agents.ppo import optimizer as ppo_optimizer  # noqa: E402
 
 from dfm_jax import atomic, overrides  # noqa: E402
+from dfm_jax.experiments import timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference, testing  # noqa: E402
 
 EXTRA_FIELDS = ("truncation", "episode_metrics", "episode_done")  # What brax's training step keeps of each state.
-
-
-def _median_s(fn, args, repeats: int) -> tuple[float, float]:
-  """(first run incl. compilation s, median of `repeats` further runs s)."""
-  t = time.time()
-  jax.block_until_ready(fn(*args))
-  first = time.time() - t
-  times = []
-  for _ in range(repeats):
-    t = time.time()
-    jax.block_until_ready(fn(*args))
-    times.append(time.time() - t)
-  return first, statistics.median(times)
 
 
 def _sgd_fn(nets: ppo_networks.PPONetworks, ppo: cfg_lib.PPOConfig, optimizer: optax.GradientTransformation):
@@ -146,7 +132,7 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
              "gradient_steps_per_iteration": ppo.num_updates_per_batch * ppo.num_minibatches, "repeats": repeats}
 
   def timed(name, fn, *args):  # name ends in "_s"
-    first, median = _median_s(fn, args, repeats)
+    first, median = timing.time_calls(fn, *args, repeats=repeats)
     results[name], results[name[:-2] + "_first_run_s"] = median, first
     print(f"  {name:11s} {median * 1e3:9.1f} ms  (first run, with compilation: {first:.1f} s)", flush=True)
 
