@@ -7,6 +7,7 @@ OUT ?= runs
 # pytest-xdist workers for `make test`, one per test file at a time (module fixtures stay shared). 2 matches CI's
 # 2 cores, where it cut the suite from about 30 to 24 minutes (experiments/RESULTS.md, "Test suite").
 TEST_WORKERS ?= 2
+PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 .PHONY: install test test-fast train-dance train-locomotion train-gaze bench motion demo clean
 
@@ -19,10 +20,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)  ## create .venv/ and install dfm_jax with its test extras
 
 test: $(STAMP)  ## the whole CPU test suite (slow-marked tests included)
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15
+	$(PYTEST) --durations=15
 
 test-fast: $(STAMP)  ## skip the tests marked slow
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
+	$(PYTEST) -m "not slow"
 
 motion: $(STAMP)  ## stage 1 only: export the 170 designed clips
 	$(BIN)/python -m dfm_jax.motion export --out $(OUT)/motion
