@@ -30,10 +30,9 @@ from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import reference, testing  # noqa: E402
 
 
-def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int) -> dict:
-  wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
-  pooled = env_lib.FullResetWrapper(wrapped.env, reset_pool, env.config.episode_length)
-  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), num_envs))
+def physics_rollout(env: env_lib.DanceEnv, steps: int):
+  """jitted (batched mjx.Data, key) -> qpos after `steps` env steps of n_substeps MJX steps each; the PD targets
+  take a random walk (U(-0.3, 0.3) rad per step), so the solver works harder than at rest."""
   m = env.mjx_model
 
   @jax.jit
@@ -44,6 +43,14 @@ def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int) -> 
       d = jax.lax.fori_loop(0, env.config.n_substeps, lambda _, x: jax.vmap(mjx.step, (None, 0))(m, x), d)
       return d, ()
     return jax.lax.scan(body, data, jax.random.split(key, steps))[0].qpos
+  return physics
+
+
+def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int) -> dict:
+  wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
+  pooled = env_lib.FullResetWrapper(wrapped.env, reset_pool, env.config.episode_length)
+  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), num_envs))
+  physics = physics_rollout(env, steps)
 
   def rollout(step):
     """`steps` env steps of `step` with random actions, jitted."""

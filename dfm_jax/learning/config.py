@@ -13,6 +13,7 @@ CONDITIONINGS = ("dfm", "fld", "deepmimic")
 ACTION_MODES = ("residual", "home")
 TASKS = ("imitation", "locomotion", "gaze")  # What the command asks besides dancing: nothing, yaw rate, head angles.
 COMMAND_SIZE = {"imitation": 0, "locomotion": 1, "gaze": 2}
+INTEGRATORS = ("euler", "implicitfast")  # Offered for the speed study (MJX also has RK4, about 4x the cost).
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +91,13 @@ class DanceEnvConfig:
   # fresh resets per step, shared among the envs that ended, and the first episodes' time limits staggered so that
   # ends spread over the steps; not part of the paper, and the committed policies trained with 0.
   reset_pool_size: int = 0
+  # Physics options over the scene XML's (implicitfast, Newton with 2 iterations, 18 contact pairs), for the speed
+  # study of issue #4 (`bench_physics`); the defaults keep the XML, which every committed policy trained with.
+  solver_iterations: int = 0  # 0: the XML's (2). MJX docs: Newton often converges in one.
+  integrator: str = ""  # "": the XML's (implicitfast); or one of INTEGRATORS.
+  # False drops the 12 selfcol_* contact pairs from the physics: legs may then pass through each other, and the
+  # Table III self-collision penalty (which counts those pairs' contacts) is always 0.
+  self_collision_contacts: bool = True
 
   def __post_init__(self):
     if self.conditioning not in CONDITIONINGS:
@@ -104,6 +112,12 @@ class DanceEnvConfig:
     for name in ("episode_length", "fld_start_stride"):
       if getattr(self, name) < 1:
         raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected >= 1")
+    if self.solver_iterations < 0:
+      raise ValueError(f"DanceEnvConfig.solver_iterations: found {self.solver_iterations}; expected >= 1, or 0 for "
+                       "the scene XML's")
+    if self.integrator and self.integrator not in INTEGRATORS:
+      raise ValueError(f"DanceEnvConfig.integrator: found {self.integrator!r}; expected one of {INTEGRATORS}, or "
+                       "'' for the scene XML's")
     if self.reset_pool_size < 0:
       raise ValueError(f"DanceEnvConfig.reset_pool_size: found {self.reset_pool_size}; expected >= 0 (0: full reset)")
     for name in ("action_scale", "head_action_gain"):

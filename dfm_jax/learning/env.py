@@ -73,6 +73,25 @@ def observation_size(conditioning: str, channels: int = 8, task: str = "imitatio
   return PROPRIO_SIZE + (14 + 2 if conditioning == "deepmimic" else 5 * channels) + COMMAND_SIZE[task]
 
 
+def load_model(config: DanceEnvConfig) -> mujoco.MjModel:
+  """The scene of `config.scene_xml` with the config's physics: sim_dt, and where set, the solver iterations, the
+  integrator and no self-collision pairs (the speed study's options; all default to the XML's)."""
+  if config.self_collision_contacts:
+    model = mujoco.MjModel.from_xml_path(config.scene_xml)
+  else:
+    spec = mujoco.MjSpec.from_file(config.scene_xml)
+    for pair in [p for p in spec.pairs if p.name.startswith("selfcol_")]:
+      spec.delete(pair)
+    model = spec.compile()
+  model.opt.timestep = config.sim_dt
+  if config.solver_iterations:
+    model.opt.iterations = config.solver_iterations
+  if config.integrator:
+    model.opt.integrator = {"euler": mujoco.mjtIntegrator.mjINT_EULER,
+                            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}[config.integrator]
+  return model
+
+
 class DanceEnv(brax_base.Env):
   """aibo imitating a reference dance; see the module docstring."""
 
@@ -86,8 +105,7 @@ class DanceEnv(brax_base.Env):
                        f"episode_length + 1 = {config.episode_length + 1}")
     self.config = config
     self.table = table
-    self.mj_model = mujoco.MjModel.from_xml_path(config.scene_xml)
-    self.mj_model.opt.timestep = config.sim_dt
+    self.mj_model = load_model(config)
     self.mjx_model = mjx.put_model(self.mj_model)
     self._resolve_ids(self.mj_model)
     self._scales = {name: float(getattr(config.reward_scales, name)) for name in REWARD_TERMS}

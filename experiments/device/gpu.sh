@@ -24,6 +24,7 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
     encode) timeout $(left) python3 -m dfm_jax.experiments.encode --out "$RUNS/encode" --save-models dfm_jax/representation/models ${ENCODE_ARGS:-} 2>&1 | tee "$OUT/encode.log" | tail -40 ;;
     bench-encoder) timeout $(left) python3 -m dfm_jax.experiments.bench_encoder --out "$RUNS/bench_encoder.json" ${BENCH_ARGS:-} 2>&1 | tail -40 ;;
     bench-ppo) timeout $(left) python3 -m dfm_jax.experiments.bench_ppo --out "$RUNS/bench_ppo.json" ${BENCH_PPO_ARGS:-} 2>&1 | tail -20 ;;
+    bench-physics) timeout $(left) python3 -m dfm_jax.experiments.bench_physics --out "$RUNS/bench_physics.json" ${BENCH_PHYSICS_ARGS:-} 2>&1 | tail -20 ;;
     bench-env) timeout $(left) python3 -m dfm_jax.experiments.bench_env --out "$RUNS/bench_env.json" ${BENCH_ENV_ARGS:-} 2>&1 | tail -40 ;;
     train-*) mode=${s#train-}
          timeout $(left) python3 -m dfm_jax.experiments.train_dance --conditioning "$mode" --out "$RUNS/train_$mode" ${TRAIN_ARGS:-} \

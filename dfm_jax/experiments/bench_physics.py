@@ -1,0 +1,120 @@
+"""What the physics options cost: physics-only speed of the aibo scene per MJX option set, and how far each moves
+the motion from the paper's physics (issue #4: the 1 M env steps/s goal sits above the paper physics' 0.78 M).
+
+    python -m dfm_jax.experiments.bench_physics --out runs/bench_physics.json [--envs 8192] [--steps 100]
+
+Each variant is a set of DanceEnvConfig fields (the ones `train_dance --set env.FIELD=VALUE` takes), so a variant
+worth its speed can be trained as it is. For each variant:
+  env_steps_per_s   the physics-only rollout of bench_env (n_substeps MJX steps per env step, random-walk PD
+                    targets) at --envs, median of --repeats timed runs after a compiling one
+  playback_*        open-loop playback of the 170 designed clips from their first frame (deepmimic conditioning,
+                    zero action: PD targets = the designer's reference) for --playback-steps control steps: the
+                    mean |q - q_paper| over joints, steps and clips before either run's first fall (drift from the
+                    paper's physics), the mean |q - q_ref| before the fall (tracking of the reference) and the
+                    share of clips that fell
+"""
+
+import argparse
+import os
+import pathlib
+import sys
+
+os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dfm_jax import atomic  # noqa: E402
+from dfm_jax.experiments import bench_env, timing  # noqa: E402
+from dfm_jax.learning import config as cfg_lib  # noqa: E402
+from dfm_jax.learning import env as env_lib  # noqa: E402
+from dfm_jax.learning import reference  # noqa: E402
+from dfm_jax.motion import library  # noqa: E402
+
+# Paper physics first (robots/aibo/scene.xml: implicitfast, Newton, 2 iterations, 400 Hz, 18 contact pairs); then
+# each option MJX's performance notes name alone, then all three (MuJoCo Playground's Go1 runs Euler with 1 iteration
+# and paw contacts only), then 200 Hz physics (2 substeps per control step instead of the paper's 4).
+VARIANTS = {
+    "paper": {},
+    "iterations_1": {"solver_iterations": 1},
+    "euler": {"integrator": "euler"},
+    "no_self_collision": {"self_collision_contacts": False},
+    "all_three": {"solver_iterations": 1, "integrator": "euler", "self_collision_contacts": False},
+    "physics_200hz": {"sim_dt": 0.005},
+}
+
+
+def playback(env: env_lib.DanceEnv, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(q [clips, steps, 14], q_ref [clips, steps, 14], ended [clips, steps]): every clip of the table from its frame
+  0 for `steps` zero-action control steps (control step k tracks frame k, as evaluate.py)."""
+  n = env.table.q_ref.shape[0]
+
+  @jax.jit
+  def run(key):
+    zeros = jnp.zeros(n, jnp.int32)
+    state = jax.vmap(env.reset_to)(jax.random.split(key, n), jnp.arange(n, dtype=jnp.int32), zeros, zeros)
+    def body(s, _):
+      s = jax.vmap(env.step)(s, jnp.zeros((n, env.action_size)))
+      return s, (s.pipeline_state.qpos[:, 7:], s.done)
+    return jax.lax.scan(body, state, (), length=steps)[1]
+  q, done = run(jax.random.PRNGKey(2))
+  q_ref = np.asarray(env.table.q_ref)[:, 1:steps + 1]
+  return np.swapaxes(np.asarray(q), 0, 1), q_ref, np.cumsum(np.asarray(done).T, axis=1) > 0
+
+
+def bench_variant(config: cfg_lib.DanceEnvConfig, table: reference.ReferenceTable, args) -> tuple[dict, tuple]:
+  env = env_lib.DanceEnv(config, table)
+  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), args.envs))
+  first, median = timing.time_calls(bench_env.physics_rollout(env, args.steps), state.pipeline_state,
+                                    jax.random.PRNGKey(1), repeats=args.repeats)
+  result = {"env_steps_per_s": args.envs * args.steps / median, "physics_steps_per_s":
+            args.envs * args.steps * config.n_substeps / median, "compile_s": first - median}
+  return result, playback(env, args.playback_steps)
+
+
+def drift(q: np.ndarray, ended: np.ndarray, q_paper: np.ndarray, ended_paper: np.ndarray) -> float:
+  """Mean |q - q_paper| over joints, steps and envs while neither run has ended."""
+  both = ~(ended | ended_paper)
+  return float(np.abs(q - q_paper).mean(axis=-1)[both].mean()) if both.any() else float("nan")
+
+
+def main(argv=None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--out", type=pathlib.Path, required=True, help="results file (JSON)")
+  parser.add_argument("--envs", type=int, default=8192, help="envs of the speed rollout")
+  parser.add_argument("--steps", type=int, default=100, help="env steps of the speed rollout")
+  parser.add_argument("--repeats", type=int, default=3)
+  parser.add_argument("--playback-steps", type=int, default=200, help="control steps (2 s at 100 Hz)")
+  parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+  args = parser.parse_args(argv)
+  if "paper" not in args.variants:
+    parser.error("--variants: expected 'paper' among them (the drift is measured against it)")
+  base = cfg_lib.DanceEnvConfig(conditioning="deepmimic", noise_level=0.0)
+  clips = library.all_clips()
+  table = reference.build_reference_table(clips, base)
+  results = {"device": str(jax.devices()[0]), "envs": args.envs, "steps": args.steps,
+             "playback_clips": len(clips), "playback_steps": args.playback_steps, "variants": {}}
+  print(f"physics variants on {jax.devices()[0]}: {args.envs} envs x {args.steps} env steps; playback of "
+        f"{len(clips)} clips x {args.playback_steps} steps", flush=True)
+  rollouts = {}
+  for name in ["paper"] + [v for v in args.variants if v != "paper"]:
+    config = base.replace(**VARIANTS[name])
+    result, rollouts[name] = bench_variant(config, table, args)
+    q, q_ref, ended = rollouts[name]
+    result.update(changes=VARIANTS[name], n_substeps=config.n_substeps,
+                  playback_drift_rad=drift(q, ended, *rollouts["paper"][::2]),
+                  playback_tracking_mae_rad=float(np.abs(q - q_ref).mean(axis=-1)[~ended].mean()),
+                  playback_fell_share=float(ended[:, -1].mean()))
+    result["speedup"] = result["env_steps_per_s"] / results["variants"].get("paper", result)["env_steps_per_s"]
+    results["variants"][name] = result
+    print(f"  {name:18s} {result['env_steps_per_s']:11,.0f} env steps/s (x{result['speedup']:.2f})  drift "
+          f"{result['playback_drift_rad']:.4f} rad  tracking {result['playback_tracking_mae_rad']:.4f} rad  fell "
+          f"{result['playback_fell_share']:.2f}  compile {result['compile_s']:.0f} s", flush=True)
+    atomic.write_json(args.out, results)  # After each variant: a call cut short keeps what it measured.
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
