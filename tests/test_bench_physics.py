@@ -1,0 +1,66 @@
+"""The physics options of the speed study (DanceEnvConfig solver_iterations, integrator, self_collision_contacts) and
+bench_physics: each variant must build the model it names, bad options must name the field, and the open-loop
+playback must follow the reference and measure drift between variants."""
+
+import re
+
+import mujoco
+import numpy as np
+import pytest
+
+from dfm_jax.experiments import bench_physics
+from dfm_jax.learning import config as cfg_lib
+from dfm_jax.learning import env as env_lib
+from dfm_jax.learning import testing
+
+
+def _model(variant: str) -> mujoco.MjModel:
+  return env_lib.load_model(cfg_lib.DanceEnvConfig(**bench_physics.VARIANTS[variant]))
+
+
+def test_paper_variant_is_the_scene_xml():
+  m = _model("paper")
+  xml = mujoco.MjModel.from_xml_path(cfg_lib.DanceEnvConfig().scene_xml)
+  assert (m.npair, m.opt.iterations, m.opt.integrator) == (xml.npair, xml.opt.iterations, xml.opt.integrator)
+  assert (m.npair, m.opt.iterations, m.opt.integrator) == (18, 2, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+  assert m.opt.timestep == pytest.approx(0.0025)
+
+
+def test_each_variant_builds_the_model_it_names():
+  m = _model("all_three")
+  names = {m.pair(i).name for i in range(m.npair)}
+  assert m.npair == 6 and not any(n.startswith("selfcol_") for n in names)  # 4 paws and 2 fall pairs remain.
+  assert (m.opt.iterations, m.opt.integrator) == (1, mujoco.mjtIntegrator.mjINT_EULER)
+  assert _model("iterations_1").npair == 18 and _model("euler").opt.iterations == 2
+  assert _model("physics_200hz").opt.timestep == pytest.approx(0.005)
+  assert cfg_lib.DanceEnvConfig(**bench_physics.VARIANTS["physics_200hz"]).n_substeps == 2
+
+
+@pytest.mark.parametrize("field, value, expected", [("integrator", "rk5", "expected one of ('euler', 'implicitfast')"),
+                                                    ("solver_iterations", -1, "expected >= 1, or 0")])
+def test_bad_physics_options_name_the_field(field, value, expected):
+  with pytest.raises(ValueError, match=rf"DanceEnvConfig\.{field}: found .*{re.escape(expected)}"):
+    cfg_lib.DanceEnvConfig(**{field: value})
+
+
+def test_drift_counts_only_steps_before_either_fall():
+  q_paper = np.zeros((2, 3, 14))
+  q = q_paper + 0.1
+  q[1, 2] = 5.0  # After clip 1 fell in the variant: not counted.
+  ended = np.array([[False, False, False], [False, False, True]])
+  assert bench_physics.drift(q, ended, q_paper, np.zeros_like(ended)) == pytest.approx(0.1)
+  assert bench_physics.drift(q_paper, ended, q_paper, ended) == 0.0
+
+
+@pytest.mark.slow
+def test_playback_tracks_the_reference_under_every_option():
+  paper = testing.tiny_env("deepmimic")
+  fast = testing.tiny_env("deepmimic", **bench_physics.VARIANTS["all_three"])
+  q, q_ref, ended = bench_physics.playback(paper, 5)
+  clips = paper.table.q_ref.shape[0]
+  assert q.shape == q_ref.shape == (clips, 5, 14) and ended.shape == (clips, 5)
+  np.testing.assert_allclose(q_ref, np.asarray(paper.table.q_ref)[:, 1:6])
+  assert not ended.any() and np.abs(q - q_ref).mean() < 0.1  # PD playback of a gentle sine stays close.
+  q_fast, _, ended_fast = bench_physics.playback(fast, 5)
+  assert np.isfinite(q_fast).all() and not ended_fast.any()
+  assert 0.0 < bench_physics.drift(q_fast, ended_fast, q, ended) < 0.05
