@@ -7,11 +7,11 @@ Each variant is a set of DanceEnvConfig fields (the ones `train_dance --set env.
 worth its speed can be trained as it is. For each variant:
   env_steps_per_s   the physics-only rollout of bench_env (n_substeps MJX steps per env step, random-walk PD
                     targets) at --envs, median of --repeats timed runs after a compiling one
-  playback_*        open-loop playback of the 170 designed clips from their first frame (deepmimic conditioning,
-                    zero action: PD targets = the designer's reference) for --playback-steps control steps: the
-                    mean |q - q_paper| over joints, steps and clips before either run's first fall (drift from the
-                    paper's physics), the mean |q - q_ref| before the fall (tracking of the reference) and the
-                    share of clips that fell
+  playback_*        open-loop playback of the 170 designed clips from their first frame, PD targets = the
+                    designer's reference (what a zero action of the residual policy asks), for --playback-steps
+                    control steps: the mean |q - q_paper| over joints, steps and clips before either run's first
+                    fall (drift from the paper's physics), the mean |q - q_ref| before the fall (tracking of the
+                    reference) and the share of clips that fell (trunk tilt past the env's limit)
 """
 
 import argparse
@@ -24,9 +24,11 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from mujoco import mjx  # noqa: E402
 
-from dfm_jax import atomic  # noqa: E402
+from dfm_jax import atomic, robot  # noqa: E402
 from dfm_jax.experiments import bench_env, timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
@@ -46,22 +48,39 @@ VARIANTS = {
 }
 
 
-def playback(env: env_lib.DanceEnv, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-  """(q [clips, steps, 14], q_ref [clips, steps, 14], ended [clips, steps]): every clip of the table from its frame
-  0 for `steps` zero-action control steps (control step k tracks frame k, as evaluate.py)."""
-  n = env.table.q_ref.shape[0]
+def playback(env: env_lib.DanceEnv, steps: int, batch: int = 24) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(q [clips, steps, 14], q_ref [clips, steps, 14], fallen [clips, steps]): every clip of the table from its
+  reference pose at frame 0, the PD targets set to the reference frame by frame (control step k tracks frame k, as
+  in DanceEnv.step), physics only; fallen from the trunk's tilt (DanceEnvConfig.tilt_limit_rad) or non-finite qpos.
+  `batch` clips per compiled rollout, as evaluate.py (XLA's CPU runtime stalls on all 170 at once)."""
+  n, m = env.table.q_ref.shape[0], env.mjx_model
+  if env.mj_model.nu != robot.NUM_JOINTS:
+    raise ValueError(f"{env.config.scene_xml}: {env.mj_model.nu} actuators; expected {robot.NUM_JOINTS}, one per joint")
+  trunk = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+  q_ref = np.asarray(env.table.q_ref)[:, 1:steps + 1]
+  batch = min(batch, n)
 
   @jax.jit
-  def run(key):
-    zeros = jnp.zeros(n, jnp.int32)
-    state = jax.vmap(env.reset_to)(jax.random.split(key, n), jnp.arange(n, dtype=jnp.int32), zeros, zeros)
-    def body(s, _):
-      s = jax.vmap(env.step)(s, jnp.zeros((n, env.action_size)))
-      return s, (s.pipeline_state.qpos[:, 7:], s.done)
-    return jax.lax.scan(body, state, (), length=steps)[1]
-  q, done = run(jax.random.PRNGKey(2))
-  q_ref = np.asarray(env.table.q_ref)[:, 1:steps + 1]
-  return np.swapaxes(np.asarray(q), 0, 1), q_ref, np.cumsum(np.asarray(done).T, axis=1) > 0
+  def run(keys, clip_ids):
+    zeros = jnp.zeros(batch, jnp.int32)
+    data = jax.vmap(env.reset_to)(keys, clip_ids, zeros, zeros).pipeline_state
+    def body(d, target):
+      d = d.replace(ctrl=target)
+      d = jax.lax.fori_loop(0, env.config.n_substeps, lambda _, x: jax.vmap(mjx.step, (None, 0))(m, x), d)
+      tilt = jnp.arccos(jnp.clip(d.xmat[:, trunk, 2, 2], -1.0, 1.0))
+      fell = (tilt > env.config.tilt_limit_rad) | ~jnp.all(jnp.isfinite(d.qpos), axis=-1)
+      return d, (d.qpos[:, 7:], fell)
+    targets = jnp.swapaxes(jnp.asarray(q_ref)[clip_ids], 0, 1)
+    return jax.lax.scan(body, data, targets)[1]
+
+  keys = jax.random.split(jax.random.PRNGKey(2), n)
+  q, fell = [], []
+  for start in range(0, n, batch):
+    ids = np.minimum(np.arange(start, start + batch), n - 1)  # The last batch padded with the last clip.
+    q_b, fell_b = run(keys[ids], jnp.asarray(ids, jnp.int32))
+    q.append(np.swapaxes(np.asarray(q_b), 0, 1)[:n - start])
+    fell.append(np.asarray(fell_b).T[:n - start])
+  return np.concatenate(q), q_ref, np.cumsum(np.concatenate(fell), axis=1) > 0
 
 
 def bench_variant(config: cfg_lib.DanceEnvConfig, table: reference.ReferenceTable, args) -> tuple[dict, tuple]:
