@@ -37,8 +37,9 @@ train-locomotion: $(STAMP)  ## imitate -> locomotion curriculum -> evaluation (s
 train-gaze: $(STAMP)  ## imitate -> gaze curriculum -> evaluation (small CPU config when no GPU)
 	$(BIN)/python -m dfm_jax.experiments.gaze --out $(OUT)/gaze
 
-bench: $(STAMP)  ## env, encoder and PPO-iteration throughput (GPU figures in experiments/RESULTS.md); PPO speed: train-dance's summary
+bench: $(STAMP)  ## env, physics-option, encoder and PPO-iteration throughput (GPU figures in experiments/RESULTS.md); PPO speed: train-dance's summary
 	$(BIN)/python -m dfm_jax.experiments.bench_env --out $(OUT)/bench/bench_env.json
+	$(BIN)/python -m dfm_jax.experiments.bench_physics --out $(OUT)/bench/bench_physics.json
 	$(BIN)/python -m dfm_jax.experiments.bench_encoder --out $(OUT)/bench/bench_encoder.json
 	$(BIN)/python -m dfm_jax.experiments.bench_ppo --out $(OUT)/bench/bench_ppo.json --set ppo.num_envs=8192 ppo.batch_size=2048
 
