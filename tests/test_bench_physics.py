@@ -2,6 +2,7 @@
 bench_physics: each variant must build the model it names, bad options must name the field, and the open-loop
 playback must follow the reference and measure drift between variants."""
 
+import json
 import re
 
 import mujoco
@@ -64,3 +65,24 @@ def test_playback_tracks_the_reference_under_every_option():
   q_fast, _, ended_fast = bench_physics.playback(fast, 5)
   assert np.isfinite(q_fast).all() and not ended_fast.any()
   assert 0.0 < bench_physics.drift(q_fast, ended_fast, q, ended) < 0.05
+
+
+@pytest.mark.slow
+def test_main_writes_every_variant_against_the_paper_physics(tmp_path):
+  out = tmp_path / "bench_physics.json"
+  assert bench_physics.main(["--out", str(out), "--envs", "4", "--steps", "2", "--repeats", "1",
+                             "--playback-steps", "3", "--variants", "euler", "paper"]) == 0
+  results = json.loads(out.read_text())
+  assert results["playback_clips"] == 170 and set(results["variants"]) == {"paper", "euler"}
+  paper, euler = results["variants"]["paper"], results["variants"]["euler"]
+  assert paper["speedup"] == 1.0 and paper["playback_drift_rad"] == 0.0 and euler["changes"] == {"integrator": "euler"}
+  for r in (paper, euler):
+    assert r["env_steps_per_s"] > 0 and 0.0 <= r["playback_fell_share"] <= 1.0
+    assert 0.0 < r["playback_tracking_mae_rad"] < 0.1
+  assert euler["speedup"] == pytest.approx(euler["env_steps_per_s"] / paper["env_steps_per_s"])
+
+
+def test_main_needs_the_paper_variant(capsys):
+  with pytest.raises(SystemExit):
+    bench_physics.main(["--out", "unused.json", "--variants", "euler"])
+  assert "expected 'paper' among them" in capsys.readouterr().err
