@@ -94,7 +94,7 @@ def bench_variant(config: cfg_lib.DanceEnvConfig, table: reference.ReferenceTabl
 
 
 def drift(q: np.ndarray, ended: np.ndarray, q_paper: np.ndarray, ended_paper: np.ndarray) -> float:
-  """Mean |q - q_paper| over joints, steps and envs while neither run has ended."""
+  """Mean |q - q_paper| over joints, steps and clips while neither run has fallen."""
   both = ~(ended | ended_paper)
   return float(np.abs(q - q_paper).mean(axis=-1)[both].mean()) if both.any() else float("nan")
 
