@@ -54,7 +54,7 @@ def test_drift_counts_only_steps_before_either_fall():
 
 
 @pytest.mark.slow
-def test_playback_tracks_the_reference_under_every_option():
+def test_playback_tracks_the_reference_and_measures_drift_from_the_paper_physics():
   paper = testing.tiny_env("deepmimic")
   fast = testing.tiny_env("deepmimic", **bench_physics.VARIANTS["all_three"])
   q, q_ref, ended = bench_physics.playback(paper, 5)
