@@ -87,8 +87,7 @@ def load_model(config: DanceEnvConfig) -> mujoco.MjModel:
   if config.solver_iterations:
     model.opt.iterations = config.solver_iterations
   if config.integrator:
-    model.opt.integrator = {"euler": mujoco.mjtIntegrator.mjINT_EULER,
-                            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}[config.integrator]
+    model.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")  # config.INTEGRATORS
   return model
 
 
