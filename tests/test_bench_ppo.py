@@ -17,7 +17,8 @@ def test_bench_ppo_parts_run_and_add_up(tiny_dfm_env):
   assert r["unrolls_per_iteration"] == 2  # batch_size * num_minibatches / num_envs
   assert r["env_steps_per_iteration"] == 2 * 5 * 8
   assert r["gradient_steps_per_iteration"] == 2 * 4
-  for part in ("env_s", "unroll_s", "sgd_s", "sgd_tf32_s", "callback_s"):
+  for part in ("env_s", "unroll_s", "sgd_s", "sgd_tf32_s", "callback_s", "iteration_s"):
     assert math.isfinite(r[part]) and r[part] > 0, part
   assert r["iteration_model_s"] == pytest.approx(r["unroll_s"] + r["sgd_s"] + r["callback_s"])
   assert r["iteration_model_env_steps_per_s"] == pytest.approx(80 / r["iteration_model_s"])
+  assert r["iteration_env_steps_per_s"] == pytest.approx(80 / r["iteration_s"])

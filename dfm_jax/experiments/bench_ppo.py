@@ -12,9 +12,12 @@ ppo_losses.compute_ppo_loss, the adaptive-KL rule, running_statistics) with the 
   sgd_s       the gradient steps and the normaliser update at the run's matmul precision (`highest`, as training)
   sgd_tf32_s  the same at TF32 (what the nets would cost if only the MJX physics kept `highest`)
   callback_s  the episode-metrics callback alone, on the unroll's data
+  iteration_s the unroll and the gradient steps in one jitted program, no callback: what a PPO loop of our own,
+              built from these pieces, would take per iteration
 Each is the median of `--repeats` runs after one compiling run. unroll_s + sgd_s + callback_s is the iteration's
-modelled cost (`iteration_model_s`); compare it with a measured iteration (`PPO training env steps/s` in
-experiments/RESULTS.md: env steps per iteration / rate), and unroll_s with env_s for the policy's share.
+modelled cost (`iteration_model_s`); compare it and iteration_s with a measured iteration of brax's loop (`PPO
+training env steps/s` in experiments/RESULTS.md: env steps per iteration / rate), and unroll_s with env_s for the
+policy's share.
 """
 
 import argparse
@@ -100,19 +103,27 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
       return wrapped.step(s, jax.random.uniform(k, (ppo.num_envs, env.action_size), minval=-1.0, maxval=1.0)), ()
     return jax.lax.scan(body, state, jax.random.split(key, num_unrolls * ppo.unroll_length))[0].obs
 
-  @jax.jit
-  def unroll(state, normalizer, policy_params, key):
+  def unroll_with_state(state, normalizer, policy_params, key):
     policy = make_policy((normalizer, policy_params))
     def body(carry, _):
       s, k = carry
       k, k_next = jax.random.split(k)
       s, data = acting.generate_unroll(wrapped, s, policy, k, ppo.unroll_length, extra_fields=EXTRA_FIELDS)
       return (s, k_next), data
-    _, data = jax.lax.scan(body, (state, key), (), length=num_unrolls)
+    (state, _), data = jax.lax.scan(body, (state, key), (), length=num_unrolls)
     data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 1, 2), data)  # As brax: (batch, unroll_length, ...).
-    return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
+    return state, jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
 
-  sgd = jax.jit(_sgd_fn(nets, ppo, optimizer))
+  unroll = jax.jit(lambda *args: unroll_with_state(*args)[1])
+  sgd_steps = _sgd_fn(nets, ppo, optimizer)
+  sgd = jax.jit(sgd_steps)
+
+  @jax.jit
+  def iteration(state, normalizer, params, opt_state, key):
+    key_unroll, key_sgd = jax.random.split(key)
+    state, data = unroll_with_state(state, normalizer, params.policy, key_unroll)
+    opt_state, params, normalizer, _ = sgd_steps(opt_state, params, normalizer, data, key_sgd)
+    return state, normalizer, params, opt_state
 
   def sgd_tf32(*args):  # The precision is part of jit's cache key: under TF32, `sgd` traces and compiles anew.
     with jax.default_matmul_precision("tensorfloat32"):
@@ -142,8 +153,10 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   timed("sgd_s", sgd, opt_state, params, normalizer, data, key_run)
   timed("sgd_tf32_s", sgd_tf32, opt_state, params, normalizer, data, key_run)
   timed("callback_s", callback, data, sgd(opt_state, params, normalizer, data, key_run)[3])
+  timed("iteration_s", iteration, state, normalizer, params, opt_state, key_run)
   results["iteration_model_s"] = results["unroll_s"] + results["sgd_s"] + results["callback_s"]
-  results["iteration_model_env_steps_per_s"] = results["env_steps_per_iteration"] / results["iteration_model_s"]
+  for name in ("iteration_model", "iteration"):
+    results[name + "_env_steps_per_s"] = results["env_steps_per_iteration"] / results[name + "_s"]
   return results
 
 
@@ -171,7 +184,8 @@ def main(argv=None) -> int:
   results = {"device": str(jax.devices()[0]), "overrides": args.set, "env_config": cfgs["env"].to_json(),
              **bench(env, cfgs["ppo"], cfgs["network"], args.repeats)}
   print(f"  modelled iteration {results['iteration_model_s'] * 1e3:.1f} ms = "
-        f"{results['iteration_model_env_steps_per_s']:,.0f} env steps/s", flush=True)
+        f"{results['iteration_model_env_steps_per_s']:,.0f} env steps/s; one program without the callback "
+        f"{results['iteration_s'] * 1e3:.1f} ms = {results['iteration_env_steps_per_s']:,.0f} env steps/s", flush=True)
   atomic.write_json(args.out, results)
   return 0
 
