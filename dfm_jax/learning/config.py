@@ -186,6 +186,9 @@ def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfi
   return config.replace(head_action_gain=GAZE_HEAD_ACTION_GAIN) if task == "gaze" else config
 
 
+TRAINERS = ("brax", "lean")
+
+
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
   """brax `ppo.train` keyword arguments (same names, so a typo fails at the call).
@@ -221,8 +224,13 @@ class PPOConfig:
   run_evals: bool = False  # brax's evaluator before training and after each epoch (tests of learning turn it on).
   num_eval_envs: int = 16  # brax compiles the evaluator's reset even when run_evals is off: keep it small.
   deterministic_eval: bool = True  # Evaluate the policy mean, so before/after numbers are not sampling noise.
+  # Not a brax argument (train.py takes it out): "brax" is brax's ppo.train (every local device); "lean" is
+  # lean_ppo.train, the same algorithm in a loop of ours that keeps the epoch on one device.
+  trainer: str = "brax"
 
   def __post_init__(self):
+    if self.trainer not in TRAINERS:
+      raise ValueError(f"PPOConfig.trainer: found {self.trainer!r}; expected one of {list(TRAINERS)}")
     if (self.batch_size * self.num_minibatches) % self.num_envs:
       raise ValueError(f"PPOConfig: batch_size * num_minibatches = {self.batch_size * self.num_minibatches} must be "
                        f"a multiple of num_envs = {self.num_envs} (brax ppo.train)")

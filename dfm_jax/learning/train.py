@@ -1,4 +1,5 @@
-"""brax PPO on the dance env with a run folder, checkpoints and resume.
+"""brax PPO on the dance env with a run folder, checkpoints and resume; `PPOConfig.trainer` picks brax's
+`ppo.train` or `lean_ppo.train` (the same algorithm in a loop of ours).
 
 Run folder: `config.json` (env, PPO, clips, representation), `metrics.csv`, `tb/` (TensorBoard), `checkpoints/<step>/`
 (each a policy folder, see `policy.py`), `policy/` (the last checkpoint), `summary.json`.
@@ -21,6 +22,7 @@ import jax.monitoring
 import numpy as np
 
 from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)
+from dfm_jax.learning import lean_ppo
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, PPOConfig
 from dfm_jax.learning.env import DanceEnv, wrap_for_training
@@ -214,18 +216,23 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   stopped = ""
   if epochs > 0:
     restore = policy_lib.latest_checkpoint(run_dir / "checkpoints")
-    kwargs = ppo.to_json()
-    kwargs.update(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
+    remaining = ppo.replace(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
     factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
+    # The evaluator's env is wrapped with wrap_env_fn too: give it no reset pool, whose staggered time limits would
+    # cut the evaluation episodes short.
+    eval_env = DanceEnv(env_cfg.replace(reset_pool_size=0), table) if env_cfg.reset_pool_size else None
     try:
-      # brax wraps its evaluator's env with wrap_env_fn too: give it no reset pool, whose staggered time limits
-      # would cut the evaluation episodes short.
-      eval_env = DanceEnv(env_cfg.replace(reset_pool_size=0), table) if env_cfg.reset_pool_size else None
-      ppo_train.train(environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, network_factory=factory,
-                      log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
-                      progress_fn=progress, policy_params_fn=save,
-                      restore_checkpoint_path=str(restore[1]) if restore else None,
-                      restore_params=None if restore else init_params, **kwargs)
+      if ppo.trainer == "lean":
+        lean_ppo.train(env, wrap_for_training, factory, remaining, progress, save, eval_env=eval_env,
+                       restore_params=policy_lib.load_params(restore[1]) if restore else init_params)
+      else:
+        kwargs = remaining.to_json()
+        del kwargs["trainer"]
+        ppo_train.train(environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, network_factory=factory,
+                        log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
+                        progress_fn=progress, policy_params_fn=save,
+                        restore_checkpoint_path=str(restore[1]) if restore else None,
+                        restore_params=None if restore else init_params, **kwargs)
     except _StopTraining as stop:
       stopped = str(stop)
       print_fn(f"{stopped}; run the same command again to train the rest")
@@ -239,6 +246,9 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
 def _check_devices(ppo: PPOConfig) -> None:
   """brax splits num_envs, and each update's batch_size, over all devices (pmap; processes too)."""
   import jax  # pylint: disable=import-outside-toplevel
+  if ppo.trainer == "lean":
+    lean_ppo.check_one_device()
+    return
   n = jax.device_count()
   for name in ("num_envs", "batch_size"):
     if getattr(ppo, name) % n:

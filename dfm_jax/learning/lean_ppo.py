@@ -1,0 +1,204 @@
+"""brax's PPO in a loop of our own, built from brax's pieces, that keeps the whole epoch on the device.
+
+Why: brax's `ppo.train` hands each iteration's episode metrics to the host (a `jax.debug.callback` inside its training
+scan, which our progress lines and the 0.9 gate read) and runs through `pmap` even on one device. On one H100 its
+iteration took 612 ms where its parts add up to 475 ms (experiments/RESULTS.md, Stage 3, session 10). Here the
+episode metrics are summed on the device and come back once per epoch, and an epoch is one jitted function of
+explicit state (`TrainingState`).
+
+The algorithm is brax 0.14.2's (`agents/ppo/train.py`, `training_step`), with the same pieces and order: the
+unroll (`acting.generate_unroll`, batch_size * num_minibatches / num_envs unrolls of unroll_length steps), then
+num_updates_per_batch shuffled passes of num_minibatches steps on `ppo_losses.compute_ppo_loss`, Adam after global
+norm clipping, the adaptive-KL learning rate per minibatch, and the observation normaliser updated after the passes
+(adaptive KL) or before them (otherwise). Policy params are brax's [normaliser, policy, value], so checkpoints,
+`policy.py` and evaluation take either trainer's policies. One device only; brax's trainer spreads over several.
+
+Episode metrics differ in one way: brax's logger averages the last 100 episodes that ended; here they are averaged
+over every episode that ended during the epoch (thousands at 8192 envs), which lags by half an epoch.
+"""
+
+import functools
+from typing import Any, Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from brax.training import acting, gradients
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.agents.ppo import networks as ppo_networks
+from brax.training.agents.ppo import optimizer as ppo_optimizer
+
+from dfm_jax.learning.config import PPOConfig
+
+STATE_EXTRAS = ("truncation", "episode_metrics", "episode_done")  # What the loss and the metrics read of each state.
+
+
+class TrainingState(NamedTuple):
+  """Everything an epoch reads and writes."""
+  params: ppo_losses.PPONetworkParams
+  normalizer: running_statistics.RunningStatisticsState
+  opt_state: optax.OptState
+  env_state: Any  # the wrapped, batched env's state
+  key: jax.Array
+
+
+def make_optimizer(ppo: PPOConfig) -> optax.GradientTransformation:
+  """Adam after global-norm clipping; with adaptive KL the learning rate is a hyperparameter it can rewrite."""
+  adam = (optax.inject_hyperparams(optax.adam)(learning_rate=ppo.learning_rate)
+          if ppo.learning_rate_schedule == "ADAPTIVE_KL" else optax.adam(ppo.learning_rate))
+  return optax.chain(optax.clip_by_global_norm(ppo.max_grad_norm), adam)
+
+
+def make_networks(observation_size: int, action_size: int, ppo: PPOConfig,
+                  network_factory: Callable[..., ppo_networks.PPONetworks]) -> ppo_networks.PPONetworks:
+  normalize = running_statistics.normalize if ppo.normalize_observations else (lambda x, _: x)
+  return network_factory(observation_size, action_size, preprocess_observations_fn=normalize)
+
+
+def init_state(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
+               key: jax.Array, params: Optional[list[Any]] = None) -> TrainingState:
+  """Fresh envs and, without `params` (brax's [normaliser, policy, value]), fresh networks and normaliser."""
+  key_env, key_policy, key_value, key = jax.random.split(key, 4)
+  env_state = jax.jit(env.reset)(jax.random.split(key_env, ppo.num_envs))
+  if params is None:
+    normalizer = running_statistics.init_state(specs.Array(env_state.obs.shape[-1:], jnp.dtype("float32")))
+    net_params = ppo_losses.PPONetworkParams(policy=nets.policy_network.init(key_policy),
+                                             value=nets.value_network.init(key_value))
+  else:
+    normalizer, policy, value = params
+    net_params = ppo_losses.PPONetworkParams(policy=policy, value=value)
+  return TrainingState(net_params, normalizer, optimizer.init(net_params), env_state, key)
+
+
+def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
+                  iterations: int) -> Callable[[TrainingState], tuple[TrainingState, dict, dict]]:
+  """A jitted epoch: `iterations` PPO iterations; returns (state, mean loss metrics, episode metrics)."""
+  if ppo.bootstrap_on_timeout:
+    raise ValueError("PPOConfig.bootstrap_on_timeout: the lean trainer does not implement it; set "
+                     "ppo.trainer=brax or ppo.bootstrap_on_timeout=False")
+  adaptive_kl = ppo.learning_rate_schedule == "ADAPTIVE_KL"
+  num_unrolls = ppo.batch_size * ppo.num_minibatches // ppo.num_envs
+  make_policy = ppo_networks.make_inference_fn(nets)
+  loss = functools.partial(ppo_losses.compute_ppo_loss, ppo_network=nets, entropy_cost=ppo.entropy_cost,
+                           discounting=ppo.discounting, reward_scaling=ppo.reward_scaling, gae_lambda=ppo.gae_lambda,
+                           clipping_epsilon=ppo.clipping_epsilon, vf_coefficient=ppo.vf_loss_coefficient)
+  loss_and_grad = gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True)
+
+  def unroll(env_state, normalizer, policy_params, key):
+    """num_unrolls unrolls, as brax lays them out: (batch_size * num_minibatches, unroll_length, ...)."""
+    policy = make_policy((normalizer, policy_params))
+
+    def one(carry, _):
+      state, key = carry
+      key, key_next = jax.random.split(key)
+      state, data = acting.generate_unroll(env, state, policy, key, ppo.unroll_length, extra_fields=STATE_EXTRAS)
+      return (state, key_next), data
+    (env_state, _), data = jax.lax.scan(one, (env_state, key), (), length=num_unrolls)
+    data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
+    return env_state, jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
+
+  def minibatch_step(normalizer, carry, batch):
+    opt_state, params, key = carry
+    key, key_loss = jax.random.split(key)
+    (_, metrics), grads = loss_and_grad(params, normalizer, batch, key_loss)
+    if adaptive_kl:
+      opt_state, metrics["learning_rate"] = ppo_optimizer.adaptive_kl_learning_rate(opt_state, metrics["kl_mean"],
+                                                                                    ppo.desired_kl)
+    updates, opt_state = optimizer.update(grads, opt_state)
+    return (opt_state, optax.apply_updates(params, updates), key), metrics
+
+  def sgd_pass(normalizer, data, carry, _):
+    opt_state, params, key = carry
+    key, key_perm, key_grad = jax.random.split(key, 3)
+    shuffled = jax.tree.map(
+        lambda x: jax.random.permutation(key_perm, x).reshape((ppo.num_minibatches, -1) + x.shape[1:]), data)
+    (opt_state, params, _), metrics = jax.lax.scan(functools.partial(minibatch_step, normalizer),
+                                                   (opt_state, params, key_grad), shuffled)
+    return (opt_state, params, key), metrics
+
+  def iteration(state: TrainingState, _):
+    key, key_unroll, key_sgd = jax.random.split(state.key, 3)
+    env_state, data = unroll(state.env_state, state.normalizer, state.params.policy, key_unroll)
+    normalizer = state.normalizer
+    if not adaptive_kl:  # brax: before the passes, except under adaptive KL (whose KL needs the old normaliser).
+      normalizer = running_statistics.update(normalizer, data.observation)
+    (opt_state, params, _), metrics = jax.lax.scan(functools.partial(sgd_pass, normalizer, data),
+                                                   (state.opt_state, state.params, key_sgd), (),
+                                                   length=ppo.num_updates_per_batch)
+    if adaptive_kl:
+      normalizer = running_statistics.update(normalizer, data.observation)
+    extras = data.extras["state_extras"]
+    done = extras["episode_done"]
+    ended = {name: jnp.sum(value * done) for name, value in extras["episode_metrics"].items()}
+    ended["count"] = jnp.sum(done)
+    return (TrainingState(params, normalizer, opt_state, env_state, key),
+            (jax.tree.map(jnp.mean, metrics), ended))
+
+  def epoch(state: TrainingState):
+    state, (metrics, ended) = jax.lax.scan(iteration, state, (), length=iterations)
+    ended = jax.tree.map(jnp.sum, ended)
+    count = ended.pop("count")
+    episodes = {f"episode/{name}": jnp.where(count > 0, total / jnp.maximum(count, 1.0), jnp.nan)
+                for name, total in ended.items()}  # NaN: no episode ended in this epoch.
+    episodes["episode/count"] = count
+    return state, jax.tree.map(jnp.mean, metrics), episodes
+
+  return jax.jit(epoch, donate_argnums=0)
+
+
+def brax_params(state: TrainingState) -> list[Any]:
+  """The policy as brax saves it: [normaliser, policy params, value params], on the host."""
+  return jax.device_get([state.normalizer, state.params.policy, state.params.value])
+
+
+def check_one_device() -> None:
+  if jax.device_count() > 1:
+    raise ValueError(f"PPOConfig.trainer = 'lean' runs on one device; found {jax.device_count()}. Set "
+                     "--set ppo.trainer=brax (spreads over every device) or expose one (CUDA_VISIBLE_DEVICES=0)")
+
+
+def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo_networks.PPONetworks],
+          ppo: PPOConfig, progress_fn: Callable[[int, dict], None],
+          policy_params_fn: Callable[[int, Any, list], None], restore_params: Optional[list[Any]] = None,
+          eval_env=None) -> list[Any]:
+  """Trains like brax's `ppo.train` with the callbacks train.py gives it, and returns the final params.
+
+  num_evals - 1 epochs of ceil(num_timesteps / (epochs * env steps per iteration)) iterations (brax's arithmetic).
+  After each epoch: progress_fn(step, episode metrics), policy_params_fn(step, make_policy, params), then
+  progress_fn(step, training metrics, with brax's evaluation when ppo.run_evals). With run_evals, brax's evaluator
+  also runs once before training (progress_fn(0, eval metrics)).
+  """
+  check_one_device()
+  env = wrap_env_fn(environment, episode_length=ppo.episode_length, action_repeat=ppo.action_repeat)
+  key = jax.random.PRNGKey(ppo.seed)
+  key_train, key_eval = jax.random.split(key)
+  nets = make_networks(environment.observation_size, environment.action_size, ppo, network_factory)
+  optimizer = make_optimizer(ppo)
+  state = init_state(env, nets, optimizer, ppo, key_train, restore_params)
+  epochs = ppo.num_evals - 1
+  steps_per_iteration = ppo.batch_size * ppo.num_minibatches * ppo.unroll_length * ppo.action_repeat
+  iterations = -(-ppo.num_timesteps // (epochs * steps_per_iteration))
+  epoch_fn = make_epoch_fn(env, nets, optimizer, ppo, iterations)
+  make_policy = ppo_networks.make_inference_fn(nets)
+  evaluator = None
+  if ppo.run_evals:
+    eval_wrapped = wrap_env_fn(eval_env or environment, episode_length=ppo.episode_length,
+                               action_repeat=ppo.action_repeat)
+    evaluator = acting.Evaluator(eval_wrapped, functools.partial(make_policy, deterministic=ppo.deterministic_eval),
+                                 num_eval_envs=ppo.num_eval_envs, episode_length=ppo.episode_length,
+                                 action_repeat=ppo.action_repeat, key=key_eval)
+    progress_fn(0, evaluator.run_evaluation(brax_params(state), training_metrics={}))
+  step = 0
+  for _ in range(epochs):
+    state, losses, episodes = epoch_fn(state)
+    step += iterations * steps_per_iteration
+    progress_fn(step, {k: float(v) for k, v in jax.device_get(episodes).items()})
+    params = brax_params(state)
+    policy_params_fn(step, make_policy, params)
+    metrics = {f"training/{k}": float(np.mean(v)) for k, v in jax.device_get(losses).items()}
+    if evaluator is not None:
+      metrics = evaluator.run_evaluation(params, metrics)
+    progress_fn(step, metrics)
+  return brax_params(state)
