@@ -72,22 +72,13 @@ def init_state(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTra
   return TrainingState(net_params, normalizer, optimizer.init(net_params), env_state, key)
 
 
-def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
-                  iterations: int) -> Callable[[TrainingState], tuple[TrainingState, dict, dict]]:
-  """A jitted epoch: `iterations` PPO iterations; returns (state, mean loss metrics, episode metrics)."""
-  if ppo.bootstrap_on_timeout:
-    raise ValueError("PPOConfig.bootstrap_on_timeout: the lean trainer does not implement it; set "
-                     "ppo.trainer=brax or ppo.bootstrap_on_timeout=False")
-  adaptive_kl = ppo.learning_rate_schedule == "ADAPTIVE_KL"
+def make_unroll_fn(env, nets: ppo_networks.PPONetworks, ppo: PPOConfig) -> Callable:
+  """unroll(env_state, normaliser, policy params, key) -> (env_state, transitions): batch_size * num_minibatches /
+  num_envs unrolls of unroll_length steps, laid out as brax lays them: (batch_size * num_minibatches, unroll_length)."""
   num_unrolls = ppo.batch_size * ppo.num_minibatches // ppo.num_envs
   make_policy = ppo_networks.make_inference_fn(nets)
-  loss = functools.partial(ppo_losses.compute_ppo_loss, ppo_network=nets, entropy_cost=ppo.entropy_cost,
-                           discounting=ppo.discounting, reward_scaling=ppo.reward_scaling, gae_lambda=ppo.gae_lambda,
-                           clipping_epsilon=ppo.clipping_epsilon, vf_coefficient=ppo.vf_loss_coefficient)
-  loss_and_grad = gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True)
 
   def unroll(env_state, normalizer, policy_params, key):
-    """num_unrolls unrolls, as brax lays them out: (batch_size * num_minibatches, unroll_length, ...)."""
     policy = make_policy((normalizer, policy_params))
 
     def one(carry, _):
@@ -98,6 +89,20 @@ def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.Gradient
     (env_state, _), data = jax.lax.scan(one, (env_state, key), (), length=num_unrolls)
     data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
     return env_state, jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
+  return unroll
+
+
+def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig) -> Callable:
+  """sgd(opt_state, params, normaliser, transitions, key) -> (opt_state, params, normaliser, loss metrics):
+  num_updates_per_batch shuffled passes of num_minibatches gradient steps, and the normaliser update."""
+  if ppo.bootstrap_on_timeout:
+    raise ValueError("PPOConfig.bootstrap_on_timeout: the lean trainer does not implement it; set "
+                     "ppo.trainer=brax or ppo.bootstrap_on_timeout=False")
+  adaptive_kl = ppo.learning_rate_schedule == "ADAPTIVE_KL"
+  loss = functools.partial(ppo_losses.compute_ppo_loss, ppo_network=nets, entropy_cost=ppo.entropy_cost,
+                           discounting=ppo.discounting, reward_scaling=ppo.reward_scaling, gae_lambda=ppo.gae_lambda,
+                           clipping_epsilon=ppo.clipping_epsilon, vf_coefficient=ppo.vf_loss_coefficient)
+  loss_and_grad = gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True)
 
   def minibatch_step(normalizer, carry, batch):
     opt_state, params, key = carry
@@ -118,17 +123,28 @@ def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.Gradient
                                                    (opt_state, params, key_grad), shuffled)
     return (opt_state, params, key), metrics
 
-  def iteration(state: TrainingState, _):
-    key, key_unroll, key_sgd = jax.random.split(state.key, 3)
-    env_state, data = unroll(state.env_state, state.normalizer, state.params.policy, key_unroll)
-    normalizer = state.normalizer
+  def sgd(opt_state, params, normalizer, data, key):
     if not adaptive_kl:  # brax: before the passes, except under adaptive KL (whose KL needs the old normaliser).
       normalizer = running_statistics.update(normalizer, data.observation)
     (opt_state, params, _), metrics = jax.lax.scan(functools.partial(sgd_pass, normalizer, data),
-                                                   (state.opt_state, state.params, key_sgd), (),
-                                                   length=ppo.num_updates_per_batch)
+                                                   (opt_state, params, key), (), length=ppo.num_updates_per_batch)
     if adaptive_kl:
       normalizer = running_statistics.update(normalizer, data.observation)
+    return opt_state, params, normalizer, metrics
+  return sgd
+
+
+def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
+                  iterations: int) -> Callable[[TrainingState], tuple[TrainingState, dict, dict]]:
+  """epoch(state) -> (state, mean loss metrics, episode metrics): `iterations` PPO iterations (not jitted: train
+  jits it with the state donated)."""
+  unroll = make_unroll_fn(env, nets, ppo)
+  sgd = make_sgd_fn(nets, optimizer, ppo)
+
+  def iteration(state: TrainingState, _):
+    key, key_unroll, key_sgd = jax.random.split(state.key, 3)
+    env_state, data = unroll(state.env_state, state.normalizer, state.params.policy, key_unroll)
+    opt_state, params, normalizer, metrics = sgd(state.opt_state, state.params, state.normalizer, data, key_sgd)
     extras = data.extras["state_extras"]
     done = extras["episode_done"]
     ended = {name: jnp.sum(value * done) for name, value in extras["episode_metrics"].items()}
@@ -144,8 +160,7 @@ def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.Gradient
                 for name, total in ended.items()}  # NaN: no episode ended in this epoch.
     episodes["episode/count"] = count
     return state, jax.tree.map(jnp.mean, metrics), episodes
-
-  return jax.jit(epoch, donate_argnums=0)
+  return epoch
 
 
 def brax_params(state: TrainingState) -> list[Any]:
@@ -180,7 +195,7 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   epochs = ppo.num_evals - 1
   steps_per_iteration = ppo.batch_size * ppo.num_minibatches * ppo.unroll_length * ppo.action_repeat
   iterations = -(-ppo.num_timesteps // (epochs * steps_per_iteration))
-  epoch_fn = make_epoch_fn(env, nets, optimizer, ppo, iterations)
+  epoch_fn = jax.jit(make_epoch_fn(env, nets, optimizer, ppo, iterations), donate_argnums=0)
   make_policy = ppo_networks.make_inference_fn(nets)
   evaluator = None
   if ppo.run_evals:

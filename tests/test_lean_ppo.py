@@ -1,0 +1,83 @@
+"""The lean trainer (`ppo.trainer=lean`, lean_ppo.py) on the tiny task, through train_dance like brax's: it learns
+(brax's deterministic evaluator before training and after the first epoch), a killed run resumes from its checkpoint
+to the planned total, and its policy folder loads like brax's."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from dfm_jax.experiments import train_dance
+from dfm_jax.learning import config as cfg_lib
+from dfm_jax.learning import lean_ppo
+from dfm_jax.learning import policy as policy_lib
+from dfm_jax.learning import train as train_lib
+
+LEAN = ["--tiny", "--conditioning", "deepmimic", "--set", "ppo.trainer=lean"]
+
+
+@pytest.fixture(scope="module")
+def tiny_lean_run(tmp_path_factory):
+  """(run folder, summary after one epoch, summary after resuming to the planned total)."""
+  out = tmp_path_factory.mktemp("tiny_lean")
+  assert train_dance.main(["--out", str(out), "--max-epochs", "1"] + LEAN) == 0
+  first = json.loads((out / "summary.json").read_text())
+  assert train_dance.main(["--out", str(out)] + LEAN) == 0
+  return out, first, json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.slow
+def test_lean_first_epoch_beats_untrained_policy(tiny_lean_run):
+  _, first, _ = tiny_lean_run
+  before, after = first["eval_before"], first["eval_after"]
+  assert before["episode_length"] == after["episode_length"] == 20.0, first  # No falls: rewards compare.
+  assert after["imitation_per_step"] > before["imitation_per_step"] + 0.08, first
+  assert after["episode_reward"] > 1.1 * before["episode_reward"], first
+  # Episode metrics are averaged on the device over the episodes that ended in the epoch: every one ran 20 steps.
+  assert first["episode_length"] == 20.0 and 0.0 < first["imitation_reward"] <= 1.0, first
+
+
+@pytest.mark.slow
+def test_lean_resume_continues_from_the_checkpoint_to_total(tiny_lean_run):
+  out, first, resumed = tiny_lean_run
+  _, ppo = train_dance.configs("deepmimic", "tiny", None)
+  plan = train_lib.plan_epochs(ppo)
+  assert first["env_steps"] == plan.epoch_steps and resumed["resumed_from_step"] == plan.epoch_steps
+  assert resumed["env_steps"] == plan.total_steps and resumed["complete"]
+  assert sorted(int(p.name) for p in (out / "checkpoints").iterdir()) == [
+      plan.epoch_steps * (i + 1) for i in range(plan.num_epochs)]
+  # The resumed session starts from the first one's policy, not a fresh one.
+  assert resumed["eval_before"]["imitation_per_step"] > first["eval_before"]["imitation_per_step"] + 0.05
+  assert json.loads((out / train_lib.CONFIG_FILE).read_text())["ppo"]["trainer"] == "lean"
+
+
+@pytest.mark.slow
+def test_lean_policy_folder_loads_like_brax(tiny_lean_run):
+  out, _, _ = tiny_lean_run
+  policy, env_cfg, meta = policy_lib.load_policy(out / "policy")
+  assert env_cfg.conditioning == "deepmimic" and meta["step"] > 0
+  params = policy_lib.load_params(out / "policy")
+  obs_size = params[0].mean.shape[0]
+  action, _ = jax.jit(policy)(np.zeros((3, obs_size), np.float32), jax.random.PRNGKey(0))
+  assert action.shape == (3, 14) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+
+
+def test_trainer_and_unsupported_options_are_refused():
+  with pytest.raises(ValueError, match="PPOConfig.trainer"):
+    cfg_lib.PPOConfig(trainer="purejax")
+  with pytest.raises(ValueError, match="bootstrap_on_timeout"):
+    lean_ppo.make_sgd_fn(None, None, cfg_lib.PPOConfig(trainer="lean", bootstrap_on_timeout=True))
+
+
+@pytest.mark.slow
+def test_lean_refuses_several_devices_before_writing(tmp_path):
+  out = tmp_path / "run"
+  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+  result = subprocess.run([sys.executable, "-m", "dfm_jax.experiments.train_dance", "--out", str(out)] + LEAN,
+                          env=env, capture_output=True, text=True, timeout=600)
+  assert result.returncode != 0 and "runs on one device; found 2" in result.stderr, result.stderr[-2000:]
+  assert not out.exists()
