@@ -53,6 +53,7 @@ def make_optimizer(ppo: PPOConfig) -> optax.GradientTransformation:
 
 def make_networks(observation_size: int, action_size: int, ppo: PPOConfig,
                   network_factory: Callable[..., ppo_networks.PPONetworks]) -> ppo_networks.PPONetworks:
+  """Actor and critic from `network_factory`, reading observations through the running normaliser (as brax's)."""
   normalize = running_statistics.normalize if ppo.normalize_observations else (lambda x, _: x)
   return network_factory(observation_size, action_size, preprocess_observations_fn=normalize)
 
@@ -169,6 +170,7 @@ def brax_params(state: TrainingState) -> list[Any]:
 
 
 def check_one_device() -> None:
+  """The lean trainer jits for one device; on more it would leave all but one idle, so it refuses."""
   if jax.device_count() > 1:
     raise ValueError(f"PPOConfig.trainer = 'lean' runs on one device; found {jax.device_count()}. Set "
                      "--set ppo.trainer=brax (spreads over every device) or expose one (CUDA_VISIBLE_DEVICES=0)")
