@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 import pathlib
 from typing import Any
 
@@ -247,6 +248,26 @@ class PPOConfig:
   def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "PPOConfig":
     _check_fields(cls, data, source)
     return cls(**data)
+
+
+@dataclasses.dataclass(frozen=True)
+class EpochPlan:
+  """PPO runs num_evals - 1 epochs of `epoch_steps` env steps; a resume trains the remaining ones."""
+  steps_per_update: int  # batch_size * unroll_length * num_minibatches
+  epoch_steps: int
+  num_epochs: int
+
+  @property
+  def total_steps(self) -> int:
+    return self.epoch_steps * self.num_epochs
+
+
+def plan_epochs(ppo: PPOConfig) -> EpochPlan:
+  """The same arithmetic as brax ppo.train (num_training_steps_per_epoch = ceil(...)); lean_ppo follows it."""
+  per_update = ppo.batch_size * ppo.unroll_length * ppo.num_minibatches * ppo.action_repeat
+  epochs = ppo.num_evals - 1
+  updates = math.ceil(ppo.num_timesteps / (epochs * per_update))
+  return EpochPlan(per_update, updates * per_update, epochs)
 
 
 @dataclasses.dataclass(frozen=True)

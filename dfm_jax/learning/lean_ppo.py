@@ -30,7 +30,7 @@ from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
 
-from dfm_jax.learning.config import PPOConfig
+from dfm_jax.learning.config import PPOConfig, plan_epochs
 
 STATE_EXTRAS = ("truncation", "episode_metrics", "episode_done")  # What the loss and the metrics read of each state.
 
@@ -182,7 +182,7 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
           eval_env=None) -> list[Any]:
   """Trains like brax's `ppo.train` with the callbacks train.py gives it, and returns the final params.
 
-  num_evals - 1 epochs of ceil(num_timesteps / (epochs * env steps per iteration)) iterations (brax's arithmetic).
+  The epochs are `config.plan_epochs(ppo)`'s, brax's arithmetic.
   After each epoch: progress_fn(step, episode metrics), policy_params_fn(step, make_policy, params), then
   progress_fn(step, training metrics, with brax's evaluation when ppo.run_evals). With run_evals, brax's evaluator
   also runs once before training (progress_fn(0, eval metrics)).
@@ -194,10 +194,9 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   nets = make_networks(environment.observation_size, environment.action_size, ppo, network_factory)
   optimizer = make_optimizer(ppo)
   state = init_state(env, nets, optimizer, ppo, key_train, restore_params)
-  epochs = ppo.num_evals - 1
-  steps_per_iteration = ppo.batch_size * ppo.num_minibatches * ppo.unroll_length * ppo.action_repeat
-  iterations = -(-ppo.num_timesteps // (epochs * steps_per_iteration))
-  epoch_fn = jax.jit(make_epoch_fn(env, nets, optimizer, ppo, iterations), donate_argnums=0)
+  plan = plan_epochs(ppo)
+  epoch_fn = jax.jit(make_epoch_fn(env, nets, optimizer, ppo, plan.epoch_steps // plan.steps_per_update),
+                     donate_argnums=0)
   make_policy = ppo_networks.make_inference_fn(nets)
   evaluator = None
   if ppo.run_evals:
@@ -208,9 +207,9 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
                                  action_repeat=ppo.action_repeat, key=key_eval)
     progress_fn(0, evaluator.run_evaluation(brax_params(state), training_metrics={}))
   step = 0
-  for _ in range(epochs):
+  for _ in range(plan.num_epochs):
     state, losses, episodes = epoch_fn(state)
-    step += iterations * steps_per_iteration
+    step += plan.epoch_steps
     progress_fn(step, {k: float(v) for k, v in jax.device_get(episodes).items()})
     params = brax_params(state)
     policy_params_fn(step, make_policy, params)

@@ -11,9 +11,7 @@ writes checkpoints under offset + brax's step; it ends at the same total step co
 """
 
 import csv
-import dataclasses
 import json
-import math
 import pathlib
 import time
 from typing import Any, Callable, Optional
@@ -24,7 +22,7 @@ import numpy as np
 from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)
 from dfm_jax.learning import lean_ppo
 from dfm_jax.learning import policy as policy_lib
-from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, PPOConfig
+from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, PPOConfig, plan_epochs
 from dfm_jax.learning.env import DanceEnv, wrap_for_training
 from dfm_jax.learning.reference import ReferenceTable
 
@@ -50,26 +48,6 @@ jax.monitoring.register_event_duration_secs_listener(_count_compile_time)
 
 class _StopTraining(Exception):
   """Raised after a checkpoint to end brax's loop early (time limit, imitation goal); the run can be resumed."""
-
-
-@dataclasses.dataclass(frozen=True)
-class EpochPlan:
-  """brax runs num_evals - 1 epochs of `epoch_steps` env steps; a resume trains the remaining ones."""
-  steps_per_update: int  # batch_size * unroll_length * num_minibatches
-  epoch_steps: int
-  num_epochs: int
-
-  @property
-  def total_steps(self) -> int:
-    return self.epoch_steps * self.num_epochs
-
-
-def plan_epochs(ppo: PPOConfig) -> EpochPlan:
-  """The same arithmetic as brax ppo.train (num_training_steps_per_epoch = ceil(...))."""
-  per_update = ppo.batch_size * ppo.unroll_length * ppo.num_minibatches * ppo.action_repeat
-  epochs = ppo.num_evals - 1
-  updates = math.ceil(ppo.num_timesteps / (epochs * per_update))
-  return EpochPlan(per_update, updates * per_update, epochs)
 
 
 class RunLogger:
