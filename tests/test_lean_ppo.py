@@ -10,6 +10,7 @@ import sys
 import jax
 import numpy as np
 import pytest
+from brax.training.acme import running_statistics, specs
 
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import config as cfg_lib
@@ -71,6 +72,27 @@ def test_trainer_and_unsupported_options_are_refused():
     cfg_lib.PPOConfig(trainer="purejax")
   with pytest.raises(ValueError, match="bootstrap_on_timeout"):
     lean_ppo.make_sgd_fn(None, None, cfg_lib.PPOConfig(trainer="lean", bootstrap_on_timeout=True))
+
+
+def test_network_precision_reaches_the_networks_matmuls_only_in_the_lean_trainer():
+  with pytest.raises(ValueError, match="needs the lean trainer"):
+    cfg_lib.PPOConfig(network_precision="tensorfloat32")
+  with pytest.raises(ValueError, match="PPOConfig.network_precision"):
+    cfg_lib.PPOConfig(trainer="lean", network_precision="bf16")
+  network = cfg_lib.NetworkConfig(hidden=(8, 8))
+  nets = lean_ppo.make_networks(5, 3, cfg_lib.PPOConfig(), policy_lib.network_factory(network.hidden,
+                                                                                     network.init_noise_std))
+  params = nets.policy_network.init(jax.random.PRNGKey(0))
+  normalizer = running_statistics.init_state(specs.Array((5,), np.dtype("float32")))
+  obs = np.zeros((2, 5), np.float32)
+
+  def lowered(precision):  # the policy forward pass as the unroll and the loss trace it
+    ppo = cfg_lib.PPOConfig(trainer="lean", network_precision=precision)
+    forward = lean_ppo.at_network_precision(nets.policy_network.apply, ppo)
+    return jax.jit(forward).lower(normalizer, params, obs).as_text()
+  tf32, highest = lowered("tensorfloat32"), lowered("highest")
+  assert tf32.count("precision = [HIGH, HIGH]") == 3, tf32  # TF32 is XLA's HIGH: all three layers
+  assert "precision = [HIGHEST, HIGHEST]" in highest and "[HIGH, HIGH]" not in highest
 
 
 @pytest.mark.slow

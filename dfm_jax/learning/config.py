@@ -188,6 +188,7 @@ def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfi
 
 
 TRAINERS = ("brax", "lean")
+NETWORK_PRECISIONS = ("highest", "tensorfloat32")  # jax.default_matmul_precision names
 
 
 @dataclasses.dataclass(frozen=True)
@@ -228,10 +229,19 @@ class PPOConfig:
   # Not a brax argument (train.py takes it out): "brax" is brax's ppo.train (every local device); "lean" is
   # lean_ppo.train, the same algorithm in a loop of ours that keeps the epoch on one device.
   trainer: str = "brax"
+  # Not a brax argument either: the matmul precision of the actor and critic in the lean trainer. The MJX physics
+  # keeps the process's `highest` (mjx_performance.md 4a); TF32 networks halve SGD's cost on an H100 (bench_ppo).
+  network_precision: str = "highest"
 
   def __post_init__(self):
     if self.trainer not in TRAINERS:
       raise ValueError(f"PPOConfig.trainer: found {self.trainer!r}; expected one of {list(TRAINERS)}")
+    if self.network_precision not in NETWORK_PRECISIONS:
+      raise ValueError(f"PPOConfig.network_precision: found {self.network_precision!r}; expected one of "
+                       f"{list(NETWORK_PRECISIONS)}")
+    if self.network_precision != "highest" and self.trainer != "lean":
+      raise ValueError(f"PPOConfig.network_precision = {self.network_precision!r} needs the lean trainer; set "
+                       "--set ppo.trainer=lean, or ppo.network_precision=highest for brax's")
     if (self.batch_size * self.num_minibatches) % self.num_envs:
       raise ValueError(f"PPOConfig: batch_size * num_minibatches = {self.batch_size * self.num_minibatches} must be "
                        f"a multiple of num_envs = {self.num_envs} (brax ppo.train)")

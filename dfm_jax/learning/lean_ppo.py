@@ -73,6 +73,14 @@ def init_state(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTra
   return TrainingState(net_params, normalizer, optimizer.init(net_params), env_state, key)
 
 
+def at_network_precision(fn: Callable, ppo: PPOConfig) -> Callable:
+  """fn traced at `ppo.network_precision`: its matmuls (the networks') get it, the env's physics keeps its own."""
+  def wrapped(*args):
+    with jax.default_matmul_precision(ppo.network_precision):
+      return fn(*args)
+  return wrapped
+
+
 def make_unroll_fn(env, nets: ppo_networks.PPONetworks, ppo: PPOConfig) -> Callable:
   """unroll(env_state, normaliser, policy params, key) -> (env_state, transitions): batch_size * num_minibatches /
   num_envs unrolls of unroll_length steps, laid out as brax lays them: (batch_size * num_minibatches, unroll_length)."""
@@ -80,7 +88,7 @@ def make_unroll_fn(env, nets: ppo_networks.PPONetworks, ppo: PPOConfig) -> Calla
   make_policy = ppo_networks.make_inference_fn(nets)
 
   def unroll(env_state, normalizer, policy_params, key):
-    policy = make_policy((normalizer, policy_params))
+    policy = at_network_precision(make_policy((normalizer, policy_params)), ppo)
 
     def one(carry, _):
       state, key = carry
@@ -103,7 +111,7 @@ def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransfo
   loss = functools.partial(ppo_losses.compute_ppo_loss, ppo_network=nets, entropy_cost=ppo.entropy_cost,
                            discounting=ppo.discounting, reward_scaling=ppo.reward_scaling, gae_lambda=ppo.gae_lambda,
                            clipping_epsilon=ppo.clipping_epsilon, vf_coefficient=ppo.vf_loss_coefficient)
-  loss_and_grad = gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True)
+  loss_and_grad = at_network_precision(gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True), ppo)
 
   def minibatch_step(normalizer, carry, batch):
     opt_state, params, key = carry

@@ -205,7 +205,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
                        restore_params=policy_lib.load_params(restore[1]) if restore else init_params)
       else:
         kwargs = remaining.to_json()
-        del kwargs["trainer"]
+        del kwargs["trainer"], kwargs["network_precision"]
         ppo_train.train(environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, network_factory=factory,
                         log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
                         progress_fn=progress, policy_params_fn=save,
