@@ -16,6 +16,7 @@ import pytest  # noqa: E402
 
 _CACHE = pathlib.Path(os.environ.get("DFM_JAX_CACHE", pathlib.Path(__file__).resolve().parents[1] / ".cache" / "jax"))
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))  # entry points that tests start as subprocesses
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 

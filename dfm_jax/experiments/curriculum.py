@@ -24,7 +24,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 import jax  # noqa: E402
 
 from dfm_jax import atomic, overrides  # noqa: E402
-from dfm_jax.experiments import task_eval, train_dance  # noqa: E402
+from dfm_jax.experiments import compile_cache, task_eval, train_dance  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference, train  # noqa: E402
@@ -121,6 +121,7 @@ def _network_of(policy_folder: pathlib.Path, default: cfg_lib.NetworkConfig) -> 
 
 
 def main(task: str, argv=None) -> int:
+  compile_cache.enable()
   parser = argparse.ArgumentParser(
       prog=f"python -m dfm_jax.experiments.{task}",
       description=f"DFM {task} curriculum: imitate until imitation reward 0.9, then {task} while dancing, then "

@@ -21,6 +21,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax.experiments import compile_cache  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
@@ -156,6 +157,7 @@ def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
 
 
 def main(argv=None) -> int:
+  compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--policy", type=pathlib.Path, action="append",
                       help="policy folder (repeatable); default: committed dfm, fld, deepmimic")

@@ -20,6 +20,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import overrides  # noqa: E402
+from dfm_jax.experiments import compile_cache  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, testing, train  # noqa: E402
 
@@ -98,6 +99,7 @@ def init_distributed() -> None:
 
 
 def main(argv=None) -> int:
+  compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder (resumed if it exists)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
