@@ -9,6 +9,9 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
   || { echo "wheel install failed"; exit 1; }
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_triton_gemm_any=true"
+# No persistent compilation cache unless asked for: steps of one call must not share programs, or a second run's
+# compile_s (and so its end-to-end speed) would not be a cold start like the first's.
+export JAX_COMPILATION_CACHE_DIR="${JAX_COMPILATION_CACHE_DIR-}"
 RUNS=runs/gpu; mkdir -p "$RUNS"
 START=$(date +%s); DEADLINE=${DEADLINE:-540}  # seconds after start by which every step must have ended
 left() { local l=$(( DEADLINE - ($(date +%s) - START) )); echo $(( l > 1 ? l : 1 )); }
