@@ -10,7 +10,8 @@ pieces (acting.generate_unroll, ppo_losses.compute_ppo_loss, the adaptive-KL rul
 run's PPOConfig and nets:
   env_s       the same env steps through the training wrappers, random actions, no policy
   unroll_s    the unroll with the policy (sampling, log-probs, transitions stacked as brax stacks them)
-  sgd_s       the gradient steps and the normaliser update at the run's matmul precision (`highest`, as training)
+  sgd_s       the gradient steps and the normaliser update at the run's network precision (`ppo.network_precision`,
+              `highest` unless set; the unroll's policy and iteration_s use it too)
   sgd_tf32_s  the same at TF32 (what the nets would cost if only the MJX physics kept `highest`)
   callback_s  the episode-metrics callback alone, on the unroll's data
   iteration_s one iteration of the lean trainer (`ppo.trainer=lean`, lean_ppo.py): the unroll and the gradient
