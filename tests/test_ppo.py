@@ -4,8 +4,13 @@ run before training and after the first epoch (fixed seed 0), must show a clear 
 The task (train_dance.TINY_TASK_OFFSET): hold knees +0.2 rad and head +0.3 rad off the home pose, with small sines
 on top, from the home-pose action base, so the untrained policy (mean action ~0) is measurably off."""
 
+import inspect
+
 import numpy as np
 import pytest
+from brax.training.agents.ppo import train as ppo_train
+
+from dfm_jax.learning import config as cfg_lib
 
 
 @pytest.mark.slow
@@ -27,3 +32,9 @@ def test_resumed_session_starts_from_the_learned_policy(tiny_train_run):
   # already shows the first epoch's gain. (Its own epoch is not asserted to help: brax restarts Adam on resume, and
   # at the tiny task's lr 3e-3 that epoch has been seen to undo much of the gain; see the learning stage notes.)
   assert resumed["eval_before"]["imitation_per_step"] > first["eval_before"]["imitation_per_step"] + 0.05
+
+
+def test_brax_kwargs_are_exactly_brax_ppo_train_arguments():
+  kwargs = cfg_lib.PPOConfig().brax_kwargs()
+  assert set(kwargs) <= set(inspect.signature(ppo_train.train).parameters), kwargs
+  assert set(kwargs) | set(cfg_lib.NOT_BRAX_FIELDS) == set(cfg_lib.PPOConfig().to_json())

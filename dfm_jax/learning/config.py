@@ -189,6 +189,7 @@ def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfi
 
 TRAINERS = ("brax", "lean")
 NETWORK_PRECISIONS = ("highest", "tensorfloat32")  # jax.default_matmul_precision names
+NOT_BRAX_FIELDS = ("trainer", "network_precision")  # PPOConfig fields that choose our trainer's behaviour
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,7 +227,7 @@ class PPOConfig:
   run_evals: bool = False  # brax's evaluator before training and after each epoch (tests of learning turn it on).
   num_eval_envs: int = 16  # brax compiles the evaluator's reset even when run_evals is off: keep it small.
   deterministic_eval: bool = True  # Evaluate the policy mean, so before/after numbers are not sampling noise.
-  # Not a brax argument (train.py takes it out): "brax" is brax's ppo.train (every local device); "lean" is
+  # Not a brax argument (brax_kwargs leaves it out): "brax" is brax's ppo.train (every local device); "lean" is
   # lean_ppo.train, the same algorithm in a loop of ours that keeps the epoch on one device.
   trainer: str = "brax"
   # Not a brax argument either: the matmul precision of the actor and critic in the lean trainer. The MJX physics
@@ -254,6 +255,10 @@ class PPOConfig:
 
   def to_json(self) -> dict[str, Any]:
     return dataclasses.asdict(self)
+
+  def brax_kwargs(self) -> dict[str, Any]:
+    """brax ppo.train's keyword arguments: every field but ours (NOT_BRAX_FIELDS)."""
+    return {k: v for k, v in self.to_json().items() if k not in NOT_BRAX_FIELDS}
 
   @classmethod
   def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "PPOConfig":

@@ -204,13 +204,11 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
         lean_ppo.train(env, wrap_for_training, factory, remaining, progress, save, eval_env=eval_env,
                        restore_params=policy_lib.load_params(restore[1]) if restore else init_params)
       else:
-        kwargs = remaining.to_json()
-        del kwargs["trainer"], kwargs["network_precision"]
         ppo_train.train(environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, network_factory=factory,
                         log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
                         progress_fn=progress, policy_params_fn=save,
                         restore_checkpoint_path=str(restore[1]) if restore else None,
-                        restore_params=None if restore else init_params, **kwargs)
+                        restore_params=None if restore else init_params, **remaining.brax_kwargs())
     except _StopTraining as stop:
       stopped = str(stop)
       print_fn(f"{stopped}; run the same command again to train the rest")
