@@ -12,7 +12,7 @@ run's PPOConfig and nets:
   unroll_s    the unroll with the policy (sampling, log-probs, transitions stacked as brax stacks them)
   sgd_s       the gradient steps and the normaliser update at the run's network precision (`ppo.network_precision`,
               `highest` unless set; the unroll's policy and iteration_s use it too)
-  sgd_tf32_s  the same at TF32 (what the nets would cost if only the MJX physics kept `highest`)
+  sgd_tf32_s  the same with `ppo.network_precision=tensorfloat32` (TF32 nets; the MJX physics keeps `highest`)
   callback_s  the episode-metrics callback alone, on the unroll's data
   iteration_s one iteration of the lean trainer (`ppo.trainer=lean`, lean_ppo.py): the unroll and the gradient
               steps in one jitted program, episode metrics summed on the device, no callback
@@ -62,9 +62,9 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   sgd = jax.jit(lean_ppo.make_sgd_fn(nets, optimizer, ppo))
   iteration = jax.jit(lean_ppo.make_epoch_fn(wrapped, nets, optimizer, ppo, iterations=1))
 
-  def sgd_tf32(*args):  # The precision is part of jit's cache key: under TF32, `sgd` traces and compiles anew.
-    with jax.default_matmul_precision("tensorfloat32"):
-      return sgd(*args)
+  # What `ppo.network_precision=tensorfloat32` runs (a lean-trainer option, hence the trainer set with it).
+  sgd_tf32 = jax.jit(lean_ppo.make_sgd_fn(nets, optimizer, ppo.replace(trainer="lean",
+                                                                       network_precision="tensorfloat32")))
 
   episode_logger = brax_logger.EpisodeMetricsLogger(steps_between_logging=2**62, progress_fn=lambda *_: None)
 
