@@ -104,10 +104,17 @@ def test_extend_observation_keeps_the_policy():
   np.testing.assert_allclose(wide[0].std[obs_size:], 1.0)
 
 
+# The chains train with the lean trainer: the curriculum is the same for both trainers (train.train picks one), and
+# the lean one's programs, unlike brax's, are kept in JAX's persistent cache, so the suite compiles them once (the
+# tiny locomotion chain: 294 s cold against 407 s with brax's trainer on 2 cores, experiments/RESULTS.md "Test
+# suite"). brax's trainer keeps its own tiny run (tiny_train_run) and notebook 04.
+LEAN = ["--set", "ppo.trainer=lean"]
+
+
 @pytest.fixture(scope="module")
 def locomotion_run(tmp_path_factory):
   out = tmp_path_factory.mktemp("loco")
-  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic", "--eval-clips", "2"]
+  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic", "--eval-clips", "2"] + LEAN
   assert curriculum.main("locomotion", args) == 0
   first = json.loads((out / "summary.json").read_text())
   assert curriculum.main("locomotion", args) == 0  # A finished run resumes as a no-op and re-evaluates.
@@ -136,10 +143,13 @@ def test_gaze_from_imitation_policy(locomotion_run, tmp_path, monkeypatch):
   loco, _, _ = locomotion_run
   monkeypatch.chdir(tmp_path)  # Relative run and policy folders (orbax itself accepts only absolute paths).
   imitation = os.path.relpath(loco / "1_imitation" / "policy", tmp_path)
-  assert curriculum.main("gaze", ["--out", "run", "--tiny", "--from-policy", imitation, "--eval-clips", "2"]) == 0
+  assert curriculum.main("gaze", ["--out", "run", "--tiny", "--from-policy", imitation, "--eval-clips", "2"]
+                         + LEAN) == 0
   summary = json.loads((tmp_path / "run" / "summary.json").read_text())
   assert not (tmp_path / "run" / "1_imitation").exists()
-  saved = json.loads((tmp_path / "run" / "2_gaze" / "config.json").read_text())["env"]
+  saved = json.loads((tmp_path / "run" / "2_gaze" / "config.json").read_text())
+  assert saved["ppo"]["trainer"] == "lean"
+  saved = saved["env"]
   assert saved["task"] == "gaze" and saved["head_action_gain"] == cfg_lib.GAZE_HEAD_ACTION_GAIN
   assert np.isfinite(summary["head_angle_rmse_rad"]) and 0.0 < summary["imitation_mae_rad"] < 1.0
   assert (tmp_path / "run" / "eval" / "fig10_gaze.png").exists()
