@@ -105,9 +105,9 @@ def test_extend_observation_keeps_the_policy():
 
 
 # The chains train with the lean trainer: the curriculum is the same for both trainers (train.train picks one), and
-# the lean one's programs, unlike brax's, are kept in JAX's persistent cache, so the suite compiles them once (the
-# tiny locomotion chain: 294 s cold against 407 s with brax's trainer on 2 cores, experiments/RESULTS.md "Test
-# suite"). brax's trainer keeps its own tiny run (tiny_train_run) and notebook 04.
+# the lean trainer's programs, unlike brax's, are kept in JAX's persistent cache, so the chains, tiny_lean_run and
+# notebook 04 share them (the tiny locomotion chain alone: 294 s cold against 407 s with brax's trainer on 2 cores,
+# experiments/RESULTS.md "Test suite"). brax's trainer keeps its own tiny runs (tiny_train_run, the 2-device run).
 LEAN = ["--set", "ppo.trainer=lean"]
 
 
@@ -149,8 +149,7 @@ def test_gaze_from_imitation_policy(locomotion_run, tmp_path, monkeypatch):
   assert not (tmp_path / "run" / "1_imitation").exists()
   saved = json.loads((tmp_path / "run" / "2_gaze" / "config.json").read_text())
   assert saved["ppo"]["trainer"] == "lean"
-  saved = saved["env"]
-  assert saved["task"] == "gaze" and saved["head_action_gain"] == cfg_lib.GAZE_HEAD_ACTION_GAIN
+  assert saved["env"]["task"] == "gaze" and saved["env"]["head_action_gain"] == cfg_lib.GAZE_HEAD_ACTION_GAIN
   assert np.isfinite(summary["head_angle_rmse_rad"]) and 0.0 < summary["imitation_mae_rad"] < 1.0
   assert (tmp_path / "run" / "eval" / "fig10_gaze.png").exists()
   assert curriculum.main("gaze", ["--out", "e", "--eval-only", "--policy", "run/2_gaze/policy", "--baseline",
