@@ -227,8 +227,8 @@ class PPOConfig:
   run_evals: bool = False  # brax's evaluator before training and after each epoch (tests of learning turn it on).
   num_eval_envs: int = 16  # brax compiles the evaluator's reset even when run_evals is off: keep it small.
   deterministic_eval: bool = True  # Evaluate the policy mean, so before/after numbers are not sampling noise.
-  # Not a brax argument (brax_kwargs leaves it out): "brax" is brax's ppo.train (every local device); "lean" is
-  # lean_ppo.train, the same algorithm in a loop of ours that keeps the epoch on one device.
+  # Not a brax argument (brax_kwargs leaves it out): "brax" is brax's ppo.train (every device, processes too); "lean"
+  # is lean_ppo.train, the same algorithm in a loop of ours that keeps the epoch on the devices (the local ones).
   trainer: str = "brax"
   # Not a brax argument either: the matmul precision of the actor and critic in the lean trainer. The MJX physics
   # keeps the process's `highest` (mjx_performance.md 4a). On an H100, TF32 cut SGD from 71 to 43 ms per iteration

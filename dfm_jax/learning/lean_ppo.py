@@ -11,7 +11,11 @@ unroll (`acting.generate_unroll`, batch_size * num_minibatches / num_envs unroll
 num_updates_per_batch shuffled passes of num_minibatches steps on `ppo_losses.compute_ppo_loss`, Adam after global
 norm clipping, the adaptive-KL learning rate per minibatch, and the observation normaliser updated after the passes
 (adaptive KL) or before them (otherwise). Policy params are brax's [normaliser, policy, value], so checkpoints,
-`policy.py` and evaluation take either trainer's policies. One device only; brax's trainer spreads over several.
+`policy.py` and evaluation take either trainer's policies.
+
+On several local devices the epoch runs under `shard_map`: each device steps its share of the envs and shuffles its
+own minibatches, and gradients, the adaptive-KL statistic and the normaliser are averaged across devices, as brax's
+pmap does. On one device it is the plain jitted epoch, with no collectives.
 
 Episode metrics differ in one way: brax's logger averages the last 100 episodes that ended; here they are averaged
 over every episode that ended during the epoch (thousands at 8192 envs), which lags by half an epoch.
@@ -29,10 +33,16 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
+from jax.sharding import NamedSharding, PartitionSpec
 
 from dfm_jax.learning.config import PPOConfig, plan_epochs
 
 STATE_EXTRAS = ("truncation", "episode_metrics", "episode_done")  # What the loss and the metrics read of each state.
+DEVICE_AXIS = "envs"  # The mesh axis that splits the envs over local devices.
+
+
+def _mean_over_devices(x, axis_name: Optional[str]):
+  return x if axis_name is None else jax.lax.pmean(x, axis_name)
 
 
 class TrainingState(NamedTuple):
@@ -101,9 +111,12 @@ def make_unroll_fn(env, nets: ppo_networks.PPONetworks, ppo: PPOConfig) -> Calla
   return unroll
 
 
-def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig) -> Callable:
+def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
+                axis_name: Optional[str] = None) -> Callable:
   """sgd(opt_state, params, normaliser, transitions, key) -> (opt_state, params, normaliser, loss metrics):
-  num_updates_per_batch shuffled passes of num_minibatches gradient steps, and the normaliser update."""
+  num_updates_per_batch shuffled passes of num_minibatches gradient steps, and the normaliser update. Under
+  `axis_name` (shard_map) each device holds its share of the transitions, and the devices average their gradients,
+  KL and normaliser statistics, so their parameters stay equal."""
   if ppo.bootstrap_on_timeout:
     raise ValueError("PPOConfig.bootstrap_on_timeout: the lean trainer does not implement it; set "
                      "ppo.trainer=brax or ppo.bootstrap_on_timeout=False")
@@ -111,15 +124,15 @@ def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransfo
   loss = functools.partial(ppo_losses.compute_ppo_loss, ppo_network=nets, entropy_cost=ppo.entropy_cost,
                            discounting=ppo.discounting, reward_scaling=ppo.reward_scaling, gae_lambda=ppo.gae_lambda,
                            clipping_epsilon=ppo.clipping_epsilon, vf_coefficient=ppo.vf_loss_coefficient)
-  loss_and_grad = at_network_precision(gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True), ppo)
+  loss_and_grad = at_network_precision(gradients.loss_and_pgrad(loss, pmap_axis_name=axis_name, has_aux=True), ppo)
 
   def minibatch_step(normalizer, carry, batch):
     opt_state, params, key = carry
     key, key_loss = jax.random.split(key)
     (_, metrics), grads = loss_and_grad(params, normalizer, batch, key_loss)
     if adaptive_kl:
-      opt_state, metrics["learning_rate"] = ppo_optimizer.adaptive_kl_learning_rate(opt_state, metrics["kl_mean"],
-                                                                                    ppo.desired_kl)
+      kl_mean = _mean_over_devices(metrics["kl_mean"], axis_name)
+      opt_state, metrics["learning_rate"] = ppo_optimizer.adaptive_kl_learning_rate(opt_state, kl_mean, ppo.desired_kl)
     updates, opt_state = optimizer.update(grads, opt_state)
     return (opt_state, optax.apply_updates(params, updates), key), metrics
 
@@ -134,24 +147,29 @@ def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransfo
 
   def sgd(opt_state, params, normalizer, data, key):
     if not adaptive_kl:  # brax: before the passes, except under adaptive KL (whose KL needs the old normaliser).
-      normalizer = running_statistics.update(normalizer, data.observation)
+      normalizer = running_statistics.update(normalizer, data.observation, pmap_axis_name=axis_name)
     (opt_state, params, _), metrics = jax.lax.scan(functools.partial(sgd_pass, normalizer, data),
                                                    (opt_state, params, key), (), length=ppo.num_updates_per_batch)
     if adaptive_kl:
-      normalizer = running_statistics.update(normalizer, data.observation)
+      normalizer = running_statistics.update(normalizer, data.observation, pmap_axis_name=axis_name)
     return opt_state, params, normalizer, metrics
   return sgd
 
 
 def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
-                  iterations: int) -> Callable[[TrainingState], tuple[TrainingState, dict, dict]]:
+                  iterations: int, axis_name: Optional[str] = None
+                  ) -> Callable[[TrainingState], tuple[TrainingState, dict, dict]]:
   """epoch(state) -> (state, mean loss metrics, episode metrics): `iterations` PPO iterations (not jitted: train
-  jits it with the state donated)."""
+  jits it with the state donated). Under `axis_name` (shard_map) env_state holds this device's envs, the rest is
+  replicated, and the metrics returned are over all devices."""
   unroll = make_unroll_fn(env, nets, ppo)
-  sgd = make_sgd_fn(nets, optimizer, ppo)
+  sgd = make_sgd_fn(nets, optimizer, ppo, axis_name)
 
   def iteration(state: TrainingState, _):
-    key, key_unroll, key_sgd = jax.random.split(state.key, 3)
+    key, key_unroll, key_sgd = jax.random.split(state.key, 3)  # state.key is replicated; each device draws its own:
+    if axis_name is not None:
+      device = jax.lax.axis_index(axis_name)
+      key_unroll, key_sgd = jax.random.fold_in(key_unroll, device), jax.random.fold_in(key_sgd, device)
     env_state, data = unroll(state.env_state, state.normalizer, state.params.policy, key_unroll)
     opt_state, params, normalizer, metrics = sgd(state.opt_state, state.params, state.normalizer, data, key_sgd)
     extras = data.extras["state_extras"]
@@ -164,11 +182,13 @@ def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.Gradient
   def epoch(state: TrainingState):
     state, (metrics, ended) = jax.lax.scan(iteration, state, (), length=iterations)
     ended = jax.tree.map(jnp.sum, ended)
+    if axis_name is not None:
+      ended = jax.lax.psum(ended, axis_name)
     count = ended.pop("count")
     episodes = {f"episode/{name}": jnp.where(count > 0, total / jnp.maximum(count, 1.0), jnp.nan)
                 for name, total in ended.items()}  # NaN: no episode ended in this epoch.
     episodes["episode/count"] = count
-    return state, jax.tree.map(jnp.mean, metrics), episodes
+    return state, jax.tree.map(lambda m: _mean_over_devices(jnp.mean(m), axis_name), metrics), episodes
   return epoch
 
 
@@ -177,11 +197,47 @@ def brax_params(state: TrainingState) -> list[Any]:
   return jax.device_get([state.normalizer, state.params.policy, state.params.value])
 
 
-def check_one_device() -> None:
-  """The lean trainer jits for one device; on more it would leave all but one idle, so it refuses."""
-  if jax.device_count() > 1:
-    raise ValueError(f"PPOConfig.trainer = 'lean' runs on one device; found {jax.device_count()}. Set "
-                     "--set ppo.trainer=brax (spreads over every device) or expose one (CUDA_VISIBLE_DEVICES=0)")
+def check_devices(ppo: PPOConfig) -> None:
+  """Each local device takes num_envs / n envs and batch_size / n of each minibatch; one process only."""
+  if jax.process_count() > 1:
+    raise ValueError(f"PPOConfig.trainer = 'lean' runs in one process; found {jax.process_count()} (jax.distributed). "
+                     "Set --set ppo.trainer=brax, whose pmap spans processes")
+  n = jax.local_device_count()
+  for name in ("num_envs", "batch_size"):
+    if getattr(ppo, name) % n:
+      raise ValueError(f"PPOConfig.{name} = {getattr(ppo, name)} is not divisible by the {n} local devices the lean "
+                       f"trainer splits it over; set --set ppo.{name}=<a multiple of {n}> or expose fewer devices "
+                       "(CUDA_VISIBLE_DEVICES)")
+
+
+def local_mesh() -> jax.sharding.Mesh:
+  """The local devices along DEVICE_AXIS, sharded automatically outside shard_map (make_mesh's default is Explicit,
+  which would make every caller place its arguments first)."""
+  return jax.make_mesh((jax.local_device_count(),), (DEVICE_AXIS,), axis_types=(jax.sharding.AxisType.Auto,),
+                       devices=jax.local_devices())
+
+
+def per_device(fn: Callable, in_specs, out_specs) -> Callable:
+  """fn run on each local device under shard_map, with the collectives that fn's axis_name asks for.
+
+  check_vma is off: MJX's solver loops mix per-device and replicated values, which JAX's replication typing refuses.
+  Under that typing JAX would also sum the gradients of replicated parameters across devices by itself; without it,
+  the explicit averages in sgd are what keep the replicated outputs equal (tests/test_lean_ppo.py checks them).
+  """
+  return jax.shard_map(fn, mesh=local_mesh(), in_specs=in_specs, out_specs=out_specs, check_vma=False)
+
+
+def spread_over_devices(epoch: Callable, state: TrainingState) -> tuple[Callable, TrainingState]:
+  """With several local devices: the epoch under shard_map, and the state placed to match (envs split, the rest
+  replicated). With one: both as they are."""
+  if jax.local_device_count() == 1:
+    return epoch, state
+  replicated, split = PartitionSpec(), PartitionSpec(DEVICE_AXIS)
+  specs = TrainingState(params=replicated, normalizer=replicated, opt_state=replicated, env_state=split,
+                        key=replicated)
+  mesh = local_mesh()
+  state = TrainingState(*(jax.device_put(part, NamedSharding(mesh, spec)) for part, spec in zip(state, specs)))
+  return per_device(epoch, in_specs=(specs,), out_specs=(specs, replicated, replicated)), state
 
 
 def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo_networks.PPONetworks],
@@ -195,7 +251,7 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   progress_fn(step, training metrics, with brax's evaluation when ppo.run_evals). With run_evals, brax's evaluator
   also runs once before training (progress_fn(0, eval metrics)).
   """
-  check_one_device()
+  check_devices(ppo)
   env = wrap_env_fn(environment, episode_length=ppo.episode_length, action_repeat=ppo.action_repeat)
   key = jax.random.PRNGKey(ppo.seed)
   key_train, key_eval = jax.random.split(key)
@@ -203,8 +259,10 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   optimizer = make_optimizer(ppo)
   state = init_state(env, nets, optimizer, ppo, key_train, restore_params)
   plan = plan_epochs(ppo)
-  epoch_fn = jax.jit(make_epoch_fn(env, nets, optimizer, ppo, plan.epoch_steps // plan.steps_per_update),
-                     donate_argnums=0)
+  axis_name = DEVICE_AXIS if jax.local_device_count() > 1 else None
+  epoch_fn, state = spread_over_devices(
+      make_epoch_fn(env, nets, optimizer, ppo, plan.epoch_steps // plan.steps_per_update, axis_name), state)
+  epoch_fn = jax.jit(epoch_fn, donate_argnums=0)
   make_policy = ppo_networks.make_inference_fn(nets)
   evaluator = None
   if ppo.run_evals:

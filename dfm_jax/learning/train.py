@@ -220,10 +220,11 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
 
 
 def _check_devices(ppo: PPOConfig) -> None:
-  """brax splits num_envs, and each update's batch_size, over all devices (pmap; processes too)."""
+  """brax splits num_envs, and each update's batch_size, over all devices (pmap; processes too); the lean trainer
+  over the local devices of its one process."""
   import jax  # pylint: disable=import-outside-toplevel
   if ppo.trainer == "lean":
-    lean_ppo.check_one_device()
+    lean_ppo.check_devices(ppo)
     return
   n = jax.device_count()
   for name in ("num_envs", "batch_size"):
