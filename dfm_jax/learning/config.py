@@ -286,6 +286,16 @@ def plan_epochs(ppo: PPOConfig) -> EpochPlan:
   return EpochPlan(per_update, updates * per_update, epochs)
 
 
+def check_split_over_devices(ppo: PPOConfig, num_devices: int, devices: str) -> None:
+  """Both trainers give each device num_envs / n envs and batch_size / n of every minibatch; `devices` names them
+  in the message ("devices brax splits it over")."""
+  for name in ("num_envs", "batch_size"):
+    if getattr(ppo, name) % num_devices:
+      raise ValueError(f"PPOConfig.{name} = {getattr(ppo, name)} is not divisible by the {num_devices} {devices}; "
+                       f"set --set ppo.{name}=<a multiple of {num_devices}> or expose fewer devices "
+                       "(CUDA_VISIBLE_DEVICES)")
+
+
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:
   """Actor and critic MLPs: DFM Motion Learning 3 x 256 ELU; the initial action std is rsl_rl's (FLD) 1.0."""

@@ -35,7 +35,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
 from jax.sharding import NamedSharding, PartitionSpec
 
-from dfm_jax.learning.config import PPOConfig, plan_epochs
+from dfm_jax.learning.config import PPOConfig, check_split_over_devices, plan_epochs
 
 STATE_EXTRAS = ("truncation", "episode_metrics", "episode_done")  # What the loss and the metrics read of each state.
 DEVICE_AXIS = "envs"  # The mesh axis that splits the envs over local devices.
@@ -202,12 +202,7 @@ def check_devices(ppo: PPOConfig) -> None:
   if jax.process_count() > 1:
     raise ValueError(f"PPOConfig.trainer = 'lean' runs in one process; found {jax.process_count()} (jax.distributed). "
                      "Set --set ppo.trainer=brax, whose pmap spans processes")
-  n = jax.local_device_count()
-  for name in ("num_envs", "batch_size"):
-    if getattr(ppo, name) % n:
-      raise ValueError(f"PPOConfig.{name} = {getattr(ppo, name)} is not divisible by the {n} local devices the lean "
-                       f"trainer splits it over; set --set ppo.{name}=<a multiple of {n}> or expose fewer devices "
-                       "(CUDA_VISIBLE_DEVICES)")
+  check_split_over_devices(ppo, jax.local_device_count(), "local devices the lean trainer splits it over")
 
 
 def local_mesh() -> jax.sharding.Mesh:

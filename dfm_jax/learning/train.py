@@ -22,7 +22,7 @@ import numpy as np
 from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)
 from dfm_jax.learning import lean_ppo
 from dfm_jax.learning import policy as policy_lib
-from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, PPOConfig, plan_epochs
+from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, PPOConfig, check_split_over_devices, plan_epochs
 from dfm_jax.learning.env import DanceEnv, wrap_for_training
 from dfm_jax.learning.reference import ReferenceTable
 
@@ -225,13 +225,8 @@ def _check_devices(ppo: PPOConfig) -> None:
   import jax  # pylint: disable=import-outside-toplevel
   if ppo.trainer == "lean":
     lean_ppo.check_devices(ppo)
-    return
-  n = jax.device_count()
-  for name in ("num_envs", "batch_size"):
-    if getattr(ppo, name) % n:
-      raise ValueError(f"PPOConfig.{name} = {getattr(ppo, name)} is not divisible by the {n} devices brax splits it "
-                       f"over; set --set ppo.{name}=<a multiple of {n}> or expose fewer devices "
-                       "(CUDA_VISIBLE_DEVICES)")
+  else:
+    check_split_over_devices(ppo, jax.device_count(), "devices brax splits it over")
 
 
 def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
