@@ -217,16 +217,14 @@ def per_device(fn: Callable, in_specs, out_specs) -> Callable:
 
   check_vma is off: MJX's solver loops mix per-device and replicated values, which JAX's replication typing refuses.
   Under that typing JAX would also sum the gradients of replicated parameters across devices by itself; without it,
-  the explicit averages in sgd are what keep the replicated outputs equal (tests/test_lean_ppo.py checks them).
+  the explicit averages in sgd are what keep the replicated outputs equal (tests/test_multidevice.py checks them).
   """
   return jax.shard_map(fn, mesh=local_mesh(), in_specs=in_specs, out_specs=out_specs, check_vma=False)
 
 
 def spread_over_devices(epoch: Callable, state: TrainingState) -> tuple[Callable, TrainingState]:
-  """With several local devices: the epoch under shard_map, and the state placed to match (envs split, the rest
-  replicated). With one: both as they are."""
-  if jax.local_device_count() == 1:
-    return epoch, state
+  """The epoch under shard_map over the local devices, and the state placed to match (envs split, the rest
+  replicated)."""
   replicated, split = PartitionSpec(), PartitionSpec(DEVICE_AXIS)
   specs = TrainingState(params=replicated, normalizer=replicated, opt_state=replicated, env_state=split,
                         key=replicated)
@@ -254,9 +252,11 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   optimizer = make_optimizer(ppo)
   state = init_state(env, nets, optimizer, ppo, key_train, restore_params)
   plan = plan_epochs(ppo)
-  axis_name = DEVICE_AXIS if jax.local_device_count() > 1 else None
-  epoch_fn, state = spread_over_devices(
-      make_epoch_fn(env, nets, optimizer, ppo, plan.epoch_steps // plan.steps_per_update, axis_name), state)
+  several_devices = jax.local_device_count() > 1  # One device: the plain epoch, with no collectives.
+  epoch_fn = make_epoch_fn(env, nets, optimizer, ppo, plan.epoch_steps // plan.steps_per_update,
+                           DEVICE_AXIS if several_devices else None)
+  if several_devices:
+    epoch_fn, state = spread_over_devices(epoch_fn, state)
   epoch_fn = jax.jit(epoch_fn, donate_argnums=0)
   make_policy = ppo_networks.make_inference_fn(nets)
   evaluator = None
