@@ -92,3 +92,85 @@ def test_train_dance_runs_on_two_devices(tmp_path):
   assert (out / "policy" / "policy_meta.json").exists()
   summary = json.loads((out / "summary.json").read_text())
   assert summary["env_steps"] > 0, summary
+
+
+# On 2 host devices (argv[1]: a run folder): the tiny run with its 16 envs split 8 + 8, then one SGD step of the lean
+# trainer under shard_map against the 1-device step, and the refusal of an indivisible num_envs.
+_TWO_DEVICE_LEAN_SCRIPT = """
+import sys
+import jax, jax.numpy as jnp, numpy as np
+from brax.training import types
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.acme import running_statistics, specs
+from jax.sharding import PartitionSpec as P
+from dfm_jax.experiments import train_dance
+from dfm_jax.learning import config as cfg_lib, lean_ppo, policy as policy_lib
+assert jax.local_device_count() == 2, jax.devices()
+assert train_dance.main(["--out", sys.argv[1], "--max-epochs", "1", "--tiny", "--conditioning", "deepmimic",
+                         "--set", "ppo.trainer=lean"]) == 0
+
+# One pass of one minibatch (entropy off, so the loss key does not matter) on 8 trajectories of 5 steps.
+ppo = cfg_lib.PPOConfig(trainer="lean", num_envs=8, batch_size=8, num_minibatches=1, num_updates_per_batch=1,
+                        entropy_cost=0.0)
+nets = lean_ppo.make_networks(5, 3, ppo, policy_lib.network_factory((8, 8), 1.0))
+optimizer = lean_ppo.make_optimizer(ppo)
+k = jax.random.split(jax.random.PRNGKey(0), 8)
+rows, T = 8, 5
+params = ppo_losses.PPONetworkParams(policy=nets.policy_network.init(k[6]), value=nets.value_network.init(k[7]))
+normalizer = running_statistics.init_state(specs.Array((5,), jnp.dtype("float32")))
+observation = jax.random.normal(k[0], (rows, T, 5))
+# The first half was acted by the current policy (KL 0: adaptive KL would raise the learning rate), the second by a
+# distant one (it would lower it): only their average gives both devices one learning rate.
+behaviour = nets.policy_network.apply(normalizer, params.policy, observation).at[rows // 2:].add(3.0)
+data = types.Transition(
+    observation=observation, action=jnp.tanh(jax.random.normal(k[1], (rows, T, 3))),
+    reward=jax.random.uniform(k[2], (rows, T)), discount=jnp.ones((rows, T)),
+    next_observation=jax.random.normal(k[3], (rows, T, 5)),
+    extras={"policy_extras": {"raw_action": jax.random.normal(k[4], (rows, T, 3)),
+                              "log_prob": -jax.random.uniform(k[5], (rows, T)),
+                              "distribution_params": behaviour},
+            "state_extras": {"truncation": jnp.zeros((rows, T))}})
+args = (optimizer.init(params), params, normalizer)
+one_device = jax.jit(lean_ppo.make_sgd_fn(nets, optimizer, ppo))
+# Each device returns its own copy of the parameters, optimiser state and normaliser (stacked along a new axis 0).
+copies = lambda *a: jax.tree.map(lambda x: x[None], lean_ppo.make_sgd_fn(nets, optimizer, ppo,
+                                                                         lean_ppo.DEVICE_AXIS)(*a)[:3])
+on_two = jax.jit(lean_ppo.per_device(copies, in_specs=(P(), P(), P(), P(lean_ppo.DEVICE_AXIS), P()),
+                                     out_specs=P(lean_ppo.DEVICE_AXIS)))
+close = lambda a, b: jax.tree.all(jax.tree.map(lambda x, y: np.allclose(x, y, rtol=1e-5, atol=1e-6), a, b))
+device = lambda tree, i: jax.tree.map(lambda x: x[i], tree)
+statistics = lambda n: (n.mean, n.std)
+# Each device holding a copy of the batch takes the step one device takes on it.
+twice = jax.tree.map(lambda x: jnp.concatenate([x, x]), data)
+reference, got = one_device(*args, data, k[0]), device(on_two(*args, twice, k[0]), 0)
+assert close(got[:2], reference[:2]) and close(statistics(got[2]), statistics(reference[2]))
+# Two different halves: both devices end with the same parameters, optimiser state and normaliser (the averages),
+# the normaliser counts the whole batch, and the step is neither half's alone.
+both = on_two(*args, data, k[0])
+split = device(both, 0)
+assert close(split, device(both, 1))
+whole = running_statistics.update(normalizer, data.observation)
+assert close(statistics(split[2]), statistics(whole)) and int(split[2].count) == int(whole.count) == rows * T
+half = one_device(*args, jax.tree.map(lambda x: x[:rows // 2], data), k[0])
+assert not close(split[1], half[1])
+
+try:
+  lean_ppo.check_devices(ppo.replace(num_envs=15, batch_size=15))
+  raise SystemExit("num_envs 15 on 2 devices was accepted")
+except ValueError as e:
+  assert "PPOConfig.num_envs = 15" in str(e) and "2 local devices" in str(e), e
+print("ok")
+"""
+
+
+
+@pytest.mark.slow
+def test_lean_trains_on_two_devices(tmp_path):
+  """The lean trainer splits the envs over both host devices, learns, and its SGD step averages across them."""
+  out = tmp_path / "run"
+  result = _run_on_host_devices(["-c", _TWO_DEVICE_LEAN_SCRIPT, str(out)], num_devices=2)
+  assert result.stdout.strip().endswith("ok"), result.stdout[-2000:]
+  summary = json.loads((out / "summary.json").read_text())
+  assert summary["env_steps"] > 0 and (out / "policy" / "policy_meta.json").exists(), summary
+  before, after = summary["eval_before"], summary["eval_after"]
+  assert after["imitation_per_step"] > before["imitation_per_step"] + 0.05, summary
