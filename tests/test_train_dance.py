@@ -1,8 +1,14 @@
-"""train_dance --tiny end to end on CPU (the session's `tiny_train_run`): a run killed after one epoch resumes at its
-checkpoint and ends at the planned total; the exported policy loads without training code and rolls out in
-evaluate."""
+"""train_dance --tiny end to end on CPU (`tiny_train_run`): a run killed after one epoch resumes at its
+checkpoint and ends at the planned total; brax's PPO learns the tiny task; the exported policy loads without training
+code and rolls out in evaluate. (Every test of that run lives in this file: with `make test`'s workers, each taking
+whole files, the run is then trained once, not once per worker.)
+
+The task (train_dance.TINY_TASK_OFFSET): hold knees +0.2 rad and head +0.3 rad off the home pose, with small sines
+on top, from the home-pose action base, so the untrained policy (mean action ~0) is measurably off. brax's
+deterministic evaluator runs before training and after the first epoch (fixed seed 0)."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -10,6 +16,20 @@ import pytest
 from dfm_jax.experiments import evaluate, train_dance
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning import train as train_lib
+
+
+@pytest.fixture(scope="module")
+def tiny_train_run(tmp_path_factory):
+  """`train_dance --tiny --conditioning deepmimic` killed after one epoch, then resumed to the planned total.
+
+  Returns (run folder, summary.json of the first session, summary.json of the resumed one). The tiny task is
+  learnable (see `train_dance.configs`), so tests of learning and of resume share one compiled training program."""
+  out = tmp_path_factory.mktemp("tiny_run")
+  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic"]
+  assert train_dance.main(args + ["--max-epochs", "1"]) == 0
+  first = json.loads((out / "summary.json").read_text())
+  assert train_dance.main(args) == 0
+  return out, first, json.loads((out / "summary.json").read_text())
 
 
 @pytest.mark.slow
@@ -43,6 +63,27 @@ def test_policy_loads_and_evaluates(tiny_train_run, tmp_path):
   summary = evaluate.write_report(tmp_path, {"deepmimic": result})
   assert 0.0 < summary["mae_rad"]["deepmimic"] < 1.0
   assert (tmp_path / "mae.md").exists() and (tmp_path / "fig4_joint_tracking.png").exists()
+
+
+@pytest.mark.slow
+def test_first_epoch_beats_untrained_policy(tiny_train_run):
+  _, first, _ = tiny_train_run
+  before, after = first["eval_before"], first["eval_after"]
+  assert all(np.isfinite(v) for v in (*before.values(), *after.values())), first
+  # No falls either way on this task, so episode reward compares like for like.
+  assert before["episode_length"] == after["episode_length"] == 20.0, first
+  # exp(-||q* - q||^2) per step: the untrained policy sits near exp(-0.34) = 0.71 (the offset's squared norm).
+  assert after["imitation_per_step"] > before["imitation_per_step"] + 0.08, first
+  assert after["episode_reward"] > 1.1 * before["episode_reward"], first
+
+
+@pytest.mark.slow
+def test_resumed_session_starts_from_the_learned_policy(tiny_train_run):
+  _, first, resumed = tiny_train_run
+  # The resumed session restores the first session's policy (not a fresh one): its evaluation before training
+  # already shows the first epoch's gain. (Its own epoch is not asserted to help: brax restarts Adam on resume, and
+  # at the tiny task's lr 3e-3 that epoch has been seen to undo much of the gain; see the learning stage notes.)
+  assert resumed["eval_before"]["imitation_per_step"] > first["eval_before"]["imitation_per_step"] + 0.05
 
 
 def test_stop_reason_time_limit_and_imitation_goal():
