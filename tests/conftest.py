@@ -1,6 +1,7 @@
 """Shared test setup: JAX on CPU with a persistent compilation cache, so repeated runs compile once; and the tiny
-dance envs and training run that several test files share (each compiled env program costs ~15 s cold on 2 cores,
-so every file uses these and `dfm_jax.learning.testing`'s sizes rather than building its own)."""
+DFM env that several test files share (each compiled env program costs ~15 s cold on 2 cores, so every file uses it
+and `dfm_jax.learning.testing`'s sizes rather than building its own). The tiny brax training run lives in
+test_train_dance.py, next to every test that uses it."""
 
 import os
 import pathlib
@@ -10,6 +11,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # As `dfm_jax.experiments.train_dance` sets it for its own process (and so for the notebook kernels that the tests
 # start, which inherit this environment): one precision everywhere, so identical programs share the compilation cache.
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
+# The suite is bound by XLA's CPU compilation, not by running: LLVM without its optimisation passes compiles the tiny
+# env's reset and step in about 60 % of the time and runs them about 1.7 times slower (experiments/RESULTS.md, "Test
+# suite"). Appended, so subprocesses that add flags of their own keep it; DFM_JAX_TEST_XLA_OPT=1 turns it off.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+if os.environ.get("DFM_JAX_TEST_XLA_OPT") != "1" and TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):
+  os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -25,19 +32,3 @@ def tiny_dfm_env():
   """The tiny DFM env (`testing.tiny_env("dfm")`)."""
   from dfm_jax.learning import testing  # pylint: disable=import-outside-toplevel
   return testing.tiny_env("dfm")
-
-
-@pytest.fixture(scope="session")
-def tiny_train_run(tmp_path_factory):
-  """`train_dance --tiny --conditioning deepmimic` killed after one epoch, then resumed to the planned total.
-
-  Returns (run folder, summary.json of the first session, summary.json of the resumed one). The tiny task is
-  learnable (see `train_dance.configs`), so tests of learning and of resume share one compiled training program."""
-  import json  # pylint: disable=import-outside-toplevel
-  from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
-  out = tmp_path_factory.mktemp("tiny_run")
-  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic"]
-  assert train_dance.main(args + ["--max-epochs", "1"]) == 0
-  first = json.loads((out / "summary.json").read_text())
-  assert train_dance.main(args) == 0
-  return out, first, json.loads((out / "summary.json").read_text())

@@ -23,7 +23,8 @@ TINY_PAE = rep.PAEConfig(window=testing.TINY_PAE_WINDOW, hidden=testing.TINY_PAE
 
 
 def _run_on_host_devices(args: list[str], num_devices: int) -> subprocess.CompletedProcess:
-  env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={num_devices}", JAX_PLATFORMS="cpu",
+  env = dict(os.environ, JAX_PLATFORMS="cpu",
+             XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={num_devices}",
              JAX_COMPILATION_CACHE_DIR=os.environ.get("DFM_JAX_CACHE", str(ROOT / ".cache" / "jax")),
              JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
   start = time.perf_counter()
