@@ -1,5 +1,5 @@
 """Dance env on CPU: shapes, finite values, the 89-wide observation, each conditioning mode, falls, the reference
-table and the full-reset wrapper.
+table, the full-reset wrapper and the evaluation envs' hold-when-done wrapper.
 
 Compile budget: one jitted program per conditioning mode (DFM: reset, flip, 3 steps; FLD: reset + step;
 DeepMimic: the training wrappers' reset + 2 steps), all on `testing.tiny_env` so other files' programs hit the
@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.envs.wrappers import training as brax_training
 
 from dfm_jax import representation as rep
 from dfm_jax import robot
@@ -183,6 +184,37 @@ def test_full_reset_wrapper_restarts_on_done():
   assert not np.array_equal(np.asarray(dance.start), np.asarray(first.info["dance"].start))
   np.testing.assert_allclose(state.pipeline_state.qpos[:, 7:], env.table.q_ref[dance.clip, dance.start], atol=1e-6)
   np.testing.assert_array_equal(np.asarray(state.obs[:, 28:42]), 0.0)  # fresh episodes: last action reset
+
+
+def test_evaluation_envs_hold_their_final_state_and_give_the_auto_reset_metrics():
+  """auto_reset False (train.py's evaluator env): an ended env keeps its last state, and brax's EvalWrapper, which
+  counts each env's first episode only, reports what it reports over FullResetWrapper."""
+  env = testing.tiny_env("deepmimic")
+  held_env = env_lib.DanceEnv(env.config.replace(auto_reset=False), env.table)
+  actions = 0.5 * jax.random.normal(jax.random.key(2), (3, 2, 14))
+
+  @jax.jit
+  def run(keys):
+    out = []
+    for e in (env, held_env):
+      wrapped = brax_training.EvalWrapper(env_lib.wrap_for_training(e, episode_length=2))
+      states = [wrapped.reset(keys)]
+      for a in actions:  # The time limit ends both episodes on the second step; the third comes after it.
+        states.append(wrapped.step(states[-1], a))
+      out.append(states)
+    return out
+
+  reset_states, held_states = run(jax.random.split(jax.random.key(5), 2))
+  assert isinstance(env_lib.wrap_for_training(held_env, 2), env_lib.HoldWhenDoneWrapper)
+  np.testing.assert_array_equal(np.asarray(held_states[2].done), 1.0)
+  jax.tree.map(np.testing.assert_array_equal, (held_states[3].pipeline_state, held_states[3].info["dance"].step),
+               (held_states[2].pipeline_state, held_states[2].info["dance"].step))
+  np.testing.assert_array_equal(np.asarray(held_states[3].done), 1.0)
+  # The auto-reset env started a new episode on the second step; the metrics of the first one are the same.
+  assert not np.allclose(reset_states[3].pipeline_state.qpos, held_states[3].pipeline_state.qpos)
+  jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6),
+               reset_states[3].info["eval_metrics"], held_states[3].info["eval_metrics"])
+  assert float(held_states[3].info["eval_metrics"].episode_steps.min()) == 2.0
 
 
 def test_reset_pool_staggers_time_limits_and_restarts_ended_envs_from_the_pool():

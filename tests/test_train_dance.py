@@ -86,6 +86,13 @@ def test_resumed_session_starts_from_the_learned_policy(tiny_train_run):
   assert resumed["eval_before"]["imitation_per_step"] > first["eval_before"]["imitation_per_step"] + 0.05
 
 
+def test_training_refuses_an_env_without_auto_reset(tmp_path):
+  env_cfg, ppo = train_dance.configs("deepmimic", "tiny", None)
+  with pytest.raises(ValueError, match="DanceEnvConfig.auto_reset = False is for evaluation envs"):
+    train_lib.train(tmp_path / "run", env_cfg.replace(auto_reset=False), ppo, None, [], "none")
+  assert not (tmp_path / "run").exists()  # Refused before the run folder is made.
+
+
 def test_stop_reason_time_limit_and_imitation_goal():
   # Epochs of 10 s after a 100 s first epoch (compilation) that started at t = 0.
   ends = [100.0, 110.0, 120.0]

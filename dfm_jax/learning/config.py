@@ -92,6 +92,9 @@ class DanceEnvConfig:
   # fresh resets per step, shared among the envs that ended, and the first episodes' time limits staggered so that
   # ends spread over the steps; not part of the paper, and the committed policies trained with 0.
   reset_pool_size: int = 0
+  # False for evaluation envs only: brax's evaluator counts each env's first episode, so an env that ended holds its
+  # final state (env.HoldWhenDoneWrapper) instead of paying for a reset on every step; reset_pool_size is then unused.
+  auto_reset: bool = True
   # Physics options over the scene XML's (implicitfast, Newton with 2 iterations, 18 contact pairs), for the speed
   # study of issue #4 (`bench_physics`); the defaults keep the XML, which every committed policy trained with.
   solver_iterations: int = 0  # 0: the XML's (2). MJX docs: Newton often converges in one.

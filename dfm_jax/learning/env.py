@@ -425,13 +425,32 @@ class FullResetWrapper(brax_training.Wrapper):
     return state.replace(pipeline_state=pipeline_state, obs=obs, info={**state.info, "dance": dance})
 
 
+class HoldWhenDoneWrapper(brax_training.Wrapper):
+  """No auto-reset, for evaluation: an env whose episode ended keeps its final state (done stays 1).
+
+  brax's EvalWrapper adds up each env's first episode only and ignores the steps after it ends, so its metrics are
+  those of FullResetWrapper, without FullResetWrapper's reset of every env on every step."""
+
+  def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+    stepped = self.env.step(state, action)
+    done = state.done > 0.5
+
+    def keep_if_done(old, new):
+      return jnp.where(done.reshape(done.shape + (1,) * (new.ndim - done.ndim)), old, new)
+
+    return jax.tree.map(keep_if_done, state, stepped)
+
+
 def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
                       randomization_fn: Optional[Any] = None) -> brax_base.Env:
-  """ppo.train `wrap_env_fn`: EpisodeWrapper -> VmapWrapper -> FullResetWrapper (no domain randomisation), with
-  the DanceEnv's `config.reset_pool_size`."""
+  """ppo.train `wrap_env_fn` (for its eval env too): EpisodeWrapper -> VmapWrapper -> FullResetWrapper with the
+  DanceEnv's `config.reset_pool_size`, or HoldWhenDoneWrapper where `config.auto_reset` is False. No domain
+  randomisation."""
   if randomization_fn is not None:
     raise NotImplementedError("DanceEnv has no domain randomisation; pass randomization_fn=None")
-  pool_size = env.config.reset_pool_size
+  config = env.config
   env = brax_training.EpisodeWrapper(env, episode_length, action_repeat)
   env = brax_training.VmapWrapper(env)
-  return FullResetWrapper(env, pool_size, episode_length)
+  if not config.auto_reset:
+    return HoldWhenDoneWrapper(env)
+  return FullResetWrapper(env, config.reset_pool_size, episode_length)

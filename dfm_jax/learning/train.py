@@ -152,6 +152,9 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   if ppo.episode_length != env_cfg.episode_length:
     raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
                      f"= {env_cfg.episode_length}; expected equal")
+  if not env_cfg.auto_reset:
+    raise ValueError("DanceEnvConfig.auto_reset = False is for evaluation envs (train builds its own); training "
+                     "needs ended envs to restart: remove env.auto_reset=false")
   _check_devices(ppo)
   run_dir = pathlib.Path(run_dir).resolve()  # orbax writes only to absolute paths.
   offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, network, clip_names, representation))
@@ -196,9 +199,9 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     restore = policy_lib.latest_checkpoint(run_dir / "checkpoints")
     remaining = ppo.replace(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
     factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
-    # The evaluator's env is wrapped with wrap_env_fn too: give it no reset pool, whose staggered time limits would
-    # cut the evaluation episodes short.
-    eval_env = DanceEnv(env_cfg.replace(reset_pool_size=0), table) if env_cfg.reset_pool_size else None
+    # The evaluator's env is wrapped with wrap_env_fn too: without auto-reset it neither resets every env on every
+    # step nor, with a reset pool, staggers the time limits that would cut its episodes short.
+    eval_env = DanceEnv(env_cfg.replace(auto_reset=False), table)
     try:
       if ppo.trainer == "lean":
         lean_ppo.train(env, wrap_for_training, factory, remaining, progress, save, eval_env=eval_env,
