@@ -191,30 +191,30 @@ def test_evaluation_envs_hold_their_final_state_and_give_the_auto_reset_metrics(
   counts each env's first episode only, reports what it reports over FullResetWrapper."""
   env = testing.tiny_env("deepmimic")
   held_env = env_lib.DanceEnv(env.config.replace(auto_reset=False), env.table)
-  actions = 0.5 * jax.random.normal(jax.random.key(2), (3, 2, 14))
+  actions = 0.5 * jax.random.normal(jax.random.key(2), (3, 2, 14))  # The time limit ends both episodes at step 2.
 
   @jax.jit
   def run(keys):
     out = []
     for e in (env, held_env):
       wrapped = brax_training.EvalWrapper(env_lib.wrap_for_training(e, episode_length=2))
-      states = [wrapped.reset(keys)]
-      for a in actions:  # The time limit ends both episodes on the second step; the third comes after it.
-        states.append(wrapped.step(states[-1], a))
-      out.append(states)
+
+      def body(state, action, wrapped=wrapped):
+        state = wrapped.step(state, action)
+        return state, (state.pipeline_state.qpos, state.done, state.info["dance"].step)
+
+      out.append(jax.lax.scan(body, wrapped.reset(keys), actions))
     return out
 
-  reset_states, held_states = run(jax.random.split(jax.random.key(5), 2))
+  (reset_last, (reset_qpos, _, _)), (held_last, (qpos, done, step)) = run(jax.random.split(jax.random.key(5), 2))
   assert isinstance(env_lib.wrap_for_training(held_env, 2), env_lib.HoldWhenDoneWrapper)
-  np.testing.assert_array_equal(np.asarray(held_states[2].done), 1.0)
-  jax.tree.map(np.testing.assert_array_equal, (held_states[3].pipeline_state, held_states[3].info["dance"].step),
-               (held_states[2].pipeline_state, held_states[2].info["dance"].step))
-  np.testing.assert_array_equal(np.asarray(held_states[3].done), 1.0)
-  # The auto-reset env started a new episode on the second step; the metrics of the first one are the same.
-  assert not np.allclose(reset_states[3].pipeline_state.qpos, held_states[3].pipeline_state.qpos)
+  np.testing.assert_array_equal(np.asarray(done[1:]), 1.0)
+  np.testing.assert_array_equal(np.asarray(qpos[2]), np.asarray(qpos[1]))  # Held after the end...
+  np.testing.assert_array_equal(np.asarray(step[2]), np.asarray(step[1]))
+  assert not np.allclose(reset_qpos[2], qpos[2])  # ...where the auto-reset env started a new episode.
   jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6),
-               reset_states[3].info["eval_metrics"], held_states[3].info["eval_metrics"])
-  assert float(held_states[3].info["eval_metrics"].episode_steps.min()) == 2.0
+               reset_last.info["eval_metrics"], held_last.info["eval_metrics"])
+  assert float(held_last.info["eval_metrics"].episode_steps.min()) == 2.0
 
 
 def test_reset_pool_staggers_time_limits_and_restarts_ended_envs_from_the_pool():
