@@ -93,6 +93,21 @@ def test_training_refuses_an_env_without_auto_reset(tmp_path):
   assert not (tmp_path / "run").exists()  # Refused before the run folder is made.
 
 
+def test_a_run_folder_saved_before_a_config_field_existed_still_resumes(tmp_path):
+  env_cfg, ppo = train_dance.configs("deepmimic", "tiny", None)
+  config = train_lib._run_config(env_cfg, ppo, train_dance.network_config("tiny"), ["a", "b"], "none")
+  assert train_lib._prepare_run_dir(tmp_path, config) == 0  # Writes the config.
+  assert train_lib._prepare_run_dir(tmp_path, config) == 0  # Reads it back: the same.
+  older = json.loads((tmp_path / train_lib.CONFIG_FILE).read_text())
+  del older["env"]["auto_reset"]  # As saved before the field was added: its default applies.
+  (tmp_path / train_lib.CONFIG_FILE).write_text(json.dumps(older))
+  assert train_lib._prepare_run_dir(tmp_path, config) == 0
+  other = train_lib._run_config(env_cfg.replace(action_scale=0.3), ppo, train_dance.network_config("tiny"),
+                                ["a", "b"], "none")
+  with pytest.raises(ValueError, match=r"different config \(sections \['env'\] differ\)"):
+    train_lib._prepare_run_dir(tmp_path, other)
+
+
 def test_stop_reason_time_limit_and_imitation_goal():
   # Epochs of 10 s after a 100 s first epoch (compilation) that started at t = 0.
   ends = [100.0, 110.0, 120.0]

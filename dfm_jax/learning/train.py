@@ -118,11 +118,17 @@ def _run_config(env_cfg: DanceEnvConfig, ppo: PPOConfig, network: NetworkConfig,
 
 
 def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
-  """Creates the run folder or checks that an existing one has the same config; returns the resume offset."""
+  """Creates the run folder or checks that an existing one has the same config; returns the resume offset.
+
+  The saved sections are read back through their dataclasses, so a folder saved before a field was added (which
+  then holds the field's default) still resumes."""
   run_dir.mkdir(parents=True, exist_ok=True)
   path = run_dir / CONFIG_FILE
   if path.exists():
     saved = json.loads(path.read_text())
+    for name, cls in (("env", DanceEnvConfig), ("ppo", PPOConfig), ("network", NetworkConfig)):
+      if isinstance(saved.get(name), dict):
+        saved[name] = cls.from_json(saved[name], f"{path}: {name}").to_json()
     if saved != config:
       diff = sorted(k for k in set(saved) | set(config) if saved.get(k) != config.get(k))
       raise ValueError(f"{path}: run folder holds a different config (sections {diff} differ); expected the same "
