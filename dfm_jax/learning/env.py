@@ -380,6 +380,12 @@ class DanceEnv(brax_base.Env):
     return terms, air_time * ~contact_filt
 
 
+def where_done(done: jax.Array, if_done: Any, if_not: Any) -> Any:
+  """Per env (leading axis), the leaves of `if_done` where done, else those of `if_not` (pytrees alike)."""
+  return jax.tree.map(lambda x, y: jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y),
+                      if_done, if_not)
+
+
 class FullResetWrapper(brax_training.Wrapper):
   """Auto-reset that starts an ended env on a fresh random clip and time (brax's replays the first state).
 
@@ -416,12 +422,7 @@ class FullResetWrapper(brax_training.Wrapper):
     else:
       pool = self.env.reset(keys)
       fresh = (pool.pipeline_state, pool.obs, pool.info["dance"])
-
-    def where_done(x, y):
-      return jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y)
-
-    pipeline_state, obs, dance = jax.tree.map(where_done, fresh, (state.pipeline_state, state.obs,
-                                                                 state.info["dance"]))
+    pipeline_state, obs, dance = where_done(done, fresh, (state.pipeline_state, state.obs, state.info["dance"]))
     return state.replace(pipeline_state=pipeline_state, obs=obs, info={**state.info, "dance": dance})
 
 
@@ -432,13 +433,7 @@ class HoldWhenDoneWrapper(brax_training.Wrapper):
   those of FullResetWrapper, without FullResetWrapper's reset of every env on every step."""
 
   def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
-    stepped = self.env.step(state, action)
-    done = state.done > 0.5
-
-    def keep_if_done(old, new):
-      return jnp.where(done.reshape(done.shape + (1,) * (new.ndim - done.ndim)), old, new)
-
-    return jax.tree.map(keep_if_done, state, stepped)
+    return where_done(state.done > 0.5, state, self.env.step(state, action))
 
 
 def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
