@@ -164,7 +164,6 @@ print("ok")
 """
 
 
-
 @pytest.mark.slow
 def test_lean_trains_on_two_devices(tmp_path):
   """The lean trainer splits the envs over both host devices, learns, and its SGD step averages across them."""
