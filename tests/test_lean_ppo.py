@@ -90,3 +90,12 @@ def test_network_precision_reaches_the_networks_matmuls_only_in_the_lean_trainer
   tf32, highest = lowered("tensorfloat32"), lowered("highest")
   assert tf32.count("precision = [HIGH, HIGH]") == 3, tf32  # TF32 is XLA's HIGH: all three layers
   assert "precision = [HIGHEST, HIGHEST]" in highest and "[HIGH, HIGH]" not in highest
+
+
+def test_fresh_normaliser_has_the_types_that_an_epoch_returns():
+  """brax's evaluator is traced on the params before training and after each epoch: equal types, one trace."""
+  fresh = lean_ppo.fresh_normalizer(5)
+  trained = jax.jit(running_statistics.update)(fresh, np.ones((3, 5), np.float32))  # as an epoch returns it
+  types = lambda tree: jax.tree.map(jax.typeof, jax.device_get(tree))  # shape, dtype and weak type of each leaf
+  assert types(fresh) == types(trained)
+  assert types(fresh) != types(running_statistics.init_state(specs.Array((5,), np.dtype("float32"))))  # brax's

@@ -68,13 +68,22 @@ def make_networks(observation_size: int, action_size: int, ppo: PPOConfig,
   return network_factory(observation_size, action_size, preprocess_observations_fn=normalize)
 
 
+def fresh_normalizer(observation_size: int) -> running_statistics.RunningStatisticsState:
+  """brax's fresh running statistics, with `std_eps` a float32 array rather than brax's Python float.
+
+  Why: an epoch returns std_eps as a float32 array, so with the Python float brax's evaluator saw weakly typed params
+  before training and float32 ones after it, and traced and compiled its program twice in every fresh session."""
+  normalizer = running_statistics.init_state(specs.Array((observation_size,), jnp.dtype("float32")))
+  return normalizer.replace(std_eps=jnp.float32(normalizer.std_eps))
+
+
 def init_state(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
                key: jax.Array, params: Optional[list[Any]] = None) -> TrainingState:
   """Fresh envs and, without `params` (brax's [normaliser, policy, value]), fresh networks and normaliser."""
   key_env, key_policy, key_value, key = jax.random.split(key, 4)
   env_state = jax.jit(env.reset)(jax.random.split(key_env, ppo.num_envs))
   if params is None:
-    normalizer = running_statistics.init_state(specs.Array(env_state.obs.shape[-1:], jnp.dtype("float32")))
+    normalizer = fresh_normalizer(env_state.obs.shape[-1])
     net_params = ppo_losses.PPONetworkParams(policy=nets.policy_network.init(key_policy),
                                              value=nets.value_network.init(key_value))
   else:
