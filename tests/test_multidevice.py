@@ -88,9 +88,10 @@ def test_pae_training_on_two_devices_matches_one_device(tmp_path):
 def test_train_dance_runs_on_two_devices(tmp_path):
   """brax's ppo.train pmaps the 16 tiny envs over both devices (8 each) and the run writes its policy and summary.
 
-  Without brax's evaluator, which runs on the first device only (as on one; tests/test_train_dance.py): under jax
-  0.10 it compiles its rollout once more after the first epoch (the params then carry brax's pmap mesh), about 20 s
-  each on 2 cores, and learning on 2 devices is test_lean_trains_on_two_devices's to show."""
+  It runs without brax's evaluator (`ppo.run_evals=false`), which saves compilation: the evaluator runs on the first
+  device only, as on one device, where tests/test_train_dance.py covers it, and under jax 0.10 it compiles its rollout
+  twice per session, about 20 s each on 2 cores (experiments/RESULTS.md, Stage 3, session 16). Learning on 2
+  devices is test_lean_trains_on_two_devices's to show."""
   out = tmp_path / "run"
   _run_on_host_devices(["-m", "dfm_jax.experiments.train_dance", "--tiny", "--conditioning", "deepmimic",
                         "--out", str(out), "--max-epochs", "1", "--set", "ppo.run_evals=false"], num_devices=2)

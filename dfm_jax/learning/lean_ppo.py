@@ -71,8 +71,9 @@ def make_networks(observation_size: int, action_size: int, ppo: PPOConfig,
 def fresh_normalizer(observation_size: int) -> running_statistics.RunningStatisticsState:
   """brax's fresh running statistics, with `std_eps` a float32 array rather than brax's Python float.
 
-  Why: an epoch returns std_eps as a float32 array, so with the Python float brax's evaluator saw weakly typed params
-  before training and float32 ones after it, and traced and compiled its program twice in every fresh session."""
+  Why: after an epoch, std_eps reaches brax's evaluator as a float32 array. A Python float is weakly typed, so the
+  evaluator saw other input types before training than after, and traced and compiled its program twice in every
+  fresh session."""
   normalizer = running_statistics.init_state(specs.Array((observation_size,), jnp.dtype("float32")))
   return normalizer.replace(std_eps=jnp.float32(normalizer.std_eps))
 
