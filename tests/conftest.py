@@ -5,6 +5,8 @@ test_train_dance.py, next to every test that uses it."""
 
 import os
 import pathlib
+import subprocess
+import sys
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -32,3 +34,34 @@ def tiny_dfm_env():
   """The tiny DFM env (`testing.tiny_env("dfm")`)."""
   from dfm_jax.learning import testing  # pylint: disable=import-outside-toplevel
   return testing.tiny_env("dfm")
+
+
+# The files that train the tiny lean task (the chains, the lean fixture, notebook 04) in fresh processes, so that
+# they can share its compiled programs through the persistent cache: JAX lowers a program differently (other
+# private function names) once other programs were traced in the same process, so the cache shares programs only
+# between processes with the same history (experiments/RESULTS.md "Test suite", sessions 16 and 17). They run one
+# after another on one worker (`make test` uses --dist loadgroup), lest they compile the same programs at once.
+SHARE_PROGRAMS = ("test_curriculum.py", "test_lean_ppo.py", "test_notebooks.py")
+
+
+def pytest_collection_modifyitems(items):
+  """One xdist group per file, as --dist loadfile, except the files of SHARE_PROGRAMS: one group."""
+  for item in items:
+    name = item.path.name
+    item.add_marker(pytest.mark.xdist_group("share_programs" if name in SHARE_PROGRAMS else name))
+
+
+def _run_in_fresh_process(args: list[str], cwd, env: dict | None = None,
+                          timeout_s: float = 900) -> subprocess.CompletedProcess:
+  """`python *args` in a fresh process with this environment (the suite's JAX settings and cache) updated by `env`;
+  its output tails in the failure message."""
+  result = subprocess.run([sys.executable] + args, cwd=cwd, env=dict(os.environ, **(env or {})), capture_output=True,
+                          text=True, timeout=timeout_s, check=False)
+  assert result.returncode == 0, f"{' '.join(args)}:\n{result.stdout[-2000:]}\n{result.stderr[-4000:]}"
+  return result
+
+
+@pytest.fixture(scope="session")
+def run_in_fresh_process():
+  """`run_in_fresh_process(args, cwd, env=None)`: `python *args` in a fresh process, asserting that it succeeds."""
+  return _run_in_fresh_process

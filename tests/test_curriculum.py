@@ -4,8 +4,6 @@ gaze starts from locomotion's stage-1 policy)."""
 
 import json
 import os
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -113,23 +111,14 @@ def test_extend_observation_keeps_the_policy():
 LEAN = ["--set", "ppo.trainer=lean"]
 
 
-def _run_entry_point(module: str, args: list[str], cwd) -> None:
-  """Runs `python -m module args` in a fresh process: JAX lowers a program differently (other private function
-  names) once other programs were traced in the same process, so the persistent cache shares programs only between
-  processes with the same history. Fresh, the chain's stage 1 and the gaze run share theirs with notebook 04's cells
-  (its gaze cell: 65 s, against 128 s after an in-process gaze run; experiments/RESULTS.md "Test suite")."""
-  result = subprocess.run([sys.executable, "-m", module] + args, cwd=cwd, capture_output=True, text=True,
-                          timeout=900, check=False)
-  assert result.returncode == 0, f"{module} {' '.join(args)}:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
-
-
 @pytest.fixture(scope="module")
-def locomotion_run(tmp_path_factory):
+def locomotion_run(tmp_path_factory, run_in_fresh_process):
   out = tmp_path_factory.mktemp("loco")
-  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic", "--eval-clips", "2"] + LEAN
-  _run_entry_point("dfm_jax.experiments.locomotion", args, out)
+  args = ["-m", "dfm_jax.experiments.locomotion", "--out", str(out), "--tiny", "--conditioning", "deepmimic",
+          "--eval-clips", "2"] + LEAN
+  run_in_fresh_process(args, out)  # In a fresh process, as every run of the tiny lean task: see tests/conftest.py.
   first = json.loads((out / "summary.json").read_text())
-  _run_entry_point("dfm_jax.experiments.locomotion", args, out)  # A finished run resumes as a no-op, re-evaluates.
+  run_in_fresh_process(args, out)  # A finished run resumes as a no-op and re-evaluates.
   return out, first, json.loads((out / "summary.json").read_text())
 
 
@@ -151,12 +140,12 @@ def test_locomotion_chain_end_to_end_and_resume(locomotion_run):
 
 
 @pytest.mark.slow
-def test_gaze_from_imitation_policy(locomotion_run, tmp_path):
+def test_gaze_from_imitation_policy(locomotion_run, tmp_path, run_in_fresh_process):
   loco, _, _ = locomotion_run
   # Relative run and policy folders (orbax itself accepts only absolute paths).
   imitation = os.path.relpath(loco / "1_imitation" / "policy", tmp_path)
-  _run_entry_point("dfm_jax.experiments.gaze",
-                   ["--out", "run", "--tiny", "--from-policy", imitation, "--eval-clips", "2"] + LEAN, tmp_path)
+  run_in_fresh_process(["-m", "dfm_jax.experiments.gaze", "--out", "run", "--tiny", "--from-policy", imitation,
+                        "--eval-clips", "2"] + LEAN, tmp_path)
   summary = json.loads((tmp_path / "run" / "summary.json").read_text())
   assert not (tmp_path / "run" / "1_imitation").exists()
   saved = json.loads((tmp_path / "run" / "2_gaze" / "config.json").read_text())
@@ -164,8 +153,8 @@ def test_gaze_from_imitation_policy(locomotion_run, tmp_path):
   assert saved["env"]["task"] == "gaze" and saved["env"]["head_action_gain"] == cfg_lib.GAZE_HEAD_ACTION_GAIN
   assert np.isfinite(summary["head_angle_rmse_rad"]) and 0.0 < summary["imitation_mae_rad"] < 1.0
   assert (tmp_path / "run" / "eval" / "fig10_gaze.png").exists()
-  _run_entry_point("dfm_jax.experiments.gaze", ["--out", "e", "--eval-only", "--policy", "run/2_gaze/policy",
-                                                "--baseline", imitation, "--eval-clips", "2"], tmp_path)
+  run_in_fresh_process(["-m", "dfm_jax.experiments.gaze", "--out", "e", "--eval-only", "--policy",
+                        "run/2_gaze/policy", "--baseline", imitation, "--eval-clips", "2"], tmp_path)
   assert json.loads((tmp_path / "e" / "summary.json").read_text())["head_angle_rmse_rad"] == pytest.approx(
       summary["head_angle_rmse_rad"], rel=1e-6)
 

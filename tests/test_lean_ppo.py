@@ -19,12 +19,13 @@ LEAN = ["--tiny", "--conditioning", "deepmimic", "--set", "ppo.trainer=lean"]
 
 
 @pytest.fixture(scope="module")
-def tiny_lean_run(tmp_path_factory):
-  """(run folder, summary after one epoch, summary after resuming to the planned total)."""
+def tiny_lean_run(tmp_path_factory, run_in_fresh_process):
+  """(run folder, summary after one epoch, summary after resuming to the planned total). In fresh processes, as
+  every run of the tiny lean task, so that they share its compiled programs (tests/conftest.py)."""
   out = tmp_path_factory.mktemp("tiny_lean")
-  assert train_dance.main(["--out", str(out), "--max-epochs", "1"] + LEAN) == 0
+  run_in_fresh_process(["-m", "dfm_jax.experiments.train_dance", "--out", str(out), "--max-epochs", "1"] + LEAN, out)
   first = json.loads((out / "summary.json").read_text())
-  assert train_dance.main(["--out", str(out)] + LEAN) == 0
+  run_in_fresh_process(["-m", "dfm_jax.experiments.train_dance", "--out", str(out)] + LEAN, out)
   return out, first, json.loads((out / "summary.json").read_text())
 
 
