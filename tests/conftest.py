@@ -51,16 +51,17 @@ def pytest_collection_modifyitems(items):
     item.add_marker(pytest.mark.xdist_group("share_programs" if name in SHARE_PROGRAMS else name))
 
 
-def _run_in_fresh_process(args: list[str], cwd, timeout_s: float = 900) -> subprocess.CompletedProcess:
-  """`python *args` in a fresh process with this environment (the suite's JAX settings and cache); its output's
-  tails go into the failure message."""
-  result = subprocess.run([sys.executable] + args, cwd=cwd, capture_output=True, text=True, timeout=timeout_s,
-                          check=False)
+def _run_in_fresh_process(args: list[str], cwd, env: dict[str, str] | None = None,
+                          timeout_s: float = 900) -> subprocess.CompletedProcess:
+  """`python *args` in a fresh process with this environment (the suite's JAX settings and cache), updated by
+  `env`; its output's tails go into the failure message."""
+  result = subprocess.run([sys.executable] + args, cwd=cwd, env=dict(os.environ, **(env or {})), capture_output=True,
+                          text=True, timeout=timeout_s, check=False)
   assert result.returncode == 0, f"{' '.join(args)}:\n{result.stdout[-2000:]}\n{result.stderr[-4000:]}"
   return result
 
 
 @pytest.fixture(scope="session")
 def run_in_fresh_process():
-  """`run_in_fresh_process(args, cwd)`: `python *args` in a fresh process, asserting that it succeeds."""
+  """`run_in_fresh_process(args, cwd, env=None)`: `python *args` in a fresh process, asserting that it succeeds."""
   return _run_in_fresh_process

@@ -5,7 +5,6 @@ import json
 import os
 import pathlib
 import subprocess
-import sys
 import time
 
 import jax
@@ -22,17 +21,19 @@ TINY_PAE = rep.PAEConfig(window=testing.TINY_PAE_WINDOW, hidden=testing.TINY_PAE
                          checkpoint_every=5)
 
 
-def _run_on_host_devices(args: list[str], num_devices: int) -> subprocess.CompletedProcess:
-  env = dict(os.environ, JAX_PLATFORMS="cpu",
-             XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={num_devices}",
-             JAX_COMPILATION_CACHE_DIR=os.environ.get("DFM_JAX_CACHE", str(ROOT / ".cache" / "jax")),
-             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
-  start = time.perf_counter()
-  result = subprocess.run([sys.executable] + args, env=env, cwd=ROOT, capture_output=True, text=True,
-                          timeout=TIMEOUT_S)
-  print(f"{' '.join(args[:3])}... on {num_devices} host devices: {time.perf_counter() - start:.1f} s")
-  assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
-  return result
+@pytest.fixture(scope="module")
+def run_on_host_devices(run_in_fresh_process):
+  """`run_on_host_devices(args, num_devices)`: `python *args` in a fresh process with that many host CPU devices."""
+  def run(args: list[str], num_devices: int) -> subprocess.CompletedProcess:
+    env = dict(JAX_PLATFORMS="cpu",
+               XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={num_devices}",
+               JAX_COMPILATION_CACHE_DIR=os.environ.get("DFM_JAX_CACHE", str(ROOT / ".cache" / "jax")),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
+    start = time.perf_counter()
+    result = run_in_fresh_process(args, ROOT, env=env, timeout_s=TIMEOUT_S)
+    print(f"{' '.join(args[:3])}... on {num_devices} host devices: {time.perf_counter() - start:.1f} s")
+    return result
+  return run
 
 
 # Trains the PAEConfig of argv[2] (JSON) on 2 host devices and saves its parameters and losses to argv[1]; also checks
@@ -66,11 +67,11 @@ print("ok")
 
 
 @pytest.mark.slow
-def test_pae_training_on_two_devices_matches_one_device(tmp_path):
+def test_pae_training_on_two_devices_matches_one_device(tmp_path, run_on_host_devices):
   """The batch split over 2 devices gives the 1-device parameters: BatchNorm and the loss see the whole batch."""
   assert jax.local_device_count() == 1  # The in-process reference is the unsharded program.
   out = tmp_path / "two_devices.npz"
-  _run_on_host_devices(["-c", _TWO_DEVICE_PAE_SCRIPT, str(out), json.dumps(TINY_PAE.to_json())], num_devices=2)
+  run_on_host_devices(["-c", _TWO_DEVICE_PAE_SCRIPT, str(out), json.dumps(TINY_PAE.to_json())], num_devices=2)
   sharded = np.load(out)
   reference = rep.train(TINY_PAE, testing.tiny_clips(), progress=False)
   losses = np.array([h["loss"] for h in reference.history])
@@ -85,7 +86,7 @@ def test_pae_training_on_two_devices_matches_one_device(tmp_path):
 
 
 @pytest.mark.slow
-def test_train_dance_runs_on_two_devices(tmp_path):
+def test_train_dance_runs_on_two_devices(tmp_path, run_on_host_devices):
   """brax's ppo.train pmaps the 16 tiny envs over both devices (8 each) and the run writes its policy and summary.
 
   It runs without brax's evaluator (`ppo.run_evals=false`), which saves compilation: the evaluator runs on the first
@@ -93,7 +94,7 @@ def test_train_dance_runs_on_two_devices(tmp_path):
   twice per session, about 20 s each on 2 cores (experiments/RESULTS.md, Stage 3, session 16). Learning on 2
   devices is test_lean_trains_on_two_devices's to show."""
   out = tmp_path / "run"
-  _run_on_host_devices(["-m", "dfm_jax.experiments.train_dance", "--tiny", "--conditioning", "deepmimic",
+  run_on_host_devices(["-m", "dfm_jax.experiments.train_dance", "--tiny", "--conditioning", "deepmimic",
                         "--out", str(out), "--max-epochs", "1", "--set", "ppo.run_evals=false"], num_devices=2)
   assert (out / "policy" / "policy_meta.json").exists()
   summary = json.loads((out / "summary.json").read_text())
@@ -170,10 +171,10 @@ print("ok")
 
 
 @pytest.mark.slow
-def test_lean_trains_on_two_devices(tmp_path):
+def test_lean_trains_on_two_devices(tmp_path, run_on_host_devices):
   """The lean trainer splits the envs over both host devices, learns, and its SGD step averages across them."""
   out = tmp_path / "run"
-  result = _run_on_host_devices(["-c", _TWO_DEVICE_LEAN_SCRIPT, str(out)], num_devices=2)
+  result = run_on_host_devices(["-c", _TWO_DEVICE_LEAN_SCRIPT, str(out)], num_devices=2)
   assert result.stdout.strip().endswith("ok"), result.stdout[-2000:]
   summary = json.loads((out / "summary.json").read_text())
   assert summary["env_steps"] > 0 and (out / "policy" / "policy_meta.json").exists(), summary
