@@ -27,7 +27,6 @@ def run_on_host_devices(run_in_fresh_process):
   def run(args: list[str], num_devices: int) -> subprocess.CompletedProcess:
     env = dict(JAX_PLATFORMS="cpu",
                XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={num_devices}",
-               JAX_COMPILATION_CACHE_DIR=os.environ.get("DFM_JAX_CACHE", str(ROOT / ".cache" / "jax")),
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
     start = time.perf_counter()
     result = run_in_fresh_process(args, ROOT, env=env, timeout_s=TIMEOUT_S)
