@@ -45,7 +45,12 @@ VARIANTS = {
     "no_self_collision": {"self_collision_contacts": False},
     "all_three": {"solver_iterations": 1, "integrator": "euler", "self_collision_contacts": False},
     "physics_200hz": {"sim_dt": 0.005},
+    # The paper physics on MJX's other backend, MuJoCo Warp (optional: warp-lang), in MJX's default CUDA-graph mode
+    # and with staging buffers (MJX's advice where XLA moves buffers between calls).
+    "warp": {"physics_impl": "warp"},
+    "warp_staged": {"physics_impl": "warp", "warp_graph_mode": "WARP_STAGED"},
 }
+DEFAULT_VARIANTS = [name for name in VARIANTS if not name.startswith("warp")]  # Warp only when asked for.
 
 
 def playback(env: env_lib.DanceEnv, steps: int, batch: int = 24) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -106,7 +111,7 @@ def main(argv=None) -> int:
   parser.add_argument("--steps", type=int, default=100, help="env steps of the speed rollout")
   parser.add_argument("--repeats", type=int, default=3)
   parser.add_argument("--playback-steps", type=int, default=200, help="control steps (2 s at 100 Hz)")
-  parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+  parser.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
   args = parser.parse_args(argv)
   if "paper" not in args.variants:
     parser.error("--variants: expected 'paper' among them (the drift is measured against it)")

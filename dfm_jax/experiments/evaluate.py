@@ -63,7 +63,9 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   num_frames = clips[0].qpos.shape[0]
   # Every rollout starts at frame 0, so FLD's held-latent reference is needed for that start only (the training
   # grid of starts would decode a whole clip per start and clip: over an hour for 170 clips on CPU).
-  env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1, fld_start_stride=num_frames)
+  # Table IV's simulator is MJX's JAX physics for every policy, whichever backend trained it (physics_impl).
+  env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1, fld_start_stride=num_frames,
+                            physics_impl="jax", warp_graph_mode="")
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   env = env_lib.DanceEnv(env_cfg, table)
   n = len(clips)

@@ -181,8 +181,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
       proprio = env._observation(data, info, key)[:PROPRIO_SIZE]  # pylint: disable=protected-access
       nxt = jnp.minimum(k + 1, feats.shape[0] - 1)
       gravity = env._gravity(data)  # pylint: disable=protected-access
-      fallen = (env._pairs_touching(data, env._fall_pairs).any()  # pylint: disable=protected-access
-                | (jnp.arccos(jnp.clip(-gravity[2], -1.0, 1.0)) > cfg.tilt_limit_rad))
+      fallen = (env.fall_contact(data) | (jnp.arccos(jnp.clip(-gravity[2], -1.0, 1.0)) > cfg.tilt_limit_rad))
       q = data.qpos[env._qadr]  # pylint: disable=protected-access
       qd = data.qvel[env._dadr]  # pylint: disable=protected-access
       return (data, info, jnp.concatenate([proprio, feats[nxt]])), (q, qd, fallen)

@@ -15,6 +15,8 @@ ACTION_MODES = ("residual", "home")
 TASKS = ("imitation", "locomotion", "gaze")  # What the command asks besides dancing: nothing, yaw rate, head angles.
 COMMAND_SIZE = {"imitation": 0, "locomotion": 1, "gaze": 2}
 INTEGRATORS = ("euler", "implicitfast")  # Offered for the speed study (MJX also has RK4, about 4x the cost).
+PHYSICS_IMPLS = ("jax", "warp")  # mjx.put_model's impl: MJX in JAX, or MuJoCo Warp through MJX (optional extra).
+WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")  # warp.JaxCallableGraphMode names
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,6 +104,13 @@ class DanceEnvConfig:
   # False drops the 12 selfcol_* contact pairs from the physics: legs may then pass through each other, and the
   # Table III self-collision penalty (which counts those pairs' contacts) is always 0.
   self_collision_contacts: bool = True
+  # MJX's backend: "jax" (every committed policy), or "warp", MuJoCo Warp's kernels through MJX (MuJoCo Playground's
+  # default; `pip install warp-lang==1.18.0`, the version mujoco-mjx 3.17.0's [warp] extra pins). Warp keeps one
+  # contact buffer for all envs of a batch, sized warp_max_envs x 20 (a step here makes at most 19 contacts), so a
+  # batch may hold at most warp_max_envs envs; and it runs on one device only.
+  physics_impl: str = "jax"
+  warp_max_envs: int = 8192
+  warp_graph_mode: str = ""  # "": MJX's default (WARP on a GPU: Warp captures CUDA graphs); or one of WARP_GRAPH_MODES.
 
   def __post_init__(self):
     if self.conditioning not in CONDITIONINGS:
@@ -122,6 +131,13 @@ class DanceEnvConfig:
     if self.integrator and self.integrator not in INTEGRATORS:
       raise ValueError(f"DanceEnvConfig.integrator: found {self.integrator!r}; expected one of {INTEGRATORS}, or "
                        "'' for the scene XML's")
+    if self.physics_impl not in PHYSICS_IMPLS:
+      raise ValueError(f"DanceEnvConfig.physics_impl: found {self.physics_impl!r}; expected one of {PHYSICS_IMPLS}")
+    if self.warp_graph_mode and self.warp_graph_mode not in WARP_GRAPH_MODES:
+      raise ValueError(f"DanceEnvConfig.warp_graph_mode: found {self.warp_graph_mode!r}; expected one of "
+                       f"{WARP_GRAPH_MODES}, or '' for MJX's default")
+    if self.warp_max_envs < 1:
+      raise ValueError(f"DanceEnvConfig.warp_max_envs: found {self.warp_max_envs}; expected >= 1")
     if self.reset_pool_size < 0:
       raise ValueError(f"DanceEnvConfig.reset_pool_size: found {self.reset_pool_size}; expected >= 0 (0: full reset)")
     for name in ("action_scale", "head_action_gain"):

@@ -49,6 +49,10 @@ from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_ind
 REWARD_TERMS = ("joint_pos_imitation", "yaw_rate_tracking", "head_orientation_tracking", "torque",
                 "joint_acceleration", "action_rate", "self_collision", "foot_slip", "feet_air_time")
 PROPRIO_SIZE = 14 + 14 + 14 + 4 + 3  # q, qd, last action, foot contacts, gravity.
+# MJX-Warp buffers (robots/aibo/README.md, "MJX speed"): a step makes at most 19 contacts (one per pair, two for the
+# trunk capsule on the floor) and 54 constraint rows (7 floor contacts x 4, 12 self-collision rows, 14 joint limits).
+WARP_CONTACTS_PER_ENV = 20
+WARP_CONSTRAINTS_PER_ENV = 64
 
 
 @flax.struct.dataclass
@@ -91,6 +95,26 @@ def load_model(config: DanceEnvConfig) -> mujoco.MjModel:
   return model
 
 
+def put_model(model: mujoco.MjModel, impl: str = "jax", warp_graph_mode: str = "") -> mjx.Model:
+  """mjx.put_model on MJX's `impl` backend. Warp: in `warp_graph_mode` ('' for MJX's default), and without its
+  solver-iteration warnings, which its kernels print for every env whose Newton solve ends at the iteration limit,
+  as 2 iterations here do by design (robots/aibo/README.md); the warnings for overflowing contact and constraint
+  buffers stay on."""
+  if impl != "warp":
+    return mjx.put_model(model, impl=impl)
+  try:
+    import warp  # pylint: disable=import-outside-toplevel
+  except ImportError as e:
+    raise ValueError("DanceEnvConfig.physics_impl = 'warp' needs NVIDIA Warp: pip install warp-lang==1.18.0 (the "
+                     "version mujoco-mjx 3.17.0 pins), or set env.physics_impl=jax") from e
+  from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType  # pylint: disable=import-outside-toplevel
+  graph_mode = getattr(warp.JaxCallableGraphMode, warp_graph_mode) if warp_graph_mode else None
+  mjx_model = mjx.put_model(model, impl=impl, graph_mode=graph_mode)
+  opt = mjx_model.opt._impl  # pylint: disable=protected-access
+  quiet = int(opt.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+  return mjx_model.replace(opt=mjx_model.opt.replace(_impl=opt.replace(warn_overflow=quiet)))
+
+
 class DanceEnv(brax_base.Env):
   """aibo imitating a reference dance; see the module docstring."""
 
@@ -105,7 +129,7 @@ class DanceEnv(brax_base.Env):
     self.config = config
     self.table = table
     self.mj_model = load_model(config)
-    self.mjx_model = mjx.put_model(self.mj_model)
+    self.mjx_model = put_model(self.mj_model, config.physics_impl, config.warp_graph_mode)
     self._resolve_ids(self.mj_model)
     self._scales = {name: float(getattr(config.reward_scales, name)) for name in REWARD_TERMS}
 
@@ -130,12 +154,16 @@ class DanceEnv(brax_base.Env):
                                      for f in robot.FEET])
     vel = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{f}_vel") for f in robot.FEET]
     self._foot_vel_sensor = np.array([m.sensor_adr[i] for i in vel]) if min(vel) >= 0 else None
-    names = [m.pair(i).name for i in range(m.npair)]
-    pairs = np.stack([m.pair_geom1, m.pair_geom2], axis=1) if m.npair else np.zeros((0, 2), int)
-    self._selfcol_pairs = pairs[[i for i, n in enumerate(names) if n.startswith("selfcol_")]]
-    self._fall_pairs = pairs[[i for i, n in enumerate(names) if n.startswith("fall_")]]
-    if len(self._fall_pairs) == 0:
-      raise ValueError(f"{src}: no contact pair named 'fall_*'; expected trunk/head-floor pairs for falls")
+    # Contacts are read through contact sensors only (data="found": the number of contacts of a geom pair), the
+    # public way that works on both MJX backends; MJX-Warp keeps one contact buffer for the whole batch.
+    contact_sensors = [i for i in range(m.nsensor) if m.sensor_type[i] == mujoco.mjtSensor.mjSENS_CONTACT]
+    def sensors(prefix):
+      return np.array([m.sensor_adr[i] for i in contact_sensors if m.sensor(i).name.startswith(prefix)], int)
+    self._selfcol_sensor = sensors("selfcol_")
+    self._fall_sensor = sensors("fall_")
+    if len(self._fall_sensor) == 0:
+      raise ValueError(f"{src}: no contact sensor named 'fall_*'; expected trunk/head-floor sensors for falls "
+                       "(robots/aibo/scene.xml)")
     self._home_qpos = np.array(m.key_qpos[need(mujoco.mjtObj.mjOBJ_KEY, "home")], dtype=np.float32)
     self._lower = jnp.asarray(robot.JOINT_LOWER, jnp.float32)
     self._upper = jnp.asarray(robot.JOINT_UPPER, jnp.float32)
@@ -187,12 +215,19 @@ class DanceEnv(brax_base.Env):
     return brax_base.State(pipeline_state=data, obs=obs, reward=jnp.float32(0.0), done=jnp.float32(0.0),
                            metrics=metrics, info={"dance": info})
 
+  def _make_data(self) -> mjx.Data:
+    """A fresh mjx.Data of the config's backend. Warp: its contact buffer serves the whole batch (warp_max_envs x
+    WARP_CONTACTS_PER_ENV) and its constraint rows are per env (WARP_CONSTRAINTS_PER_ENV)."""
+    if self.config.physics_impl == "warp":
+      return mjx.make_data(self.mj_model, impl="warp", naconmax=self.config.warp_max_envs * WARP_CONTACTS_PER_ENV,
+                           njmax=WARP_CONSTRAINTS_PER_ENV)
+    return mjx.make_data(self.mjx_model)
+
   def _initial_data(self, q0: jax.Array, qd0: jax.Array) -> mjx.Data:
     """Home root pose with the reference joints, lowered so the lowest paw rests on the floor."""
     qpos = jnp.asarray(self._home_qpos).at[self._qadr].set(q0)
     qvel = jnp.zeros(self.mj_model.nv).at[self._dadr].set(qd0)
-    data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.mj_model.nu).at[
-        self._act].set(q0))
+    data = self._make_data().replace(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.mj_model.nu).at[self._act].set(q0))
     data = mjx.kinematics(self.mjx_model, data)
     lowest = jnp.min(data.geom_xpos[self._feet, 2]) - self._foot_radius
     data = data.replace(qpos=qpos.at[2].add(-lowest))
@@ -256,7 +291,7 @@ class DanceEnv(brax_base.Env):
     gravity = self._gravity(data)
     tilt = jnp.arccos(jnp.clip(-gravity[2], -1.0, 1.0))
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-    done = self._pairs_touching(data, self._fall_pairs).any() | (tilt > self.config.tilt_limit_rad) | ~finite
+    done = self.fall_contact(data) | (tilt > self.config.tilt_limit_rad) | ~finite
 
     info = info.replace(rng=rng, step=k, last_action=action, last_qvel=data.qvel[self._dadr], air_time=air_time,
                         last_contact=contact)
@@ -324,15 +359,14 @@ class DanceEnv(brax_base.Env):
     """Unit gravity direction in the IMU (body) frame: R^T (0, 0, -1)."""
     return -data.site_xmat[self._imu][2, :]
 
-  def _pairs_touching(self, data: mjx.Data, pairs: np.ndarray) -> jax.Array:
-    """[P] bool: any contact point of each geom pair penetrates (dist < 0)."""
-    if len(pairs) == 0:
-      return jnp.zeros((0,), bool)
-    contact = data._impl.contact  # pylint: disable=protected-access
-    g = contact.geom
-    g1, g2 = pairs[:, 0:1], pairs[:, 1:2]
-    match = ((g[None, :, 0] == g1) & (g[None, :, 1] == g2)) | ((g[None, :, 0] == g2) & (g[None, :, 1] == g1))
-    return jnp.any(match & (contact.dist[None, :] < 0.0), axis=1)
+  def fall_contact(self, data: mjx.Data) -> jax.Array:
+    """[] bool: the trunk or the head touches the floor (the fall_* contact sensors)."""
+    return jnp.any(data.sensordata[self._fall_sensor] > 0.5)
+
+  def self_collisions(self, data: mjx.Data) -> jax.Array:
+    """[12] bool: which self-collision pairs touch (the selfcol_* contact sensors; all False when
+    config.self_collision_contacts drops the pairs, since the sensors then find no contact)."""
+    return data.sensordata[self._selfcol_sensor] > 0.5
 
   def _observation(self, data: mjx.Data, info: DanceInfo, key: jax.Array) -> jax.Array:
     """Table II with uniform noise U(-s, s) (FLD); widths in the comments add up to 89 for dfm/fld."""
@@ -373,17 +407,39 @@ class DanceEnv(brax_base.Env):
         "torque": rewards.torque(data.actuator_force[self._act]),
         "joint_acceleration": rewards.joint_acceleration(qd, info.last_qvel, dt),
         "action_rate": rewards.action_rate(action, info.last_action),
-        "self_collision": rewards.self_collision(self._pairs_touching(data, self._selfcol_pairs)),
+        "self_collision": rewards.self_collision(self.self_collisions(data)),
         "foot_slip": rewards.foot_slip(foot_vel, contact),
         "feet_air_time": rewards.feet_air_time(air_time, first_contact, self.config.air_time_threshold_s),
     }
     return terms, air_time * ~contact_filt
 
 
+def _is_data(x: Any) -> bool:
+  return isinstance(x, mjx.Data)
+
+
+def _is_warp_data(x: Any) -> bool:
+  return _is_data(x) and x._impl is not None and x.impl == mjx.Impl.WARP  # pylint: disable=protected-access
+
+
+def _per_env(tree: Any) -> Any:
+  """`tree` without the `_impl` of its MJX-Warp data: one contact buffer for the whole batch (no leading env axis),
+  which every step recomputes, so a reset need not touch it."""
+  return jax.tree.map(lambda x: x.replace(_impl=None) if _is_warp_data(x) else x, tree, is_leaf=_is_data)
+
+
+def _with_batch_part(tree: Any, like: Any) -> Any:
+  """`tree` (from _per_env) with the MJX-Warp `_impl` of `like` put back."""
+  return jax.tree.map(lambda x, y: x.replace(_impl=y._impl) if _is_warp_data(y) else x, tree, like,  # pylint: disable=protected-access
+                      is_leaf=_is_data)
+
+
 def where_done(done: jax.Array, if_done: Any, if_not: Any) -> Any:
-  """Per env (leading axis), the leaves of `if_done` where done, else those of `if_not` (pytrees alike)."""
-  return jax.tree.map(lambda x, y: jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y),
-                      if_done, if_not)
+  """Per env (leading axis), the leaves of `if_done` where done, else those of `if_not` (pytrees alike); MJX-Warp
+  data keeps if_not's batch-wide `_impl`."""
+  chosen = jax.tree.map(lambda x, y: jnp.where(done.reshape(done.shape + (1,) * (x.ndim - done.ndim)), x, y),
+                        _per_env(if_done), _per_env(if_not))
+  return _with_batch_part(chosen, if_not)
 
 
 class FullResetWrapper(brax_training.Wrapper):
@@ -417,7 +473,9 @@ class FullResetWrapper(brax_training.Wrapper):
     if self.pool_size and self.pool_size < done.shape[0]:  # Pool keys of their own: an env's new stream is keys.
       pool = self.env.reset(jax.vmap(lambda k: jax.random.fold_in(k, 3))(state.info["dance"].rng[:self.pool_size]))
       slot = (jnp.cumsum(done) - 1) % self.pool_size
-      pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], (pool.pipeline_state, pool.obs, pool.info["dance"]))
+      pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], (_per_env(pool.pipeline_state), pool.obs,
+                                                                    pool.info["dance"]))
+      pipeline_state = _with_batch_part(pipeline_state, state.pipeline_state)
       fresh = (pipeline_state, obs, dance.replace(rng=keys))
     else:
       pool = self.env.reset(keys)

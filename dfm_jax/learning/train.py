@@ -162,6 +162,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     raise ValueError("DanceEnvConfig.auto_reset = False is for evaluation envs (train builds its own); training "
                      "needs ended envs to restart: remove env.auto_reset=false")
   _check_devices(ppo)
+  _check_warp_batch(env_cfg, ppo)
   run_dir = pathlib.Path(run_dir).resolve()  # orbax writes only to absolute paths.
   offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, network, clip_names, representation))
   plan = plan_epochs(ppo)
@@ -236,6 +237,20 @@ def _check_devices(ppo: PPOConfig) -> None:
     lean_ppo.check_devices(ppo)
   else:
     check_split_over_devices(ppo, jax.device_count(), "devices brax splits it over")
+
+
+def _check_warp_batch(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> None:
+  """MJX-Warp sizes its batch-wide contact buffer for warp_max_envs envs, on one device."""
+  import jax  # pylint: disable=import-outside-toplevel
+  if env_cfg.physics_impl != "warp":
+    return
+  envs = max(ppo.num_envs, ppo.num_eval_envs if ppo.run_evals else 0)
+  if envs > env_cfg.warp_max_envs:
+    raise ValueError(f"DanceEnvConfig.warp_max_envs = {env_cfg.warp_max_envs} is below the {envs} envs of "
+                     f"ppo.num_envs / ppo.num_eval_envs; set env.warp_max_envs={envs}")
+  if jax.device_count() > 1:
+    raise ValueError(f"DanceEnvConfig.physics_impl = 'warp' runs on one device; found {jax.device_count()}. Set "
+                     "env.physics_impl=jax, or show one GPU (CUDA_VISIBLE_DEVICES=0)")
 
 
 def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:

@@ -1,0 +1,125 @@
+"""The env's physics backends: contacts read through contact sensors (checked against MuJoCo's own contact list), and
+MJX-Warp (DanceEnvConfig.physics_impl = "warp", the optional warp-lang package) against MJX-JAX on the same steps,
+through the training wrappers' resets. Warp runs here on the CPU (slowly: its kernels compile once, about a minute)."""
+
+import importlib.util
+import sys
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from dfm_jax import robot
+from dfm_jax.learning import env as env_lib
+from dfm_jax.learning import testing, train
+from dfm_jax.learning.config import PPOConfig
+
+pytestmark = pytest.mark.slow
+
+
+def _crossed_legs_on_the_floor(model: mujoco.MjModel) -> mujoco.MjData:
+  """Left legs crossed (thigh into thigh, shank into shank) and the trunk low enough to touch the floor."""
+  q = robot.HOME_QPOS.copy()
+  q[robot.JOINT_NAMES.index("FL_hip_pitch")], q[robot.JOINT_NAMES.index("RL_hip_pitch")] = -1.2, 1.2
+  q[robot.JOINT_NAMES.index("FL_knee")] = q[robot.JOINT_NAMES.index("RL_knee")] = 0.0
+  data = mujoco.MjData(model)
+  data.qpos[:7] = [0.0, 0.0, 0.04, 1.0, 0.0, 0.0, 0.0]
+  data.qpos[7:] = q
+  mujoco.mj_forward(model, data)
+  return data
+
+
+def _touching(model: mujoco.MjModel, data: mujoco.MjData, geom1: str, geom2: str) -> bool:
+  """MuJoCo's own answer: a penetrating contact between the two geoms."""
+  g = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in (geom1, geom2)}
+  return any({int(c.geom1), int(c.geom2)} == g and c.dist < 0 for c in data.contact[:data.ncon])
+
+
+def _standing(model: mujoco.MjModel) -> mujoco.MjData:
+  data = mujoco.MjData(model)
+  mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+  mujoco.mj_forward(model, data)
+  return data
+
+
+def test_self_collisions_and_falls_read_the_contact_sensors_as_mujoco_sees_the_contacts():
+  env = testing.tiny_env("deepmimic")
+  model = env.mj_model
+  sensors = [model.sensor(i) for i in range(model.nsensor) if model.sensor(i).name.startswith("selfcol_")]  # env's order
+  assert len(sensors) == 12
+  forward = jax.jit(mjx.forward)
+  for data in (_standing(model), _crossed_legs_on_the_floor(model)):
+    d = forward(env.mjx_model, mjx.put_data(model, data))
+    expected = [_touching(model, data, model.geom(int(s.objid[0])).name, model.geom(int(s.refid[0])).name)
+                for s in sensors]
+    np.testing.assert_array_equal(np.asarray(env.self_collisions(d)), expected)
+    assert bool(env.fall_contact(d)) == (_touching(model, data, "trunk", "floor")
+                                         or _touching(model, data, "head", "floor"))
+  standing, crossed = _standing(model), _crossed_legs_on_the_floor(model)  # The cases are both there:
+  assert not _touching(model, standing, "FL_shank", "RL_shank") and not _touching(model, standing, "trunk", "floor")
+  assert _touching(model, crossed, "FL_shank", "RL_shank") and _touching(model, crossed, "trunk", "floor")
+
+
+def test_bad_physics_impl_and_missing_warp_name_the_field(monkeypatch):
+  with pytest.raises(ValueError, match="physics_impl"):
+    testing.tiny_env_config(physics_impl="bullet")
+  with pytest.raises(ValueError, match="warp_graph_mode"):
+    testing.tiny_env_config(warp_graph_mode="FAST")
+  monkeypatch.setitem(sys.modules, "warp", None)  # import warp raises ImportError
+  with pytest.raises(ValueError, match="pip install warp-lang"):
+    env_lib.put_model(testing.tiny_env("deepmimic").mj_model, "warp")
+
+
+def test_training_refuses_more_envs_than_the_warp_contact_buffer_holds(tmp_path):
+  cfg = testing.tiny_env_config("deepmimic", physics_impl="warp", warp_max_envs=8)
+  ppo = PPOConfig(num_envs=16, batch_size=16, episode_length=cfg.episode_length)
+  with pytest.raises(ValueError, match="warp_max_envs=16"):
+    train.train(tmp_path / "run", cfg, ppo, table=None, clip_names=[])
+
+
+requires_warp = pytest.mark.skipif(importlib.util.find_spec("warp") is None,
+                                   reason="physics_impl='warp' needs warp-lang (the test extra installs it)")
+
+
+def _rollout(impl: str, steps: int, pool: int, num_envs: int = 4, length: int = 3):
+  """`steps` wrapped training steps of `num_envs` tiny DeepMimic envs (time limit `length`) on backend `impl`."""
+  base = testing.tiny_env("deepmimic")
+  env = env_lib.DanceEnv(base.config.replace(physics_impl=impl, warp_max_envs=num_envs, reset_pool_size=pool),
+                         base.table)
+  wrapped = env_lib.wrap_for_training(env, episode_length=length)
+  actions = 0.5 * jax.random.normal(jax.random.key(4), (steps, num_envs, 14))
+
+  @jax.jit
+  def run(keys):
+    def body(state, action):
+      state = wrapped.step(state, action)
+      return state, (state.pipeline_state.qpos, state.reward, state.done, state.info["dance"].clip,
+                     state.info["dance"].start, state.obs[:, 42:46])
+    return jax.lax.scan(body, wrapped.reset(keys), actions)[1]
+
+  return env, [np.asarray(x) for x in run(jax.random.split(jax.random.key(6), num_envs))]
+
+
+@requires_warp
+@pytest.mark.parametrize("pool", [0, 2])
+def test_warp_steps_like_jax_and_resets_ended_envs_the_same_way(pool):
+  """Same keys and actions on both backends: the first step agrees to a fraction of a mrad (two float32 Newton
+  solves stopped at 2 iterations), later steps stay within a few hundredths of a rad, time limits end the same
+  episodes, and ended envs restart (full reset, or the reset pool) on the same clip and frame, on its reference
+  pose."""
+  steps = 7
+  _, (q_jax, r_jax, done_jax, clip_jax, start_jax, contact_jax) = _rollout("jax", steps, pool)
+  env, (q_warp, r_warp, done_warp, clip_warp, start_warp, contact_warp) = _rollout("warp", steps, pool)
+  np.testing.assert_allclose(q_warp[0], q_jax[0], atol=5e-4)
+  np.testing.assert_allclose(r_warp[0], r_jax[0], atol=1e-4)
+  np.testing.assert_array_equal(contact_warp[0], contact_jax[0])  # paw switches in the observation
+  assert np.abs(q_warp - q_jax).max() < 0.05, np.abs(q_warp - q_jax).max(axis=(1, 2))
+  np.testing.assert_array_equal(done_warp, done_jax)
+  assert done_warp.sum() >= 4  # Time limits ended episodes, so resets ran.
+  np.testing.assert_array_equal(clip_warp, clip_jax)
+  np.testing.assert_array_equal(start_warp, start_jax)
+  ended = done_warp > 0.5
+  np.testing.assert_allclose(q_warp[ended][:, 7:], env.table.q_ref[clip_warp[ended], start_warp[ended]], atol=1e-5)
