@@ -15,8 +15,12 @@ fi
 # warp-lang for env.physics_impl=warp (149 MB, over one call's carry) comes in parts over earlier calls to the same
 # warm machine, gathered in /tmp/wlp (experiments/device/README.md, "MuJoCo Warp"); unpacked once, into /tmp/wsite.
 [ -d .wlparts ] && mkdir -p /tmp/wlp && mv .wlparts/part_* /tmp/wlp/ 2>/dev/null
-if ls /tmp/wlp/part_* >/dev/null 2>&1 && [ ! -d /tmp/wsite/warp ]; then
-  mkdir -p /tmp/wsite && cat /tmp/wlp/part_* | xz -d | tar x -C /tmp/wsite || { echo "warp unpack failed"; rm -rf /tmp/wsite; }
+if [ ! -d /tmp/wsite/warp ] && ls /tmp/wlp/part_* >/dev/null 2>&1; then
+  if cat /tmp/wlp/part_* | xz -t 2>/dev/null; then  # all parts here: the stream is whole
+    mkdir -p /tmp/wsite && cat /tmp/wlp/part_* | xz -d | tar x -C /tmp/wsite || { echo "warp unpack failed"; rm -rf /tmp/wsite; }
+  else
+    echo "warp: $(ls /tmp/wlp | wc -l) part(s) here, the stream is not whole yet"
+  fi
 fi
 [ -d /tmp/wsite/warp ] && export PYTHONPATH=/tmp/wsite${PYTHONPATH:+:$PYTHONPATH}
 export PYTHONPATH=/tmp/site:$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
