@@ -475,7 +475,6 @@ class FullResetWrapper(brax_training.Wrapper):
       slot = (jnp.cumsum(done) - 1) % self.pool_size
       pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], (_per_env(pool.pipeline_state), pool.obs,
                                                                     pool.info["dance"]))
-      pipeline_state = _with_batch_part(pipeline_state, state.pipeline_state)
       fresh = (pipeline_state, obs, dance.replace(rng=keys))
     else:
       pool = self.env.reset(keys)
