@@ -7,12 +7,10 @@ import sys
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
 from mujoco import mjx
 
-from dfm_jax import robot
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import testing, train
 from dfm_jax.learning.config import PPOConfig
@@ -20,47 +18,23 @@ from dfm_jax.learning.config import PPOConfig
 pytestmark = pytest.mark.slow
 
 
-def _crossed_legs_on_the_floor(model: mujoco.MjModel) -> mujoco.MjData:
-  """Left legs crossed (thigh into thigh, shank into shank) and the trunk low enough to touch the floor."""
-  q = robot.HOME_QPOS.copy()
-  q[robot.JOINT_NAMES.index("FL_hip_pitch")], q[robot.JOINT_NAMES.index("RL_hip_pitch")] = -1.2, 1.2
-  q[robot.JOINT_NAMES.index("FL_knee")] = q[robot.JOINT_NAMES.index("RL_knee")] = 0.0
-  data = mujoco.MjData(model)
-  data.qpos[:7] = [0.0, 0.0, 0.04, 1.0, 0.0, 0.0, 0.0]
-  data.qpos[7:] = q
-  mujoco.mj_forward(model, data)
-  return data
-
-
-def _touching(model: mujoco.MjModel, data: mujoco.MjData, geom1: str, geom2: str) -> bool:
-  """MuJoCo's own answer: a penetrating contact between the two geoms."""
-  g = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in (geom1, geom2)}
-  return any({int(c.geom1), int(c.geom2)} == g and c.dist < 0 for c in data.contact[:data.ncon])
-
-
-def _standing(model: mujoco.MjModel) -> mujoco.MjData:
-  data = mujoco.MjData(model)
-  mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-  mujoco.mj_forward(model, data)
-  return data
-
-
 def test_self_collisions_and_falls_read_the_contact_sensors_as_mujoco_sees_the_contacts():
+  """Each selfcol_* / fall_* sensor is named like its contact pair (tests/test_robot.py); the env's reading of the
+  sensors in MJX equals MuJoCo's own contact list, standing and with crossed legs and the trunk on the floor."""
   env = testing.tiny_env("deepmimic")
   model = env.mj_model
-  sensors = [model.sensor(i) for i in range(model.nsensor) if model.sensor(i).name.startswith("selfcol_")]  # env's order
-  assert len(sensors) == 12
+  selfcol = [model.sensor(i).name for i in range(model.nsensor) if model.sensor(i).name.startswith("selfcol_")]
+  assert len(selfcol) == 12  # the env's order
   forward = jax.jit(mjx.forward)
-  for data in (_standing(model), _crossed_legs_on_the_floor(model)):
+  standing = testing.home_data(model)
+  crossed = testing.held_at(model, testing.crossed_left_legs(), height=0.04)
+  for data in (standing, crossed):
     d = forward(env.mjx_model, mjx.put_data(model, data))
-    expected = [_touching(model, data, model.geom(int(s.objid[0])).name, model.geom(int(s.refid[0])).name)
-                for s in sensors]
-    np.testing.assert_array_equal(np.asarray(env.self_collisions(d)), expected)
-    assert bool(env.fall_contact(d)) == (_touching(model, data, "trunk", "floor")
-                                         or _touching(model, data, "head", "floor"))
-  standing, crossed = _standing(model), _crossed_legs_on_the_floor(model)  # The cases are both there:
-  assert not _touching(model, standing, "FL_shank", "RL_shank") and not _touching(model, standing, "trunk", "floor")
-  assert _touching(model, crossed, "FL_shank", "RL_shank") and _touching(model, crossed, "trunk", "floor")
+    touching = testing.touching_pairs(model, data)
+    np.testing.assert_array_equal(np.asarray(env.self_collisions(d)), [name in touching for name in selfcol])
+    assert bool(env.fall_contact(d)) == any(name.startswith("fall_") for name in touching)
+  assert not testing.touching_pairs(model, standing) & {"selfcol_FL_RL_shank_shank", "fall_trunk"}  # Both cases
+  assert {"selfcol_FL_RL_shank_shank", "fall_trunk"} <= testing.touching_pairs(model, crossed)  # are there.
 
 
 def test_bad_physics_impl_and_missing_warp_name_the_field(monkeypatch):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dfm_jax import robot
+from dfm_jax.learning import testing
 
 _STAND_SECONDS = 2.0
 
@@ -17,39 +18,14 @@ def model() -> mujoco.MjModel:
   return mujoco.MjModel.from_xml_path(str(robot.SCENE_XML))
 
 
-def _home_data(model: mujoco.MjModel) -> mujoco.MjData:
-  data = mujoco.MjData(model)
-  mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-  mujoco.mj_forward(model, data)
-  return data
-
-
 def _foot_contacts(data: mujoco.MjData) -> np.ndarray:
   return np.array([data.sensor(f"{foot}_contact").data[0] for foot in robot.FEET])
-
-
-def _touching_pairs(model: mujoco.MjModel, data: mujoco.MjData) -> set[str]:
-  """Names of the explicit contact pairs whose geoms currently touch (dist < 0)."""
-  pair_of_geoms = {}
-  for i in range(model.npair):
-    key = frozenset((int(model.pair_geom1[i]), int(model.pair_geom2[i])))
-    pair_of_geoms[key] = model.pair(i).name
-  return {pair_of_geoms[frozenset(map(int, c.geom))] for c in data.contact[:data.ncon] if c.dist < 0}
 
 
 def _sensor_counts(model: mujoco.MjModel, data: mujoco.MjData, prefix: str) -> dict[str, float]:
   """Contact-count sensors whose names start with `prefix` (selfcol_*, fall_*)."""
   return {model.sensor(i).name: float(data.sensor(i).data[0]) for i in range(model.nsensor)
           if model.sensor(i).name.startswith(prefix)}
-
-
-def _lifted(model: mujoco.MjModel, joint_qpos: np.ndarray, height: float = 1.0) -> mujoco.MjData:
-  """Kinematics of the robot held at `height` with the given 14 joint angles (nothing touches the floor)."""
-  data = mujoco.MjData(model)
-  data.qpos[:7] = [0.0, 0.0, height, 1.0, 0.0, 0.0, 0.0]
-  data.qpos[7:] = joint_qpos
-  mujoco.mj_forward(model, data)
-  return data
 
 
 def test_both_files_compile_and_stay_small(model):
@@ -83,9 +59,9 @@ def test_total_mass_is_ers1000(model):
 def _geom_pos_after(model: mujoco.MjModel, geom: str, joint: str, angle: float) -> np.ndarray:
   """World position of `geom` with every joint at 0 except `joint` at `angle`, minus its position at all zeros."""
   q = np.zeros(robot.NUM_JOINTS)
-  base = _lifted(model, q).geom(geom).xpos.copy()
+  base = testing.held_at(model, q).geom(geom).xpos.copy()
   q[robot.JOINT_NAMES.index(joint)] = angle
-  return _lifted(model, q).geom(geom).xpos - base
+  return testing.held_at(model, q).geom(geom).xpos - base
 
 
 @pytest.mark.parametrize("leg", robot.LEGS)
@@ -100,12 +76,12 @@ def test_leg_joint_signs(model, leg):
 def test_head_joint_signs(model):
   camera = model.site("head_camera").id
   q = np.zeros(robot.NUM_JOINTS)
-  base = _lifted(model, q).site_xpos[camera].copy()
+  base = testing.held_at(model, q).site_xpos[camera].copy()
   q[robot.JOINT_NAMES.index("head_pitch")] = 0.3
-  assert _lifted(model, q).site_xpos[camera][2] - base[2] > 0.01  # nose up.
+  assert testing.held_at(model, q).site_xpos[camera][2] - base[2] > 0.01  # nose up.
   q[:] = 0.0
   q[robot.JOINT_NAMES.index("head_yaw")] = 0.3
-  assert _lifted(model, q).site_xpos[camera][1] - base[1] > 0.01  # nose to the robot's left.
+  assert testing.held_at(model, q).site_xpos[camera][1] - base[1] > 0.01  # nose to the robot's left.
 
 
 def _mirror_name(name: str) -> str:
@@ -118,7 +94,7 @@ def test_mirror_symmetry_matches_robot_py(model):
   rng = np.random.default_rng(0)
   q = rng.uniform(robot.JOINT_LOWER, robot.JOINT_UPPER)
   q_mirror = robot.MIRROR_SIGN * q[robot.MIRROR_PERMUTATION]
-  data, data_mirror = _lifted(model, q), _lifted(model, q_mirror)
+  data, data_mirror = testing.held_at(model, q), testing.held_at(model, q_mirror)
   flip_y = np.array([1.0, -1.0, 1.0])
   for g in range(model.ngeom):
     name = model.geom(g).name
@@ -137,14 +113,14 @@ def test_home_keyframe_is_home_qpos(model):
 
 
 def test_stands_in_home_pose(model):
-  data = _home_data(model)
+  data = testing.home_data(model)
   start_height = data.qpos[2]
   assert np.all(_foot_contacts(data) == 1.0)
   for step in range(int(_STAND_SECONDS / robot.SIM_DT)):
     mujoco.mj_step(model, data)
     if step * robot.SIM_DT > 0.5:  # after settling, every paw stays down and nothing else touches.
       assert np.all(_foot_contacts(data) == 1.0), step
-      assert _touching_pairs(model, data) == {f"{foot}_floor" for foot in robot.FEET}, step
+      assert testing.touching_pairs(model, data) == {f"{foot}_floor" for foot in robot.FEET}, step
       assert not any(_sensor_counts(model, data, "selfcol_").values()), step
       assert not any(_sensor_counts(model, data, "fall_").values()), step
   assert abs(data.qpos[2] - start_height) < 0.02
@@ -154,18 +130,14 @@ def test_stands_in_home_pose(model):
 
 
 def test_paw_sensors_read_zero_when_lifted(model):
-  data = _lifted(model, robot.HOME_QPOS, height=0.3)
+  data = testing.held_at(model, robot.HOME_QPOS, height=0.3)
   assert np.all(_foot_contacts(data) == 0.0)
-  assert not _touching_pairs(model, data)
+  assert not testing.touching_pairs(model, data)
 
 
 def test_crossed_legs_touch_in_a_selfcol_pair(model):
-  q = robot.HOME_QPOS.copy()
-  q[robot.JOINT_NAMES.index("FL_hip_pitch")] = -1.2  # left front leg swung back...
-  q[robot.JOINT_NAMES.index("RL_hip_pitch")] = 1.2  # ...and left hind leg forward: they cross.
-  q[robot.JOINT_NAMES.index("FL_knee")] = q[robot.JOINT_NAMES.index("RL_knee")] = 0.0
-  data = _lifted(model, q)
-  touching = _touching_pairs(model, data)
+  data = testing.held_at(model, testing.crossed_left_legs())
+  touching = testing.touching_pairs(model, data)
   assert touching and all(name.startswith("selfcol_FL_RL") for name in touching), touching
   counts = _sensor_counts(model, data, "selfcol_")
   assert {name for name, n in counts.items() if n > 0} == touching  # each pair's sensor counts its contacts.
@@ -177,15 +149,15 @@ def test_head_touches_front_leg_in_a_selfcol_pair(model):
   q[robot.JOINT_NAMES.index("FL_knee")] = 0.5
   q[robot.JOINT_NAMES.index("head_pitch")] = -1.2  # ...head lowered and turned left into it.
   q[robot.JOINT_NAMES.index("head_yaw")] = 1.5
-  data = _lifted(model, q)
-  touching = _touching_pairs(model, data)
+  data = testing.held_at(model, q)
+  touching = testing.touching_pairs(model, data)
   assert touching and all(name.startswith("selfcol_head_FL") for name in touching), touching
   assert {name for name, n in _sensor_counts(model, data, "selfcol_").items() if n > 0} == touching
 
 
 def test_trunk_on_floor_is_a_fall_contact(model):
-  data = _lifted(model, np.zeros(robot.NUM_JOINTS), height=0.03)  # legs stretched through the floor, trunk down.
-  assert "fall_trunk" in _touching_pairs(model, data)
+  data = testing.held_at(model, np.zeros(robot.NUM_JOINTS), height=0.03)  # legs stretched through the floor, trunk down.
+  assert "fall_trunk" in testing.touching_pairs(model, data)
   assert _sensor_counts(model, data, "fall_")["fall_trunk"] >= 1
 
 
@@ -197,7 +169,7 @@ def mjx_step(model):
 
 def test_mjx_home_steps_stay_finite_and_standing(model, mjx_step):
   mjx_model, step = mjx_step
-  state = mjx.put_data(model, _home_data(model))
+  state = mjx.put_data(model, testing.home_data(model))
   for _ in range(100):
     state = step(mjx_model, state)
   assert np.all(np.isfinite(state.qpos)) and np.all(np.isfinite(state.qvel))
@@ -209,10 +181,7 @@ def test_mjx_home_steps_stay_finite_and_standing(model, mjx_step):
 def test_mjx_contact_sensors_match_mujoco(model, mjx_step):
   """Crossed legs, trunk on the floor: one step in MJX and in MuJoCo gives the same contact-sensor counts."""
   mjx_model, step = mjx_step
-  q = robot.HOME_QPOS.copy()
-  q[robot.JOINT_NAMES.index("FL_hip_pitch")], q[robot.JOINT_NAMES.index("RL_hip_pitch")] = -1.2, 1.2
-  q[robot.JOINT_NAMES.index("FL_knee")] = q[robot.JOINT_NAMES.index("RL_knee")] = 0.0
-  data = _lifted(model, q, height=0.04)
+  data = testing.held_at(model, testing.crossed_left_legs(), height=0.04)
   state = step(mjx_model, mjx.put_data(model, data))
   mujoco.mj_step(model, data)
   contact_sensors = [i for i in range(model.nsensor) if model.sensor_type[i] == mujoco.mjtSensor.mjSENS_CONTACT]
