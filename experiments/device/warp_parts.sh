@@ -4,8 +4,10 @@
 # one per call to the same warm machine (experiments/device/README.md, "MuJoCo Warp"). Run here, in the repo root:
 #   bash experiments/device/warp_parts.sh prepare   # once: download, drop the CPU compiler (warp-clang), xz, split
 #   bash experiments/device/warp_parts.sh stage K   # before call K (0, 1, 2): .wlparts/ holds part K only
-# Each call carries [".wlparts"] (the last one also ".whl"); gpu.sh moves the parts to /tmp/wlp there and unpacks
-# them into /tmp/wsite once all have come.
+# The last part (13 MB) travels with the wheels of .whl/ that MJX and brax need (19 MB: mujoco imports without its
+# viewer wheels, mujoco-studio, mujoco-studio-wasm and pyopengl), so three calls carry all of it: each carries
+# [".wlparts"] and runs `bash experiments/device/gpu.sh` (the first two with no step: they only store their part).
+# gpu.sh moves the parts to /tmp/wlp there, installs the wheels and unpacks warp into /tmp/wsite once all have come.
 set -euo pipefail
 PARTS=${WARP_PARTS_DIR:-/tmp/warp_parts}
 case "${1:-}" in
@@ -19,6 +21,12 @@ case "${1:-}" in
     (cd "$PARTS" && rm -f part_* && split -b 33000000 -d warp.tar.xz part_ && ls -la part_*) ;;
   stage)
     grep -qx "/.wlparts/" .git/info/exclude || echo "/.wlparts/" >> .git/info/exclude
-    rm -rf .wlparts && mkdir .wlparts && cp "$PARTS/part_$(printf %02d "${2:?part number}")" .wlparts/ && ls -la .wlparts ;;
+    part="$PARTS/part_$(printf %02d "${2:?part number}")"; [ -f "$part" ] || { echo "$part: no such part (prepare first)" >&2; exit 1; }
+    rm -rf .wlparts && mkdir .wlparts && cp "$part" .wlparts/
+    if [ "$part" = "$(ls "$PARTS"/part_* | tail -1)" ]; then  # the last part: the wheels too, without the viewer's
+      ls .whl/*.whl >/dev/null 2>&1 || { echo ".whl/: no wheels (experiments/device/README.md, top)" >&2; exit 1; }
+      for w in .whl/*.whl; do case "$w" in *mujoco_studio*|*pyopengl*) ;; *) cp "$w" .wlparts/ ;; esac; done
+    fi
+    ls -la .wlparts; du -sh .wlparts ;;
   *) echo "usage: $0 prepare | stage K" >&2; exit 2 ;;
 esac
