@@ -21,7 +21,8 @@ case "${1:-}" in
     (cd "$PARTS" && rm -f part_* && split -b 33000000 -d warp.tar.xz part_ && ls -la part_*) ;;
   stage)
     grep -qx "/.wlparts/" .git/info/exclude || echo "/.wlparts/" >> .git/info/exclude
-    part="$PARTS/part_$(printf %02d "${2:?part number}")"; [ -f "$part" ] || { echo "$part: no such part (prepare first)" >&2; exit 1; }
+    part="$PARTS/part_$(printf %02d "${2:?part number}")"
+    [ -f "$part" ] || { echo "$part: no such part (run prepare first)" >&2; exit 1; }
     rm -rf .wlparts && mkdir .wlparts && cp "$part" .wlparts/
     if [ "$part" = "$(ls "$PARTS"/part_* | tail -1)" ]; then  # the last part: the wheels too, without the viewer's
       ls .whl/*.whl >/dev/null 2>&1 || { echo ".whl/: no wheels (experiments/device/README.md, top)" >&2; exit 1; }
