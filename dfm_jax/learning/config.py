@@ -251,7 +251,7 @@ class PPOConfig:
   trainer: str = "brax"
   # Not a brax argument either: the matmul precision of the actor and critic in the lean trainer. The MJX physics
   # keeps the process's `highest` (mjx_performance.md 4a). On an H100, TF32 cut SGD from 71 to 43 ms per iteration
-  # (bench_ppo, experiments/RESULTS.md, Stage 3, session 10); its effect on learning is not measured yet.
+  # (bench_ppo, experiments/RESULTS.md, Stage 3, session 10); training learned the same (session 19).
   network_precision: str = "highest"
 
   def __post_init__(self):
