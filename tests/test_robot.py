@@ -156,7 +156,8 @@ def test_head_touches_front_leg_in_a_selfcol_pair(model):
 
 
 def test_trunk_on_floor_is_a_fall_contact(model):
-  data = testing.held_at(model, np.zeros(robot.NUM_JOINTS), height=0.03)  # legs stretched through the floor, trunk down.
+  # Legs stretched through the floor, trunk down.
+  data = testing.held_at(model, np.zeros(robot.NUM_JOINTS), height=0.03)
   assert "fall_trunk" in testing.touching_pairs(model, data)
   assert _sensor_counts(model, data, "fall_")["fall_trunk"] >= 1
 
