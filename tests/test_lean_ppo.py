@@ -11,8 +11,10 @@ from brax.training.acme import running_statistics, specs
 
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import config as cfg_lib
+from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import lean_ppo
 from dfm_jax.learning import policy as policy_lib
+from dfm_jax.learning import testing
 from dfm_jax.learning import train as train_lib
 
 LEAN = ["--tiny", "--conditioning", "deepmimic", "--set", "ppo.trainer=lean"]
@@ -100,3 +102,22 @@ def test_fresh_normaliser_has_the_types_that_an_epoch_returns():
   types = lambda tree: jax.tree.map(jax.typeof, jax.device_get(tree))  # shape, dtype and weak type of each leaf
   assert types(fresh) == types(trained)
   assert types(fresh) != types(running_statistics.init_state(specs.Array((5,), np.dtype("float32"))))  # brax's
+
+
+def test_lean_unroll_draws_a_per_iteration_reset_pool_first():
+  """env.reset_pool_refill=iteration: the unroll refills the pool once, before its steps, which then use it."""
+  base = testing.tiny_env("deepmimic")
+  env = env_lib.DanceEnv(base.config.replace(reset_pool_size=2, reset_pool_refill="iteration"), base.table)
+  ppo = cfg_lib.PPOConfig(trainer="lean", num_envs=4, batch_size=4, num_minibatches=1, unroll_length=3,
+                          episode_length=env.config.episode_length)
+  wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
+  nets = lean_ppo.make_networks(env.observation_size, env.action_size, ppo, policy_lib.network_factory((8, 8), 1.0))
+  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.key(1), ppo.num_envs))
+  state = state.replace(info={**state.info, "reset_pool_used": state.info["reset_pool_used"] + 5})  # Used before.
+  params = nets.policy_network.init(jax.random.PRNGKey(0))
+  after, data = jax.jit(lean_ppo.make_unroll_fn(wrapped, nets, ppo))(state, lean_ppo.fresh_normalizer(
+      env.observation_size), params, jax.random.PRNGKey(2))
+  ends = int(np.sum(1.0 - np.asarray(data.discount)))
+  assert ends >= 1  # Episodes of 3 steps with staggered starts: some end within the unroll.
+  np.testing.assert_array_equal(np.asarray(after.info["reset_pool_used"]), ends)  # Counted from a fresh pool.
+  assert not np.allclose(np.asarray(after.info["reset_pool"][1]), np.asarray(state.info["reset_pool"][1]))

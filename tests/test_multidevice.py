@@ -100,8 +100,9 @@ def test_train_dance_runs_on_two_devices(tmp_path, run_on_host_devices):
   assert summary["env_steps"] > 0, summary
 
 
-# On 2 host devices (argv[1]: a run folder): the tiny run with its 16 envs split 8 + 8, then one SGD step of the lean
-# trainer under shard_map against the 1-device step, and the refusal of an indivisible num_envs.
+# On 2 host devices (argv[1]: a run folder): the tiny run with its 16 envs split 8 + 8 (and its reset pool, drawn once
+# per iteration, 4 + 4), then one SGD step of the lean trainer under shard_map against the 1-device step, and the
+# refusal of an indivisible num_envs.
 _TWO_DEVICE_LEAN_SCRIPT = """
 import sys
 import jax, jax.numpy as jnp, numpy as np
@@ -113,7 +114,7 @@ from dfm_jax.experiments import train_dance
 from dfm_jax.learning import config as cfg_lib, lean_ppo, policy as policy_lib
 assert jax.local_device_count() == 2, jax.devices()
 assert train_dance.main(["--out", sys.argv[1], "--max-epochs", "1", "--tiny", "--conditioning", "deepmimic",
-                         "--set", "ppo.trainer=lean"]) == 0
+                         "--set", "ppo.trainer=lean", "env.reset_pool_size=8", "env.reset_pool_refill=iteration"]) == 0
 
 # One pass of one minibatch (entropy off, so the loss key does not matter) on 8 trajectories of 5 steps.
 ppo = cfg_lib.PPOConfig(trainer="lean", num_envs=8, batch_size=8, num_minibatches=1, num_updates_per_batch=1,
@@ -171,7 +172,8 @@ print("ok")
 
 @pytest.mark.slow
 def test_lean_trains_on_two_devices(tmp_path, run_on_host_devices):
-  """The lean trainer splits the envs over both host devices, learns, and its SGD step averages across them."""
+  """The lean trainer splits the envs (and a per-iteration reset pool) over both host devices, learns, and its SGD
+  step averages across them."""
   out = tmp_path / "run"
   result = run_on_host_devices(["-c", _TWO_DEVICE_LEAN_SCRIPT, str(out)], num_devices=2)
   assert result.stdout.strip().endswith("ok"), result.stdout[-2000:]

@@ -58,18 +58,19 @@ requires_warp = pytest.mark.skipif(importlib.util.find_spec("warp") is None,
                                    reason="physics_impl='warp' needs warp-lang (the test extra installs it)")
 
 
-def _rollout(impl: str, steps: int, pool: int, num_envs: int = 4, length: int = 3):
-  """`steps` wrapped training steps of `num_envs` tiny DeepMimic envs (time limit `length`) on backend `impl`."""
+def _rollout(impl: str, steps: int, pool: int, refill: str = "step", num_envs: int = 4, length: int = 3):
+  """`steps` wrapped training steps of `num_envs` tiny DeepMimic envs (time limit `length`) on backend `impl`; with
+  the pool drawn per iteration, each step is an iteration (refill, then step)."""
   base = testing.tiny_env("deepmimic")
-  env = env_lib.DanceEnv(base.config.replace(physics_impl=impl, warp_max_envs=num_envs, reset_pool_size=pool),
-                         base.table)
+  env = env_lib.DanceEnv(base.config.replace(physics_impl=impl, warp_max_envs=num_envs, reset_pool_size=pool,
+                                             reset_pool_refill=refill), base.table)
   wrapped = env_lib.wrap_for_training(env, episode_length=length)
   actions = 0.5 * jax.random.normal(jax.random.key(4), (steps, num_envs, 14))
 
   @jax.jit
   def run(keys):
     def body(state, action):
-      state = wrapped.step(state, action)
+      state = wrapped.step(wrapped.refill_reset_pool(state), action)
       return state, (state.pipeline_state.qpos, state.reward, state.done, state.info["dance"].clip,
                      state.info["dance"].start, state.obs[:, 42:46])
     return jax.lax.scan(body, wrapped.reset(keys), actions)[1]
@@ -78,15 +79,15 @@ def _rollout(impl: str, steps: int, pool: int, num_envs: int = 4, length: int = 
 
 
 @requires_warp
-@pytest.mark.parametrize("pool", [0, 2])
-def test_warp_steps_like_jax_and_resets_ended_envs_the_same_way(pool):
+@pytest.mark.parametrize("pool, refill", [(0, "step"), (2, "step"), (2, "iteration")])
+def test_warp_steps_like_jax_and_resets_ended_envs_the_same_way(pool, refill):
   """Same keys and actions on both backends: the first step agrees to a fraction of a mrad (two float32 Newton
   solves stopped at 2 iterations), later steps stay within a few hundredths of a rad, time limits end the same
-  episodes, and ended envs restart (full reset, or the reset pool) on the same clip and frame, on its reference
-  pose."""
+  episodes, and ended envs restart (full reset, or the reset pool drawn per step or per iteration) on the same clip
+  and frame, on its reference pose."""
   steps = 7
-  _, (q_jax, r_jax, done_jax, clip_jax, start_jax, contact_jax) = _rollout("jax", steps, pool)
-  env, (q_warp, r_warp, done_warp, clip_warp, start_warp, contact_warp) = _rollout("warp", steps, pool)
+  _, (q_jax, r_jax, done_jax, clip_jax, start_jax, contact_jax) = _rollout("jax", steps, pool, refill)
+  env, (q_warp, r_warp, done_warp, clip_warp, start_warp, contact_warp) = _rollout("warp", steps, pool, refill)
   np.testing.assert_allclose(q_warp[0], q_jax[0], atol=5e-4)
   np.testing.assert_allclose(r_warp[0], r_jax[0], atol=1e-4)
   np.testing.assert_array_equal(contact_warp[0], contact_jax[0])  # paw switches in the observation

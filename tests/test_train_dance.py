@@ -93,6 +93,14 @@ def test_training_refuses_an_env_without_auto_reset(tmp_path):
   assert not (tmp_path / "run").exists()  # Refused before the run folder is made.
 
 
+def test_training_refuses_a_per_iteration_reset_pool_without_the_lean_trainer(tmp_path):
+  env_cfg, ppo = train_dance.configs("deepmimic", "tiny", None)
+  env_cfg = env_cfg.replace(reset_pool_size=4, reset_pool_refill="iteration")
+  with pytest.raises(ValueError, match="reset_pool_refill = 'iteration' needs the lean trainer"):
+    train_lib.train(tmp_path / "run", env_cfg, ppo, None, [], "none")
+  assert not (tmp_path / "run").exists()
+
+
 def test_a_run_folder_saved_before_a_config_field_existed_still_resumes(tmp_path):
   env_cfg, ppo = train_dance.configs("deepmimic", "tiny", None)
   config = train_lib._run_config(env_cfg, ppo, train_dance.network_config("tiny"), ["a", "b"], "none")

@@ -6,7 +6,10 @@
 Physics-only = 4 MJX substeps with random PD targets; full = DanceEnv.step (table lookup, rewards, obs) through the
 training wrappers (EpisodeWrapper, Vmap, full reset); no-reset = the same without the full-reset wrapper (ended
 episodes step on), so full vs no-reset is the cost of computing a fresh reset for every env at every step; pool = the
-full step with `--reset-pool` fresh resets per step shared among the ended envs (DanceEnvConfig.reset_pool_size).
+full step with `--reset-pool` fresh resets per step shared among the ended envs (DanceEnvConfig.reset_pool_size);
+iteration pool = the full step with `--iteration-pool` fresh resets drawn once per `--unroll-length` steps, as the
+lean trainer draws them once per PPO iteration (DanceEnvConfig.reset_pool_refill = "iteration"; it runs
+steps // unroll-length such stretches).
 Env steps/s = envs * steps / wall-clock of the timed scan.
 The effective DanceEnvConfig is saved in the results file under "env_config".
 """
@@ -46,34 +49,46 @@ def physics_rollout(env: env_lib.DanceEnv, steps: int):
   return physics
 
 
-def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int) -> dict:
+def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int, iteration_pool: int = 2048,
+          unroll_length: int = 24) -> dict:
   wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
   pooled = env_lib.FullResetWrapper(wrapped.env, reset_pool, env.config.episode_length)
-  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), num_envs))
+  iteration_pooled = env_lib.FullResetWrapper(wrapped.env, iteration_pool, env.config.episode_length,
+                                              refill_per_iteration=True)
+  keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+  state = jax.jit(wrapped.reset)(keys)
   physics = physics_rollout(env, steps)
 
-  def rollout(step):
-    """`steps` env steps of `step` with random actions, jitted."""
+  def rollout(step, stretches=1, length=steps, refill=lambda s: s):
+    """`stretches` x `length` env steps of `step` with random actions, `refill` before each stretch, jitted."""
     @jax.jit
     def run(state, key):
       def body(s, k):
         return step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
-      return jax.lax.scan(body, state, jax.random.split(key, steps))[0].obs
+
+      def stretch(s, k):
+        return jax.lax.scan(body, refill(s), jax.random.split(k, length))[0], ()
+      return jax.lax.scan(stretch, state, jax.random.split(key, stretches))[0].obs
     return run
 
   # The full step, and the same without the full-reset wrapper (what the per-step fresh reset costs).
   full, no_reset, pool = rollout(wrapped.step), rollout(wrapped.env.step), rollout(pooled.step)
+  stretches = max(steps // unroll_length, 1)
+  iteration = rollout(iteration_pooled.step, stretches, unroll_length, iteration_pooled.refill_reset_pool)
 
   key = jax.random.PRNGKey(1)
   compile_p, t_p = timing.time_calls(physics, state.pipeline_state, key)
   compile_f, t_f = timing.time_calls(full, state, key)
   compile_n, t_n = timing.time_calls(no_reset, state, key)
   compile_r, t_r = timing.time_calls(pool, state, key)
-  return {"num_envs": num_envs, "steps": steps, "reset_pool": reset_pool,
+  compile_i, t_i = timing.time_calls(iteration, jax.jit(iteration_pooled.reset)(keys), key)
+  return {"num_envs": num_envs, "steps": steps, "reset_pool": reset_pool, "iteration_pool": iteration_pool,
+          "iteration_steps": stretches * unroll_length,
           "physics_env_steps_per_s": num_envs * steps / t_p, "full_env_steps_per_s": num_envs * steps / t_f,
           "no_reset_env_steps_per_s": num_envs * steps / t_n, "pool_env_steps_per_s": num_envs * steps / t_r,
+          "iteration_pool_env_steps_per_s": num_envs * stretches * unroll_length / t_i,
           "physics_compile_s": compile_p, "full_compile_s": compile_f, "no_reset_compile_s": compile_n,
-          "pool_compile_s": compile_r}
+          "pool_compile_s": compile_r, "iteration_pool_compile_s": compile_i}
 
 
 def main(argv=None) -> int:
@@ -82,6 +97,9 @@ def main(argv=None) -> int:
   parser.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
   parser.add_argument("--steps", type=int, default=200)
   parser.add_argument("--reset-pool", type=int, default=256, help="fresh resets per step for the pool figure")
+  parser.add_argument("--iteration-pool", type=int, default=2048,
+                      help="fresh resets per --unroll-length steps for the iteration-pool figure")
+  parser.add_argument("--unroll-length", type=int, default=24, help="steps between refills (PPOConfig.unroll_length)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any DanceEnvConfig field after --conditioning, e.g. env.sim_dt=0.005 "
@@ -98,7 +116,7 @@ def main(argv=None) -> int:
   results = {"device": str(jax.devices()[0]), "conditioning": config.conditioning, "env_config": config.to_json(),
              "overrides": args.set, "runs": []}
   for n in args.envs:
-    results["runs"].append(bench(env, n, args.steps, args.reset_pool))
+    results["runs"].append(bench(env, n, args.steps, args.reset_pool, args.iteration_pool, args.unroll_length))
     print(json.dumps(results["runs"][-1]))
   atomic.write_json(args.out, results)
   return 0

@@ -8,7 +8,8 @@ host callback that hands the unroll's episode metrics to brax's logger (`log_tra
 on for its progress lines and the 0.9 gate). The parts are lean_ppo's, which rebuilds brax's step from brax's public
 pieces (acting.generate_unroll, ppo_losses.compute_ppo_loss, the adaptive-KL rule, running_statistics), with the
 run's PPOConfig and nets:
-  env_s       the same env steps through the training wrappers, random actions, no policy
+  env_s       the same env steps through the training wrappers, random actions, no policy (with
+              `env.reset_pool_refill=iteration`, after the pool's refill, as in the unroll)
   unroll_s    the unroll with the policy (sampling, log-probs, transitions stacked as brax stacks them)
   sgd_s       the gradient steps and the normaliser update at the run's network precision (`ppo.network_precision`,
               `highest` unless set; the unroll's policy and iteration_s use it too)
@@ -51,10 +52,13 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   optimizer = lean_ppo.make_optimizer(ppo)
   state = lean_ppo.init_state(wrapped, nets, optimizer, ppo, key_env)
 
+  refill = getattr(wrapped, "refill_reset_pool", lambda state: state)
+
   @jax.jit
   def env_only(state, key):
     def body(s, k):
       return wrapped.step(s, jax.random.uniform(k, (ppo.num_envs, env.action_size), minval=-1.0, maxval=1.0)), ()
+    state = refill(state)  # Once per iteration, as lean_ppo's unroll does.
     return jax.lax.scan(body, state, jax.random.split(key, num_unrolls * ppo.unroll_length))[0].obs
 
   unroll_fn = lean_ppo.make_unroll_fn(wrapped, nets, ppo)

@@ -16,6 +16,7 @@ TASKS = ("imitation", "locomotion", "gaze")  # What the command asks besides dan
 COMMAND_SIZE = {"imitation": 0, "locomotion": 1, "gaze": 2}
 INTEGRATORS = ("euler", "implicitfast")  # Offered for the speed study (MJX also has RK4, about 4x the cost).
 PHYSICS_IMPLS = ("jax", "warp")  # mjx.put_model's impl: MJX in JAX, or MuJoCo Warp through MJX (optional extra).
+RESET_POOL_REFILLS = ("step", "iteration")  # When the reset pool is drawn afresh (DanceEnvConfig.reset_pool_refill).
 WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")  # warp.JaxCallableGraphMode names
 
 
@@ -94,6 +95,12 @@ class DanceEnvConfig:
   # fresh resets per step, shared among the envs that ended, and the first episodes' time limits staggered so that
   # ends spread over the steps; not part of the paper, and the committed policies trained with 0.
   reset_pool_size: int = 0
+  # "step": the P fresh resets are drawn on every step. "iteration" (lean trainer only): P fresh resets are drawn
+  # once per PPO iteration, before its unroll, and the envs that end during it take them in turn (after P ends they
+  # take them again, each with a random stream of its own). One batched reset per iteration instead of a small one
+  # per step: a small reset costs about as much as a large one on a GPU (session 23: 256 resets per step are 14 % of
+  # a Warp iteration). Size P for the ends of one iteration: num_envs * steps per iteration / episode length.
+  reset_pool_refill: str = "step"
   # False for evaluation envs only: brax's evaluator counts each env's first episode, so an env that ended holds its
   # final state (env.HoldWhenDoneWrapper) instead of paying for a reset on every step; reset_pool_size is then unused.
   auto_reset: bool = True
@@ -140,6 +147,12 @@ class DanceEnvConfig:
       raise ValueError(f"DanceEnvConfig.warp_max_envs: found {self.warp_max_envs}; expected >= 1")
     if self.reset_pool_size < 0:
       raise ValueError(f"DanceEnvConfig.reset_pool_size: found {self.reset_pool_size}; expected >= 0 (0: full reset)")
+    if self.reset_pool_refill not in RESET_POOL_REFILLS:
+      raise ValueError(f"DanceEnvConfig.reset_pool_refill: found {self.reset_pool_refill!r}; expected one of "
+                       f"{RESET_POOL_REFILLS}")
+    if self.reset_pool_refill == "iteration" and self.reset_pool_size == 0:
+      raise ValueError("DanceEnvConfig.reset_pool_refill = 'iteration' draws reset_pool_size fresh resets per "
+                       "iteration; found reset_pool_size 0: set env.reset_pool_size, e.g. 1024")
     for name in ("action_scale", "head_action_gain"):
       if not getattr(self, name) > 0:
         raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected > 0")

@@ -442,6 +442,9 @@ def where_done(done: jax.Array, if_done: Any, if_not: Any) -> Any:
   return _with_batch_part(chosen, if_not)
 
 
+POOL_INFO = ("reset_pool", "reset_pool_used")  # FullResetWrapper's per-iteration pool in State.info.
+
+
 class FullResetWrapper(brax_training.Wrapper):
   """Auto-reset that starts an ended env on a fresh random clip and time (brax's replays the first state).
 
@@ -449,12 +452,25 @@ class FullResetWrapper(brax_training.Wrapper):
   pool_size 0: every step computes a fresh reset for every env and keeps it where the episode ended.
   pool_size P > 0: every step computes P fresh resets; the k-th env that ended this step takes reset k mod P (with
   a random stream of its own), and `reset` starts brax's step counters at U{0, ..., episode_length - 1}, so that
-  time limits, and with them resets, spread over the steps instead of all falling on one."""
+  time limits, and with them resets, spread over the steps instead of all falling on one.
+  refill_per_iteration (P > 0): the P fresh resets live in `info["reset_pool"]` and are drawn afresh only by
+  `refill_reset_pool`, which the lean trainer calls before each unroll; the envs that end take them in turn, counted
+  by `info["reset_pool_used"]` (one count per env, all equal, so that it keeps the env axis that shard_map splits;
+  the pool's axis is its P resets, split the same way)."""
 
-  def __init__(self, env: brax_base.Env, pool_size: int = 0, episode_length: int = 1):
+  def __init__(self, env: brax_base.Env, pool_size: int = 0, episode_length: int = 1,
+               refill_per_iteration: bool = False):
     super().__init__(env)
+    if refill_per_iteration and not pool_size:
+      raise ValueError("FullResetWrapper: refill_per_iteration needs pool_size > 0")
     self.pool_size = pool_size
     self.episode_length = episode_length
+    self.refill_per_iteration = refill_per_iteration
+
+  def _fresh_resets(self, keys: jax.Array) -> tuple[Any, jax.Array, DanceInfo]:
+    """A fresh reset per key: per-env data (without Warp's batch buffer), observation and DanceInfo."""
+    pool = self.env.reset(keys)
+    return _per_env(pool.pipeline_state), pool.obs, pool.info["dance"]
 
   def reset(self, rng: jax.Array) -> brax_base.State:
     state = self.env.reset(rng)
@@ -462,25 +478,45 @@ class FullResetWrapper(brax_training.Wrapper):
       keys = jax.vmap(lambda k: jax.random.fold_in(k, 2))(rng)
       steps = jax.vmap(lambda k: jax.random.randint(k, (), 0, self.episode_length))(keys)
       state.info.update(steps=steps.astype(state.info["steps"].dtype))
+    if self.refill_per_iteration:
+      state.info.update(reset_pool=self._fresh_resets(jax.random.split(jax.random.fold_in(rng[0], 4), self.pool_size)),
+                        reset_pool_used=jnp.zeros(rng.shape[0], jnp.int32))
     return state
+
+  def refill_reset_pool(self, state: brax_base.State) -> brax_base.State:
+    """A fresh pool of the size the state holds (under shard_map: this device's share), none of it used yet."""
+    if not self.refill_per_iteration:
+      return state
+    size = state.info["reset_pool"][1].shape[0]
+    pool = self._fresh_resets(jax.random.split(jax.random.fold_in(state.info["dance"].rng[0], 4), size))
+    return state.replace(info={**state.info, "reset_pool": pool,
+                               "reset_pool_used": jnp.zeros_like(state.info["reset_pool_used"])})
 
   def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
     if "steps" in state.info:
       state.info.update(steps=jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"]))
-    state = self.env.step(state, action)
+    own = {k: state.info[k] for k in POOL_INFO if k in state.info}  # Not per env: kept out of the vmapped step.
+    state = self.env.step(state.replace(info={k: v for k, v in state.info.items() if k not in own}), action)
     keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.info["dance"].rng)
     done = state.done > 0.5
-    if self.pool_size and self.pool_size < done.shape[0]:  # Pool keys of their own: an env's new stream is keys.
-      pool = self.env.reset(jax.vmap(lambda k: jax.random.fold_in(k, 3))(state.info["dance"].rng[:self.pool_size]))
+    info = state.info
+    if self.refill_per_iteration:  # The k-th end since the refill takes the pool's reset k mod P.
+      pool, used = own["reset_pool"], own["reset_pool_used"]
+      slot = (used[0] + jnp.cumsum(done) - 1) % pool[1].shape[0]
+      info = {**info, "reset_pool": pool, "reset_pool_used": used + jnp.sum(done, dtype=used.dtype)}
+    elif self.pool_size and self.pool_size < done.shape[0]:  # Pool keys of their own: an env's new stream is keys.
+      pool = self._fresh_resets(jax.vmap(lambda k: jax.random.fold_in(k, 3))(info["dance"].rng[:self.pool_size]))
       slot = (jnp.cumsum(done) - 1) % self.pool_size
-      pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], (_per_env(pool.pipeline_state), pool.obs,
-                                                                    pool.info["dance"]))
-      fresh = (pipeline_state, obs, dance.replace(rng=keys))
     else:
-      pool = self.env.reset(keys)
-      fresh = (pool.pipeline_state, pool.obs, pool.info["dance"])
-    pipeline_state, obs, dance = where_done(done, fresh, (state.pipeline_state, state.obs, state.info["dance"]))
-    return state.replace(pipeline_state=pipeline_state, obs=obs, info={**state.info, "dance": dance})
+      slot = None
+    if slot is None:
+      full = self.env.reset(keys)
+      fresh = (full.pipeline_state, full.obs, full.info["dance"])
+    else:
+      pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], pool)
+      fresh = (pipeline_state, obs, dance.replace(rng=keys))
+    pipeline_state, obs, dance = where_done(done, fresh, (state.pipeline_state, state.obs, info["dance"]))
+    return state.replace(pipeline_state=pipeline_state, obs=obs, info={**info, "dance": dance})
 
 
 class HoldWhenDoneWrapper(brax_training.Wrapper):
@@ -496,8 +532,8 @@ class HoldWhenDoneWrapper(brax_training.Wrapper):
 def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
                       randomization_fn: Optional[Any] = None) -> brax_base.Env:
   """ppo.train `wrap_env_fn` (for its eval env too): EpisodeWrapper -> VmapWrapper -> FullResetWrapper with the
-  DanceEnv's `config.reset_pool_size`, or HoldWhenDoneWrapper where `config.auto_reset` is False. No domain
-  randomisation."""
+  DanceEnv's `config.reset_pool_size` and `reset_pool_refill`, or HoldWhenDoneWrapper where `config.auto_reset` is
+  False. No domain randomisation."""
   if randomization_fn is not None:
     raise NotImplementedError("DanceEnv has no domain randomisation; pass randomization_fn=None")
   config = env.config
@@ -505,4 +541,5 @@ def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: in
   env = brax_training.VmapWrapper(env)
   if not config.auto_reset:
     return HoldWhenDoneWrapper(env)
-  return FullResetWrapper(env, config.reset_pool_size, episode_length)
+  return FullResetWrapper(env, config.reset_pool_size, episode_length,
+                          refill_per_iteration=config.reset_pool_refill == "iteration")

@@ -163,6 +163,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
                      "needs ended envs to restart: remove env.auto_reset=false")
   _check_devices(ppo)
   _check_warp_batch(env_cfg, ppo)
+  _check_reset_pool(env_cfg, ppo)
   run_dir = pathlib.Path(run_dir).resolve()  # orbax writes only to absolute paths.
   offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, network, clip_names, representation))
   plan = plan_epochs(ppo)
@@ -244,13 +245,29 @@ def _check_warp_batch(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> None:
   import jax  # pylint: disable=import-outside-toplevel
   if env_cfg.physics_impl != "warp":
     return
-  envs = max(ppo.num_envs, ppo.num_eval_envs if ppo.run_evals else 0)
+  pool = env_cfg.reset_pool_size if env_cfg.reset_pool_refill == "iteration" else 0  # One batch of P resets.
+  envs = max(ppo.num_envs, ppo.num_eval_envs if ppo.run_evals else 0, pool)
   if envs > env_cfg.warp_max_envs:
     raise ValueError(f"DanceEnvConfig.warp_max_envs = {env_cfg.warp_max_envs} is below the {envs} envs of "
-                     f"ppo.num_envs / ppo.num_eval_envs; set env.warp_max_envs={envs}")
+                     f"ppo.num_envs / ppo.num_eval_envs / env.reset_pool_size; set env.warp_max_envs={envs}")
   if jax.device_count() > 1:
     raise ValueError(f"DanceEnvConfig.physics_impl = 'warp' runs on one device; found {jax.device_count()}. Set "
                      "env.physics_impl=jax, or show one GPU (CUDA_VISIBLE_DEVICES=0)")
+
+
+def _check_reset_pool(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> None:
+  """A pool drawn once per iteration needs the lean trainer, which draws it, and an equal share on each device."""
+  import jax  # pylint: disable=import-outside-toplevel
+  if env_cfg.reset_pool_refill != "iteration":
+    return
+  if ppo.trainer != "lean":
+    raise ValueError("DanceEnvConfig.reset_pool_refill = 'iteration' needs the lean trainer, which refills the pool "
+                     f"before each unroll; found ppo.trainer={ppo.trainer!r}: add ppo.trainer=lean, or set "
+                     "env.reset_pool_refill=step")
+  if env_cfg.reset_pool_size % jax.local_device_count():
+    raise ValueError(f"DanceEnvConfig.reset_pool_size = {env_cfg.reset_pool_size} does not split over the "
+                     f"{jax.local_device_count()} local devices of the lean trainer; expected a multiple of "
+                     f"{jax.local_device_count()}")
 
 
 def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
