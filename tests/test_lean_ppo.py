@@ -110,7 +110,7 @@ def test_lean_unroll_draws_a_per_iteration_reset_pool_first():
   env = env_lib.DanceEnv(base.config.replace(reset_pool_size=2, reset_pool_refill="iteration"), base.table)
   ppo = cfg_lib.PPOConfig(trainer="lean", num_envs=4, batch_size=4, num_minibatches=1, unroll_length=3,
                           episode_length=env.config.episode_length)
-  wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
+  wrapped = env_lib.wrap_for_training(env, episode_length=3)  # Staggered limits: each env ends in the 3 steps.
   nets = lean_ppo.make_networks(env.observation_size, env.action_size, ppo, policy_lib.network_factory((8, 8), 1.0))
   state = jax.jit(wrapped.reset)(jax.random.split(jax.random.key(1), ppo.num_envs))
   state = state.replace(info={**state.info, "reset_pool_used": state.info["reset_pool_used"] + 5})  # Used before.
@@ -118,6 +118,6 @@ def test_lean_unroll_draws_a_per_iteration_reset_pool_first():
   after, data = jax.jit(lean_ppo.make_unroll_fn(wrapped, nets, ppo))(state, lean_ppo.fresh_normalizer(
       env.observation_size), params, jax.random.PRNGKey(2))
   ends = int(np.sum(1.0 - np.asarray(data.discount)))
-  assert ends >= 1  # Episodes of 3 steps with staggered starts: some end within the unroll.
+  assert ends > 2  # More than the pool holds: the count wraps past its end.
   np.testing.assert_array_equal(np.asarray(after.info["reset_pool_used"]), ends)  # Counted from a fresh pool.
   assert not np.allclose(np.asarray(after.info["reset_pool"][1]), np.asarray(state.info["reset_pool"][1]))

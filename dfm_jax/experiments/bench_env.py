@@ -51,10 +51,12 @@ def physics_rollout(env: env_lib.DanceEnv, steps: int):
 
 def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int, iteration_pool: int = 2048,
           unroll_length: int = 24) -> dict:
-  wrapped = env_lib.wrap_for_training(env, env.config.episode_length)
-  pooled = env_lib.FullResetWrapper(wrapped.env, reset_pool, env.config.episode_length)
-  iteration_pooled = env_lib.FullResetWrapper(wrapped.env, iteration_pool, env.config.episode_length,
-                                              refill_per_iteration=True)
+  length = env.config.episode_length
+  batched = env_lib.wrap_for_training(env, length).env  # EpisodeWrapper inside VmapWrapper, no auto-reset.
+  # Each column's own auto-reset, whatever the config's reset pool settings.
+  wrapped = env_lib.FullResetWrapper(batched, 0, length)
+  pooled = env_lib.FullResetWrapper(batched, reset_pool, length)
+  iteration_pooled = env_lib.FullResetWrapper(batched, iteration_pool, length, refill_per_iteration=True)
   keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
   state = jax.jit(wrapped.reset)(keys)
   physics = physics_rollout(env, steps)
@@ -99,7 +101,8 @@ def main(argv=None) -> int:
   parser.add_argument("--reset-pool", type=int, default=256, help="fresh resets per step for the pool figure")
   parser.add_argument("--iteration-pool", type=int, default=2048,
                       help="fresh resets per --unroll-length steps for the iteration-pool figure")
-  parser.add_argument("--unroll-length", type=int, default=24, help="steps between refills (PPOConfig.unroll_length)")
+  parser.add_argument("--unroll-length", type=int, default=24,
+                      help="steps between refills: one PPO iteration's (unroll_length x unrolls per iteration)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any DanceEnvConfig field after --conditioning, e.g. env.sim_dt=0.005 "

@@ -456,7 +456,9 @@ class FullResetWrapper(brax_training.Wrapper):
   refill_per_iteration (P > 0): the P fresh resets live in `info["reset_pool"]` and are drawn afresh only by
   `refill_reset_pool`, which the lean trainer calls before each unroll; the envs that end take them in turn, counted
   by `info["reset_pool_used"]` (one count per env, all equal, so that it keeps the env axis that shard_map splits;
-  the pool's axis is its P resets, split the same way)."""
+  the pool's axis is its P resets, split the same way). `reset` draws a first pool, which the first refill replaces.
+  A caller that never refills reuses the same P resets for the whole run: train.py allows this mode only with the
+  lean trainer."""
 
   def __init__(self, env: brax_base.Env, pool_size: int = 0, episode_length: int = 1,
                refill_per_iteration: bool = False):
@@ -495,13 +497,14 @@ class FullResetWrapper(brax_training.Wrapper):
   def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
     if "steps" in state.info:
       state.info.update(steps=jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"]))
-    own = {k: state.info[k] for k in POOL_INFO if k in state.info}  # Not per env: kept out of the vmapped step.
-    state = self.env.step(state.replace(info={k: v for k, v in state.info.items() if k not in own}), action)
+    if self.refill_per_iteration:  # The pool's axis is its P resets, not the envs: kept, with its count, out of the
+      pool, used = (state.info[k] for k in POOL_INFO)  # vmapped step.
+      state = state.replace(info={k: v for k, v in state.info.items() if k not in POOL_INFO})
+    state = self.env.step(state, action)
     keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.info["dance"].rng)
     done = state.done > 0.5
     info = state.info
     if self.refill_per_iteration:  # The k-th end since the refill takes the pool's reset k mod P.
-      pool, used = own["reset_pool"], own["reset_pool_used"]
       slot = (used[0] + jnp.cumsum(done) - 1) % pool[1].shape[0]
       info = {**info, "reset_pool": pool, "reset_pool_used": used + jnp.sum(done, dtype=used.dtype)}
     elif self.pool_size and self.pool_size < done.shape[0]:  # Pool keys of their own: an env's new stream is keys.
