@@ -253,31 +253,37 @@ def test_reset_pool_drawn_once_per_iteration_serves_the_ends_in_turn():
   env = env_lib.DanceEnv(base.config.replace(reset_pool_size=3, reset_pool_refill="iteration"), base.table)
   num_envs, length, pool_size = 8, 3, 3
   wrapped = env_lib.wrap_for_training(env, episode_length=length)
-  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.key(3), num_envs))
-  pool = jax.device_get(state.info["reset_pool"])
+
+  @jax.jit
+  def run(keys):  # One program: reset, `length` steps, then a refill.
+    def body(state, _):
+      state = wrapped.step(state, jnp.zeros((num_envs, 14)))
+      dance = state.info["dance"]
+      return state, (state.done, state.obs, dance.clip, dance.start, state.pipeline_state.qpos,
+                     state.info["reset_pool_used"], jax.random.key_data(dance.rng))
+    first = wrapped.reset(keys)
+    last, trace = jax.lax.scan(body, first, length=length)
+    return first.info["reset_pool"], trace, last, wrapped.refill_reset_pool(last)
+
+  pool, trace, last, refilled = jax.device_get(run(jax.random.split(jax.random.key(3), num_envs)))
   assert pool[1].shape == (pool_size, env.observation_size)
-  step = jax.jit(lambda s: wrapped.step(s, jnp.zeros((num_envs, 14))))
   used = 0
-  for _ in range(length):  # Staggered time limits: every env ends once, 8 ends for 3 resets, so the pool wraps.
-    state = step(state)
-    done, dance = np.asarray(state.done) > 0.5, state.info["dance"]
-    slots = (used + np.cumsum(done) - 1)[done] % pool_size
-    np.testing.assert_array_equal(np.asarray(state.obs)[done], pool[1][slots])
-    np.testing.assert_array_equal(np.asarray(dance.clip)[done], pool[2].clip[slots])
-    np.testing.assert_array_equal(np.asarray(dance.start)[done], pool[2].start[slots])
-    np.testing.assert_allclose(state.pipeline_state.qpos[done, 7:], env.table.q_ref[dance.clip, dance.start][done],
-                               atol=1e-6)
+  for done, obs, clip, start, qpos, count, keys in zip(*trace):  # Staggered limits: each env ends once, 8 ends.
+    done = done > 0.5
+    slots = (used + np.cumsum(done) - 1)[done] % pool_size  # More ends than resets: the pool wraps.
+    np.testing.assert_array_equal(obs[done], pool[1][slots])
+    np.testing.assert_array_equal(clip[done], pool[2].clip[slots])
+    np.testing.assert_array_equal(start[done], pool[2].start[slots])
+    np.testing.assert_allclose(qpos[done, 7:], env.table.q_ref[clip, start][done], atol=1e-6)
     used += int(done.sum())
-    np.testing.assert_array_equal(np.asarray(state.info["reset_pool_used"]), used)
-    keys = np.asarray(jax.random.key_data(dance.rng)).reshape(num_envs, -1)
-    assert len({k.tobytes() for k in keys}) == num_envs
+    np.testing.assert_array_equal(count, used)
+    assert len({k.tobytes() for k in keys.reshape(num_envs, -1)}) == num_envs
   assert used == num_envs
-  np.testing.assert_array_equal(np.asarray(state.info["reset_pool"][1]), pool[1])  # Steps never redraw it.
-  refilled = jax.jit(wrapped.refill_reset_pool)(state)
-  np.testing.assert_array_equal(np.asarray(refilled.info["reset_pool_used"]), 0)
+  np.testing.assert_array_equal(last.info["reset_pool"][1], pool[1])  # Steps never redraw it.
+  np.testing.assert_array_equal(refilled.info["reset_pool_used"], 0)
   assert refilled.info["reset_pool"][1].shape == pool[1].shape
-  assert not np.allclose(np.asarray(refilled.info["reset_pool"][1]), pool[1])
-  np.testing.assert_array_equal(np.asarray(refilled.obs), np.asarray(state.obs))  # The envs themselves: untouched.
+  assert not np.allclose(refilled.info["reset_pool"][1], pool[1])
+  np.testing.assert_array_equal(refilled.obs, last.obs)  # The envs themselves: untouched.
 
 
 def test_reset_pool_refill_options_are_checked():

@@ -5,16 +5,16 @@ to the planned total, and its policy folder loads like brax's."""
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.envs import base as brax_base
 from brax.training.acme import running_statistics, specs
 
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import config as cfg_lib
-from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import lean_ppo
 from dfm_jax.learning import policy as policy_lib
-from dfm_jax.learning import testing
 from dfm_jax.learning import train as train_lib
 
 LEAN = ["--tiny", "--conditioning", "deepmimic", "--set", "ppo.trainer=lean"]
@@ -104,20 +104,36 @@ def test_fresh_normaliser_has_the_types_that_an_epoch_returns():
   assert types(fresh) != types(running_statistics.init_state(specs.Array((5,), np.dtype("float32"))))  # brax's
 
 
-def test_lean_unroll_draws_a_per_iteration_reset_pool_first():
-  """env.reset_pool_refill=iteration: the unroll refills the pool once, before its steps, which then use it."""
-  base = testing.tiny_env("deepmimic")
-  env = env_lib.DanceEnv(base.config.replace(reset_pool_size=2, reset_pool_refill="iteration"), base.table)
-  ppo = cfg_lib.PPOConfig(trainer="lean", num_envs=4, batch_size=4, num_minibatches=1, unroll_length=3,
-                          episode_length=env.config.episode_length)
-  wrapped = env_lib.wrap_for_training(env, episode_length=3)  # Staggered limits: each env ends in the 3 steps.
-  nets = lean_ppo.make_networks(env.observation_size, env.action_size, ppo, policy_lib.network_factory((8, 8), 1.0))
-  state = jax.jit(wrapped.reset)(jax.random.split(jax.random.key(1), ppo.num_envs))
-  state = state.replace(info={**state.info, "reset_pool_used": state.info["reset_pool_used"] + 5})  # Used before.
-  params = nets.policy_network.init(jax.random.PRNGKey(0))
-  after, data = jax.jit(lean_ppo.make_unroll_fn(wrapped, nets, ppo))(state, lean_ppo.fresh_normalizer(
-      env.observation_size), params, jax.random.PRNGKey(2))
-  ends = int(np.sum(1.0 - np.asarray(data.discount)))
-  assert ends > 2  # More than the pool holds: the count wraps past its end.
-  np.testing.assert_array_equal(np.asarray(after.info["reset_pool_used"]), ends)  # Counted from a fresh pool.
-  assert not np.allclose(np.asarray(after.info["reset_pool"][1]), np.asarray(state.info["reset_pool"][1]))
+class _RefillCountingEnv:
+  """A batched stand-in env for the unroll: obs = steps since the last refill_reset_pool; info counts refills."""
+
+  def step(self, state, action):
+    since = state.info["since_refill"] + 1
+    return state.replace(obs=since[:, None].astype(jnp.float32) + 0.0 * action[:, :1],
+                         info={**state.info, "since_refill": since})
+
+  def refill_reset_pool(self, state):
+    return state.replace(info={**state.info, "refills": state.info["refills"] + 1,
+                               "since_refill": jnp.zeros_like(state.info["since_refill"])})
+
+
+def test_lean_unroll_refills_the_reset_pool_once_before_its_steps():
+  """An env with refill_reset_pool (FullResetWrapper with env.reset_pool_refill=iteration) gets it called once per
+  unroll, before the unroll's first step."""
+  num_envs, length = 2, 3
+  ppo = cfg_lib.PPOConfig(trainer="lean", num_envs=num_envs, batch_size=num_envs, num_minibatches=1,
+                          unroll_length=length)
+  zeros = jnp.zeros(num_envs)
+  state = brax_base.State(pipeline_state=None, obs=jnp.full((num_envs, 1), 7.0), reward=zeros, done=zeros,
+                          metrics={}, info={"truncation": zeros, "episode_metrics": {}, "episode_done": zeros,
+                                            "refills": jnp.zeros(num_envs, jnp.int32),
+                                            "since_refill": jnp.full(num_envs, 7, jnp.int32)})
+  nets = lean_ppo.make_networks(1, 1, ppo, policy_lib.network_factory((4,), 1.0))
+  unroll = jax.jit(lean_ppo.make_unroll_fn(_RefillCountingEnv(), nets, ppo))
+  normalizer, params = lean_ppo.fresh_normalizer(1), nets.policy_network.init(jax.random.PRNGKey(0))
+  after, data = unroll(state, normalizer, params, jax.random.PRNGKey(1))
+  np.testing.assert_array_equal(np.asarray(after.info["refills"]), 1)
+  # The transitions (num_envs x length) see the steps counted from the refill: 1, 2, 3 (7 before it).
+  np.testing.assert_array_equal(np.asarray(data.next_observation)[..., 0], [[1, 2, 3]] * num_envs)
+  again, _ = unroll(after, normalizer, params, jax.random.PRNGKey(2))
+  np.testing.assert_array_equal(np.asarray(again.info["refills"]), 2)
