@@ -101,8 +101,8 @@ def test_train_dance_runs_on_two_devices(tmp_path, run_on_host_devices):
 
 
 # On 2 host devices (argv[1]: a run folder): the tiny run with its 16 envs split 8 + 8 (with a reset pool drawn once
-# per iteration, which splits over the devices too), then one SGD step of the lean trainer under shard_map against the 1-device step, and the
-# refusal of an indivisible num_envs.
+# per iteration, which splits over the devices too), then one SGD step of the lean trainer under shard_map against
+# the 1-device step, and the refusal of an indivisible num_envs.
 _TWO_DEVICE_LEAN_SCRIPT = """
 import sys
 import jax, jax.numpy as jnp, numpy as np
