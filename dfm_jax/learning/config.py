@@ -98,8 +98,8 @@ class DanceEnvConfig:
   # "step": the P fresh resets are drawn on every step. "iteration" (lean trainer only): P fresh resets are drawn
   # once per PPO iteration, before its unroll, and the envs that end during it take them in turn (after P ends they
   # take them again, each with a random stream of its own). One batched reset per iteration instead of a small one
-  # per step: a small reset costs about as much as a large one on a GPU (session 23: 256 resets per step are 14 % of
-  # a Warp iteration). Size P for the ends of one iteration: num_envs * unroll_length * unrolls per iteration /
+  # per step: on a GPU, 256 resets cost 62 % of what 8192 do (session 23; 256 per step are 14 % of a Warp
+  # iteration). Size P for the ends of one iteration: num_envs * unroll_length * unrolls per iteration /
   # episode length, and more early in training, when falls end episodes sooner.
   reset_pool_refill: str = "step"
   # False for evaluation envs only: brax's evaluator counts each env's first episode, so an env that ended holds its
