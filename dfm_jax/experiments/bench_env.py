@@ -49,8 +49,8 @@ def physics_rollout(env: env_lib.DanceEnv, steps: int):
   return physics
 
 
-def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int, iteration_pool: int = 2048,
-          unroll_length: int = 24) -> dict:
+def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int, iteration_pool: int,
+          unroll_length: int) -> dict:
   length = env.config.episode_length
   batched = env_lib.wrap_for_training(env, length).env  # EpisodeWrapper inside VmapWrapper, no auto-reset.
   # Each column's own auto-reset, whatever the config's reset pool settings.

@@ -52,7 +52,7 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   optimizer = lean_ppo.make_optimizer(ppo)
   state = lean_ppo.init_state(wrapped, nets, optimizer, ppo, key_env)
 
-  refill = getattr(wrapped, "refill_reset_pool", lambda state: state)
+  refill = lean_ppo.reset_pool_refill(wrapped)
 
   @jax.jit
   def env_only(state, key):

@@ -474,6 +474,10 @@ class FullResetWrapper(brax_training.Wrapper):
     pool = self.env.reset(keys)
     return _per_env(pool.pipeline_state), pool.obs, pool.info["dance"]
 
+  def _iteration_pool(self, key: jax.Array, size: int) -> tuple[Any, jax.Array, DanceInfo]:
+    """The per-iteration pool: `size` fresh resets from a stream of its own (fold_in 4) of `key`."""
+    return self._fresh_resets(jax.random.split(jax.random.fold_in(key, 4), size))
+
   def reset(self, rng: jax.Array) -> brax_base.State:
     state = self.env.reset(rng)
     if self.pool_size and "steps" in state.info:
@@ -481,7 +485,7 @@ class FullResetWrapper(brax_training.Wrapper):
       steps = jax.vmap(lambda k: jax.random.randint(k, (), 0, self.episode_length))(keys)
       state.info.update(steps=steps.astype(state.info["steps"].dtype))
     if self.refill_per_iteration:
-      state.info.update(reset_pool=self._fresh_resets(jax.random.split(jax.random.fold_in(rng[0], 4), self.pool_size)),
+      state.info.update(reset_pool=self._iteration_pool(rng[0], self.pool_size),
                         reset_pool_used=jnp.zeros(rng.shape[0], jnp.int32))
     return state
 
@@ -489,8 +493,7 @@ class FullResetWrapper(brax_training.Wrapper):
     """A fresh pool of the size the state holds (under shard_map: this device's share), none of it used yet."""
     if not self.refill_per_iteration:
       return state
-    size = state.info["reset_pool"][1].shape[0]
-    pool = self._fresh_resets(jax.random.split(jax.random.fold_in(state.info["dance"].rng[0], 4), size))
+    pool = self._iteration_pool(state.info["dance"].rng[0], state.info["reset_pool"][1].shape[0])
     return state.replace(info={**state.info, "reset_pool": pool,
                                "reset_pool_used": jnp.zeros_like(state.info["reset_pool_used"])})
 
@@ -504,20 +507,20 @@ class FullResetWrapper(brax_training.Wrapper):
     keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.info["dance"].rng)
     done = state.done > 0.5
     info = state.info
+
+    def take(pool, slot):  # Each ended env's reset from the pool, with its own new stream (keys).
+      pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], pool)
+      return pipeline_state, obs, dance.replace(rng=keys)
+
     if self.refill_per_iteration:  # The k-th end since the refill takes the pool's reset k mod P.
-      slot = (used[0] + jnp.cumsum(done) - 1) % pool[1].shape[0]
+      fresh = take(pool, (used[0] + jnp.cumsum(done) - 1) % pool[1].shape[0])
       info = {**info, "reset_pool": pool, "reset_pool_used": used + jnp.sum(done, dtype=used.dtype)}
     elif self.pool_size and self.pool_size < done.shape[0]:  # Pool keys of their own: an env's new stream is keys.
       pool = self._fresh_resets(jax.vmap(lambda k: jax.random.fold_in(k, 3))(info["dance"].rng[:self.pool_size]))
-      slot = (jnp.cumsum(done) - 1) % self.pool_size
+      fresh = take(pool, (jnp.cumsum(done) - 1) % self.pool_size)
     else:
-      slot = None
-    if slot is None:
       full = self.env.reset(keys)
       fresh = (full.pipeline_state, full.obs, full.info["dance"])
-    else:
-      pipeline_state, obs, dance = jax.tree.map(lambda x: x[slot], pool)
-      fresh = (pipeline_state, obs, dance.replace(rng=keys))
     pipeline_state, obs, dance = where_done(done, fresh, (state.pipeline_state, state.obs, info["dance"]))
     return state.replace(pipeline_state=pipeline_state, obs=obs, info={**info, "dance": dance})
 

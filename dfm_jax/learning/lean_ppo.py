@@ -101,14 +101,19 @@ def at_network_precision(fn: Callable, ppo: PPOConfig) -> Callable:
   return wrapped
 
 
+def reset_pool_refill(env) -> Callable:
+  """The env's `refill_reset_pool` (env.FullResetWrapper: its pool drawn once per iteration with
+  `env.reset_pool_refill=iteration`, a no-op otherwise), or the identity for an env without one."""
+  return getattr(env, "refill_reset_pool", lambda state: state)
+
+
 def make_unroll_fn(env, nets: ppo_networks.PPONetworks, ppo: PPOConfig) -> Callable:
   """unroll(env_state, normaliser, policy params, key) -> (env_state, transitions): batch_size * num_minibatches /
   num_envs unrolls of unroll_length steps, laid out as brax lays them: (batch_size * num_minibatches, unroll_length).
-  An env with `refill_reset_pool` (env.FullResetWrapper) gets it called first: its reset pool, drawn once per
-  iteration (`env.reset_pool_refill=iteration`)."""
+  The env's reset pool refill (`reset_pool_refill`) runs first, once per iteration."""
   num_unrolls = ppo.batch_size * ppo.num_minibatches // ppo.num_envs
   make_policy = ppo_networks.make_inference_fn(nets)
-  refill = getattr(env, "refill_reset_pool", lambda state: state)
+  refill = reset_pool_refill(env)
 
   def unroll(env_state, normalizer, policy_params, key):
     policy = at_network_precision(make_policy((normalizer, policy_params)), ppo)
