@@ -8,6 +8,8 @@ import pathlib
 import subprocess
 import sys
 
+from dfm_jax import xla_flags  # imports no jax: it sets XLA_FLAGS, which XLA reads once, at start
+
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MPLBACKEND", "Agg")
 # As `dfm_jax.experiments.train_dance` sets it for its own process (and so for the notebook kernels that the tests
@@ -19,6 +21,9 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
 if os.environ.get("DFM_JAX_TEST_XLA_OPT") != "1" and TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):
   os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+# The entry points' own flags (dfm_jax/xla_flags.py), here too: the programs of the tests and of the entry points
+# they start as subprocesses are then compiled with the same flags and share the persistent cache.
+xla_flags.set_defaults()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -18,7 +18,8 @@ import os
 import pathlib
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_gpu_triton_gemm_any=true")
+from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
+xla_flags.set_defaults()
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402

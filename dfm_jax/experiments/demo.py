@@ -16,7 +16,9 @@ import pathlib
 import sys
 import time
 
-from dfm_jax import viz  # first: picks the headless GL backend before mujoco is imported)
+from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
+xla_flags.set_defaults()
+from dfm_jax import viz  # noqa: E402  before mujoco: it picks the headless GL backend
 
 import matplotlib  # noqa: E402
 

@@ -14,6 +14,8 @@ import pathlib
 import sys
 import time
 
+from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
+xla_flags.set_defaults()
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402

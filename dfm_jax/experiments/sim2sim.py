@@ -21,6 +21,9 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # One core for the runtime's numpy.
   os.environ.setdefault(_var, "1")
 
+from dfm_jax import xla_flags  # noqa: E402  before jax: XLA reads XLA_FLAGS once
+xla_flags.set_defaults()
+
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
