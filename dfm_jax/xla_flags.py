@@ -2,11 +2,11 @@
 starts, so `set_defaults()` must run before the first `import jax` of the process).
 
 - GPU: `--xla_gpu_triton_gemm_any=true`, the policy MLPs' matmuls through Triton
-  (`../shared/reference/mjx_performance.md`). Added only where the user set no XLA_FLAGS, as before.
+  (MJX's performance-tuning docs: it "can yield a 30% speedup on NVIDIA GPUs"). Added only where no XLA_FLAGS are set.
 - CPU: `--xla_cpu_enable_concurrency_optimized_scheduler=false`, added unless the user's flags name that option.
   With the scheduler on, jax 0.10.2 on a 2-core CPU never finishes the MJX rollout of `bench_env` at 128 envs: the
   program waits on itself, every thread idle, and 64 envs run. With it off, 128 envs run
-  (experiments/RESULTS.md, "Session 24"). The flag exists in jaxlib 0.10.2 and 0.11.2 (the GPU image's); XLA
+  (experiments/RESULTS.md, "Test suite"). The flag exists in jaxlib 0.10.2 and 0.11.2 (the GPU image's); XLA
   refuses to start on a flag it does not know.
 """
 

@@ -44,7 +44,7 @@ def tiny_dfm_env():
 # The files that train the tiny lean task (the chains, the lean fixture, notebook 04) in fresh processes, so that
 # they can share its compiled programs through the persistent cache: JAX lowers a program differently (other
 # private function names) once other programs were traced in the same process, so the cache shares programs only
-# between processes with the same history (experiments/RESULTS.md "Test suite", sessions 16 and 17). They run one
+# between processes with the same history (experiments/RESULTS.md, "Test suite"). They run one
 # after another on one worker (`make test` uses --dist loadgroup), lest they compile the same programs at once.
 SHARE_PROGRAMS = ("test_curriculum.py", "test_lean_ppo.py", "test_notebooks.py")
 

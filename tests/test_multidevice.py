@@ -90,7 +90,7 @@ def test_train_dance_runs_on_two_devices(tmp_path, run_on_host_devices):
 
   It runs without brax's evaluator (`ppo.run_evals=false`), which saves compilation: the evaluator runs on the first
   device only, as on one device, where tests/test_train_dance.py covers it, and under jax 0.10 it compiles its rollout
-  twice per session, about 20 s each on 2 cores (experiments/RESULTS.md, Stage 3, session 16). Learning on 2
+  twice per session, about 20 s each on 2 cores (experiments/RESULTS.md, Compilation). Learning on 2
   devices is test_lean_trains_on_two_devices's to show."""
   out = tmp_path / "run"
   run_on_host_devices(["-m", "dfm_jax.experiments.train_dance", "--tiny", "--conditioning", "deepmimic",

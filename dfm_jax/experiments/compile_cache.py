@@ -3,7 +3,7 @@ the programs that the last one compiled instead of compiling them again.
 
 On the 2-core CPU, `train_dance --cpu --max-epochs 1` run twice compiled in 61 s, then 21 s, with the lean trainer,
 and in 74 s, then 57 s, with brax's, whose host-callback programs JAX does not cache (experiments/RESULTS.md,
-Stage 3, session 12). The benchmarks do not use it, so that their first-call figures stay cold compilations.
+"Compilation and JAX's persistent cache"). The benchmarks do not use it, so their first-call figures stay cold.
 """
 
 import os

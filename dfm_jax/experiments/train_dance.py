@@ -15,7 +15,7 @@ import sys
 
 from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
 xla_flags.set_defaults()
-os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # TF32 hurts RL stability (mjx_performance.md 4a).
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # TF32 hurts RL stability (MuJoCo Playground).
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

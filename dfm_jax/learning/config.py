@@ -98,7 +98,7 @@ class DanceEnvConfig:
   # "step": the P fresh resets are drawn on every step. "iteration" (lean trainer only): P fresh resets are drawn
   # once per PPO iteration, before its unroll, and the envs that end during it take them in turn (after P ends they
   # take them again, each with a random stream of its own). One batched reset per iteration instead of a small one
-  # per step: on a GPU, 256 resets cost 62 % of what 8192 do (session 23; 256 per step are 14 % of a Warp
+  # per step: on a GPU, 256 resets cost 62 % of what 8192 do (RESULTS.md, Speed; 256 per step are 14 % of a Warp
   # iteration). Size P for the ends of one iteration: num_envs * unroll_length * unrolls per iteration /
   # episode length, and more early in training, when falls end episodes sooner.
   reset_pool_refill: str = "step"
@@ -205,7 +205,7 @@ def _local_robot_path(path: str) -> str:
 
 
 # Gaze curriculum's head action scale: 2.4 x 0.25 = 0.6 rad, so the head can leave the dance by the 0.5 rad a gaze
-# command asks (experiments/RESULTS.md, sessions 4 and 5: with 0.25 rad the head reached 50-70 % of its command,
+# command asks (experiments/HISTORY.md, Fig. 8-10: with 0.25 rad the head reached 50-70 % of its command,
 # with 0.6 rad 79-85 %). The paper gives no action scale.
 GAZE_HEAD_ACTION_GAIN = 2.4
 
@@ -229,7 +229,7 @@ NOT_BRAX_FIELDS = ("trainer", "network_precision")  # PPOConfig fields that choo
 class PPOConfig:
   """brax `ppo.train` keyword arguments (same names, so a typo fails at the call).
 
-  Defaults follow FLD's rsl_rl PPO (fld_pae_reference.md section 3), which DFM adheres to: 4096 envs, 24 steps per
+  Defaults follow FLD's rsl_rl PPO (its MIT Humanoid config), which DFM adheres to: 4096 envs, 24 steps per
   env, 5 epochs, 4 minibatches, lr 1e-3 with adaptive KL (desired 0.01), clip 0.2, entropy 0.01, gamma 0.99,
   lambda 0.95, max grad norm 1.0, value coefficient 1.0 (rsl_rl's (R-V)^2 equals brax's 0.5 (R-V)^2 x 2, so 2.0),
   observation normalisation. `num_timesteps` is sized for one 10-minute H100 call.
@@ -264,8 +264,8 @@ class PPOConfig:
   # is lean_ppo.train, the same algorithm in a loop of ours that keeps the epoch on the devices (the local ones).
   trainer: str = "brax"
   # Not a brax argument either: the matmul precision of the actor and critic in the lean trainer. The MJX physics
-  # keeps the process's `highest` (mjx_performance.md 4a). On an H100, TF32 cut SGD from 71 to 43 ms per iteration
-  # (bench_ppo, experiments/RESULTS.md, Stage 3, session 10); training learned the same (session 19).
+  # keeps the process's `highest` (MuJoCo Playground). On an H100, TF32 cut SGD from 71 to 43 ms per iteration
+  # (bench_ppo, experiments/RESULTS.md, "The two trainers"); training learned the same.
   network_precision: str = "highest"
 
   def __post_init__(self):

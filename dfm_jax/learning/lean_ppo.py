@@ -2,7 +2,7 @@
 
 Why: brax's `ppo.train` hands each iteration's episode metrics to the host (a `jax.debug.callback` inside its training
 scan, which our progress lines and the 0.9 gate read) and runs through `pmap` even on one device. On one H100 its
-iteration took 612 ms where its parts add up to 475 ms (experiments/RESULTS.md, Stage 3, session 10). Here the
+iteration took 612 ms where its parts add up to 475 ms (experiments/RESULTS.md, "The two trainers"). Here the
 episode metrics are summed on the device and come back once per epoch, and an epoch is one jitted function of
 explicit state (`TrainingState`).
 
