@@ -23,7 +23,7 @@ def test_committed_models_reconstruct_and_dfm_beats_fld(clip):
   assert latents.phase.shape == (clip.num_frames, 8)
   mae_dfm = float(np.abs(np.asarray(q_dfm) - clip.qpos).mean())
   mae_fld = float(np.abs(np.asarray(q_fld) - clip.qpos).mean())
-  # experiments/RESULTS.md (H100 run): 0.0355 rad (DFM) and 0.0966 rad (FLD) on this clip.
+  # experiments/results/encode/per_clip.md (H100 run): 0.0355 rad (DFM) and 0.0966 rad (FLD) on this clip.
   assert mae_dfm < 0.05, mae_dfm
   assert mae_fld > 1.5 * mae_dfm, (mae_dfm, mae_fld)
 
