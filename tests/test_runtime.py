@@ -8,14 +8,15 @@ import jax.numpy as jnp
 
 from dfm_jax import robot
 from dfm_jax.inference import bundle as bundle_lib
-from dfm_jax.inference import imu, runtime, testing, transitions
+from dfm_jax.experiments import latent_blend, untrained
+from dfm_jax.inference import imu, runtime
 from dfm_jax.inference.numpy_pae import NumpyPAE
 from dfm_jax.representation.types import Latents
 
 
 @pytest.fixture(scope="module")
 def tiny():
-  return testing.tiny_bundle()
+  return untrained.tiny_bundle()
 
 
 def _reading(q=None, stamp=None):
@@ -33,7 +34,7 @@ def test_numpy_pae_matches_jax(tiny):
   for i in range(3):
     mine = npm.encode(windows[i])
     theirs = (ref.phase[i], ref.frequency[i], ref.amplitude[i], ref.offset[i])
-    np.testing.assert_allclose(transitions.wrap_phase(mine[0] - np.asarray(theirs[0])), 0.0, atol=2e-5)
+    np.testing.assert_allclose(latent_blend.wrap_phase(mine[0] - np.asarray(theirs[0])), 0.0, atol=2e-5)
     for a, b in zip(mine[1:], theirs[1:]):
       np.testing.assert_allclose(a, np.asarray(b), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(npm.decode_last(*theirs), q_ref[i], atol=1e-4)
@@ -45,7 +46,7 @@ def test_blend_latents_matches_transitions_blend():
   b = tuple(rng.uniform(-0.5, 0.5, 8).astype(np.float32) for _ in range(4))
   for alpha in (0.0, 0.3, 1.0):
     mine = runtime.blend_latents(a, b, alpha)
-    ref = transitions.blend(Latents(*a), Latents(*b), alpha)
+    ref = latent_blend.blend(Latents(*a), Latents(*b), alpha)
     for x, y in zip(mine, (ref.phase, ref.frequency, ref.amplitude, ref.offset)):
       np.testing.assert_allclose(x, np.asarray(y), atol=1e-6)
 
@@ -97,7 +98,7 @@ def test_controller_targets_finite_and_within_limits(tiny):
 def test_controller_action_mapping_matches_env(tiny):
   """target = clip(q* + action_scale * policy(obs)), obs built from the reading and the encoded window."""
   b, _, params = tiny
-  _, policy = testing.random_policy(b.policy.observation_size)  # same seed: same params as the bundle's
+  _, policy = untrained.random_policy(b.policy.observation_size)  # same seed: same params as the bundle's
   c = runtime.DanceController(b)
   c.play("side_sway")
   r = _reading()
@@ -189,7 +190,7 @@ def test_export_load_round_trip_gives_identical_actions(tiny, tmp_path):
   b, _, params = tiny
   path = bundle_lib.save_bundle(b, tmp_path / "c.npz")
   loaded = bundle_lib.load_bundle(path)
-  _, policy = testing.random_policy(b.policy.observation_size)
+  _, policy = untrained.random_policy(b.policy.observation_size)
   obs = np.random.RandomState(2).randn(5, b.policy.observation_size).astype(np.float32)
   ref = np.asarray(policy(jnp.asarray(obs), jax.random.PRNGKey(0))[0])
   np.testing.assert_allclose(loaded.policy(obs), ref, atol=1e-6)
@@ -212,8 +213,8 @@ def test_load_bundle_errors_name_file_and_field(tmp_path):
 
 
 def test_bundle_refuses_a_wider_head_scale():
-  """The runtime applies one action_scale to every joint, so a policy trained with head_action_gain != 1 would be
-  replayed with the wrong head targets: make_bundle says so instead."""
+  """The runtime plays dance policies, trained with head_action_gain 1; a wider head scale belongs to the gaze
+  curriculum's command-taking policies, which make_bundle refuses."""
   from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
   with pytest.raises(ValueError, match="head_action_gain 2.4"):
-    testing.tiny_bundle(env_config=DanceEnvConfig(head_action_gain=2.4))
+    untrained.tiny_bundle(env_config=DanceEnvConfig(head_action_gain=2.4))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dfm_jax.inference import transitions
+from dfm_jax.experiments import latent_blend as transitions
 from dfm_jax.representation.types import Latents
 
 

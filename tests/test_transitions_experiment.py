@@ -28,11 +28,11 @@ def test_window_metrics_on_known_polynomial():
 
 def test_reference_sequences_blend_and_switch():
   """Hard switch jumps to B's latents at t_s; interpolation starts at A's and reaches B's after 50 steps."""
-  from dfm_jax.inference import testing
+  from dfm_jax.experiments import untrained
   from dfm_jax.learning.config import DanceEnvConfig
   from dfm_jax.learning.reference import build_reference_table
   from dfm_jax.motion import library
-  model = testing.tiny_pae()
+  model = untrained.tiny_pae()
   names = ("head_bob", "bounce")
   table = build_reference_table([library.build_clip(n, 1.0, 6.0) for n in names], DanceEnvConfig(), model)
   refs = tr.reference_sequences(model, table, [(0, 1, 120)], 200, robot.CTRL_DT)

@@ -38,7 +38,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, overrides, robot  # noqa: E402
-from dfm_jax.inference import pieces as pieces_lib  # noqa: E402
+from dfm_jax.experiments import pieces as pieces_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
 TOLERANCE_ABS_RAD = 0.01

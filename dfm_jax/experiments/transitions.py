@@ -7,7 +7,7 @@
 Each pair (A, B, t_s): A plays from its start; at t_s the command switches to B, which starts at its beginning.
 Conditions, all run in MJX (batched over pairs, jitted, noise off):
 - latent_interpolation: the DFM policy; both dances keep playing and the observed latents are
-  blend(enc(A window), enc(B window), alpha) with alpha 0 -> 1 over 0.5 s (transitions.blend); q* decoded from them.
+  blend(enc(A window), enc(B window), alpha) with alpha 0 -> 1 over 0.5 s (latent_blend.blend); q* decoded from them.
 - hard_switch: the same DFM policy, the reference (latents and q*) jumps to B's at t_s.
 - deepmimic_hard_switch (when a DeepMimic policy is available): the paper's baseline; its q_ref and clip phase jump.
 Metrics in the transition window [t_s, t_s + 1 s): peak and RMS joint angular velocity and jerk of head pitch,
@@ -31,7 +31,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax import atomic, overrides, policy_io, robot  # noqa: E402
 
 WINDOW_S = 1.0  # Transition window after the switch: the 0.5 s blend plus 0.5 s of settling (dfm_jax choice).
 HEAD = (robot.JOINT_NAMES.index("head_pitch"), robot.JOINT_NAMES.index("head_yaw"))
@@ -111,7 +111,7 @@ def reference_sequences(model, table, pairs, num_steps: int, dt: float) -> dict[
   q* (decoded), and the raw q_ref (DeepMimic's) with its clip phase."""
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  from dfm_jax.inference import transitions  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import latent_blend  # pylint: disable=import-outside-toplevel
   from dfm_jax.representation.types import Latents  # pylint: disable=import-outside-toplevel
   n = table.num_frames
   loop = np.asarray(table.loop)
@@ -125,8 +125,8 @@ def reference_sequences(model, table, pairs, num_steps: int, dt: float) -> dict[
   lat = {f: np.asarray(getattr(table, f)) for f in ("phase", "frequency", "amplitude", "offset")}
   lat_a = Latents(*(lat[f][a, fa] for f in lat))
   lat_b = Latents(*(lat[f][b, fb] for f in lat))
-  alpha = np.where(after, np.asarray(transitions.ramp((k[None] - ks + 1) * dt)), 0.0)
-  blended = transitions.blend(lat_a, lat_b, jnp.asarray(alpha, jnp.float32))
+  alpha = np.where(after, np.asarray(latent_blend.ramp((k[None] - ks + 1) * dt)), 0.0)
+  blended = latent_blend.blend(lat_a, lat_b, jnp.asarray(alpha, jnp.float32))
   hard = Latents(*(np.where(after[..., None], y, x) for x, y in zip(
       (lat_a.phase, lat_a.frequency, lat_a.amplitude, lat_a.offset),
       (lat_b.phase, lat_b.frequency, lat_b.amplitude, lat_b.offset))))
@@ -141,16 +141,15 @@ def reference_sequences(model, table, pairs, num_steps: int, dt: float) -> dict[
   q_ref = np.asarray(table.q_ref)
   frame = np.where(after, fb, fa)
   out["q_ref"] = np.where(after[..., None], q_ref[b, fb], q_ref[a, fa])
+  out["frame"] = frame
   out["clip_phase"] = 2.0 * np.pi * frame / n
   out["q_ref_b"] = q_ref[b, fb]
   return out
 
 
 def _latent_features(latents: np.ndarray) -> np.ndarray:
-  """[.., 4, c] -> the env's reference observation [.., 5c]: sin, cos (2 pi phase), f, a, b."""
-  angle = 2.0 * np.pi * latents[..., 0, :]
-  return np.concatenate([np.sin(angle), np.cos(angle), latents[..., 1, :], latents[..., 2, :], latents[..., 3, :]],
-                        axis=-1).astype(np.float32)
+  """[.., 4, c] (phase, f, a, b stacked) -> the policy's reference features [.., 5c] (policy_io)."""
+  return policy_io.latent_features(*(latents[..., i, :] for i in range(4))).astype(np.float32)
 
 
 def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_a: np.ndarray):
@@ -158,18 +157,17 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
 
   At control step k (1..T) the policy sees the proprioception after step k-1 and the reference features of step
   k; the target is env.joint_targets(q_target_k, action), as in DanceEnv.step. Proprioception comes from the env's
-  own `_observation` (its first PROPRIO_SIZE entries), so the layout is the env's."""
+  own `_observation` (its first policy_io.PROPRIO_SIZE entries), so the layout is the env's."""
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from mujoco import mjx  # pylint: disable=import-outside-toplevel
-  from dfm_jax.learning.env import PROPRIO_SIZE  # pylint: disable=import-outside-toplevel
   cfg = env.config
   key = jax.random.PRNGKey(0)
 
   def one(clip, q_tgt, feats):
     state = env.reset_to(key, clip, 0, 0)
     info = state.info["dance"]
-    obs = jnp.concatenate([state.obs[:PROPRIO_SIZE], feats[1]])
+    obs = jnp.concatenate([state.obs[:policy_io.PROPRIO_SIZE], feats[1]])
 
     def body(carry, k):
       data, info, obs = carry
@@ -178,7 +176,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
       data = data.replace(ctrl=data.ctrl.at[env._act].set(target))  # pylint: disable=protected-access
       data = jax.lax.fori_loop(0, cfg.n_substeps, lambda _, d: mjx.step(env.mjx_model, d), data)
       info = info.replace(step=k, last_action=action)
-      proprio = env._observation(data, info, key)[:PROPRIO_SIZE]  # pylint: disable=protected-access
+      proprio = env._observation(data, info, key)[:policy_io.PROPRIO_SIZE]  # pylint: disable=protected-access
       nxt = jnp.minimum(k + 1, feats.shape[0] - 1)
       gravity = env._gravity(data)  # pylint: disable=protected-access
       fallen = (env.fall_contact(data) | (jnp.arccos(jnp.clip(-gravity[2], -1.0, 1.0)) > cfg.tilt_limit_rad))
@@ -201,14 +199,13 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
 
 def _load(args):
   """(pieces, deepmimic (params-free inference fn, env config) or None, note)."""
-  from dfm_jax.inference import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   names = ("head_bob", "side_sway", "bounce") if args.tiny else library.dance_names()
   pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy, names)
   if args.tiny:
-    from dfm_jax.inference import testing  # pylint: disable=import-outside-toplevel
-    from dfm_jax.learning.env import PROPRIO_SIZE  # pylint: disable=import-outside-toplevel
-    _, dm_policy = testing.random_policy(PROPRIO_SIZE + 16, seed=1)
+    from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
+    _, dm_policy = untrained.random_policy(policy_io.observation_size("deepmimic"), seed=1)
     return pieces, names, (dm_policy, pieces.env_config.replace(conditioning="deepmimic")), "tiny untrained"
   try:
     _, dm_policy, dm_cfg = pieces_lib.load_policy_params(args.deepmimic_policy, "deepmimic")
@@ -268,8 +265,7 @@ def main(argv=None) -> int:
   if deepmimic is not None:
     dm_env = DanceEnv(dm_cfg, table)
     dm_policy = deepmimic[0]
-    feats = np.concatenate([refs["q_ref"], np.sin(refs["clip_phase"])[..., None],
-                            np.cos(refs["clip_phase"])[..., None]], -1)
+    feats = policy_io.deepmimic_features(refs["q_ref"], refs["frame"], table.num_frames)
     results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, dm_policy, refs["q_ref"], feats, clips_a)
 
   metrics, rows = {}, []

@@ -6,30 +6,25 @@ layout, env config, PAE and policy shapes, dance names and sources); the other e
 biases) and `dance/<i>/qpos|qvel` (each dance's full cycle at speed 1, 100 Hz).
 
 Create the committed one (after the PAE and the policy are committed) with
-    python -m dfm_jax.inference.bundle --out dfm_jax/inference/controllers/dfm_dance.npz
+    python -m dfm_jax.experiments.export_bundle --out dfm_jax/inference/controllers/dfm_dance.npz
 """
 
-import argparse
 import dataclasses
 import datetime
 import json
 import os
 import pathlib
-import sys
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import policy_io, robot
 from dfm_jax.inference.numpy_pae import NumpyPAE
 
 FORMAT_VERSION = 1
 CONTROLLERS_DIR = pathlib.Path(__file__).resolve().parent / "controllers"
 COMMITTED_BUNDLE = CONTROLLERS_DIR / "dfm_dance.npz"
-CREATE_COMMAND = "python -m dfm_jax.inference.bundle --out " + str(COMMITTED_BUNDLE)
-# Table II order; must match dfm_jax.learning.env.DanceEnv._observation (the runtime's build_observation).
-OBSERVATION_LAYOUT = (("q", 14), ("qd", 14), ("last_action", 14), ("foot_contact", 4), ("gravity", 3),
-                      ("sin_phase", 8), ("cos_phase", 8), ("frequency", 8), ("amplitude", 8), ("offset", 8))
+CREATE_COMMAND = "python -m dfm_jax.experiments.export_bundle --out " + str(COMMITTED_BUNDLE)
 
 
 def _elu(x: np.ndarray) -> np.ndarray:
@@ -112,9 +107,11 @@ def make_bundle(pae: NumpyPAE, policy: NumpyPolicy, env_config: Any, dances: Seq
     raise ValueError(f"make_bundle: env conditioning {env_json['conditioning']!r}; the runtime runs 'dfm' policies "
                      "(fresh encoding of the played window)")
   if env_json.get("head_action_gain", 1.0) != 1.0:
-    raise ValueError(f"make_bundle: env head_action_gain {env_json['head_action_gain']}; the runtime applies one "
-                     "action_scale to every joint (export a dance policy trained with head_action_gain 1.0)")
-  expected = 14 * 3 + 4 + 3 + 5 * pae.channels
+    raise ValueError(f"make_bundle: env head_action_gain {env_json['head_action_gain']}; the runtime plays "
+                     "dance policies (export one trained with head_action_gain 1.0; the gaze curriculum's wider head "
+                     "scale comes with a command the dance runtime does not give)")
+  layout = policy_io.observation_layout("dfm", pae.channels)
+  expected = policy_io.observation_size("dfm", pae.channels)
   if policy.observation_size != expected:
     raise ValueError(f"make_bundle: policy takes {policy.observation_size} observations; expected {expected} "
                      f"(Table II with c = {pae.channels})")
@@ -128,8 +125,7 @@ def make_bundle(pae: NumpyPAE, policy: NumpyPolicy, env_config: Any, dances: Seq
       "home_qpos": robot.HOME_QPOS.tolist(),
       "ctrl_dt": float(env_json["ctrl_dt"]),
       "action_mode": env_json["action_mode"], "action_scale": float(env_json["action_scale"]),
-      "observation_layout": [[n, s if n not in ("sin_phase", "cos_phase", "frequency", "amplitude", "offset")
-                              else pae.channels] for n, s in OBSERVATION_LAYOUT],
+      "observation_layout": [[name, width] for name, width in layout],
       "env_config": env_json,
       "pae": pae.header(),
       "policy": {"activation": "elu", "output": "tanh(mean)", "num_layers": len(policy.kernels),
@@ -171,7 +167,7 @@ def load_bundle(path: str | os.PathLike = COMMITTED_BUNDLE) -> ControllerBundle:
   version = header.get("format_version")
   if version != FORMAT_VERSION:
     raise ValueError(f"{path}: format_version {version!r}; expected {FORMAT_VERSION} (re-export with "
-                     "dfm_jax.inference.bundle)")
+                     "dfm_jax.experiments.export_bundle)")
   if tuple(header["joint_names"]) != robot.JOINT_NAMES:
     raise ValueError(f"{path}: joint_names {header['joint_names']}; expected robot.JOINT_NAMES {robot.JOINT_NAMES}")
   pae = NumpyPAE.from_arrays(arrays, header["pae"], source=str(path))
@@ -185,44 +181,3 @@ def load_bundle(path: str | os.PathLike = COMMITTED_BUNDLE) -> ControllerBundle:
   except KeyError as e:
     raise ValueError(f"{path}: missing array {e.args[0]!r}; expected a complete controller bundle") from None
   return ControllerBundle(header, pae, policy, dances)
-
-
-def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
-                     policy_dir: Optional[pathlib.Path] = None) -> pathlib.Path:
-  """Bundles a trained PAE model folder and a policy folder (defaults: the committed ones)."""
-  from brax.training.agents.ppo import checkpoint as ppo_checkpoint  # pylint: disable=import-outside-toplevel
-  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed("dfm")
-  policy_dir = pathlib.Path(policy_dir or policy_lib.POLICIES_DIR / "dfm")
-  if not (policy_dir / policy_lib.META_FILE).exists():
-    raise FileNotFoundError(f"{policy_dir}: no trained policy folder (missing {policy_lib.META_FILE}); create it "
-                            "with: python -m dfm_jax.experiments.train_dance --out runs/train-dance, then copy "
-                            f"runs/train-dance/policy to {policy_dir}")
-  _, env_config, meta = policy_lib.load_policy(policy_dir)
-  config = ppo_checkpoint.load_config(policy_dir)  # brax appends ppo_network_config.json
-  params = ppo_checkpoint.load(pathlib.Path(policy_dir).resolve())  # orbax needs absolute paths.
-  policy = NumpyPolicy.from_brax_params(params, bool(config.normalize_observations))
-  bundle = make_bundle(NumpyPAE.from_model(model), policy, env_config, dance_tracks(),
-                       {"pae": str(pae_dir or rep.MODELS_DIR / "dfm"), "policy": str(policy_dir),
-                        "policy_meta": meta})
-  return save_bundle(bundle, out)
-
-
-def main(argv=None) -> int:
-  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("--out", type=pathlib.Path, default=COMMITTED_BUNDLE)
-  parser.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: committed dfm)")
-  parser.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: committed dfm)")
-  args = parser.parse_args(argv)
-  try:
-    path = export_committed(args.out, args.pae, args.policy)
-  except FileNotFoundError as e:
-    print(f"error: {e}", file=sys.stderr)
-    return 2
-  print(f"wrote {path}")
-  return 0
-
-
-if __name__ == "__main__":
-  sys.exit(main())

@@ -6,10 +6,10 @@ Each `step` (one control period, `ctrl_dt` = 10 ms):
 2. advances the dance timeline by speed * dt and appends the pose there to the window of the last H played
    frames, so the fresh encoding follows the tempo (speed may change at any time, within [0.5, 1.5]);
 3. encodes the window (PAE, `numpy_pae.NumpyPAE`); during a switch it also encodes the previous dance's window
-   and blends the two latents (Eq. 4 as corrected in `transitions.py`, alpha 0 -> 1 over 0.5 s);
+   and blends the two latents (Eq. 4 as corrected in `experiments/latent_blend.py`, alpha 0 -> 1 over 0.5 s);
 4. decodes q* (the last decoded frame), builds the Table II observation, runs the policy MLP and returns
    clip(q* + action_scale * action, joint limits) (action_mode 'residual'; 'home' uses HOME_QPOS instead of q*),
-   exactly as `dfm_jax.learning.env.DanceEnv.step`.
+   exactly as `dfm_jax.learning.env.DanceEnv.step` (both through `dfm_jax.policy_io`).
 Bad input never raises inside `step`: non-finite joint readings, a policy output that is not finite, or an IMU that
 is NaN or stale for longer than `imu_timeout_s` hold the last safe targets (mode 'safe_hold'); commands out of range
 are clamped and unknown dance names are refused. `status.faults` lists what happened this step; each new fault is
@@ -36,14 +36,14 @@ from typing import Optional
 
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import policy_io, robot
 from dfm_jax.inference.bundle import ControllerBundle, DanceTrack
 from dfm_jax.inference.imu import GravityFilter, GravityFilterConfig
 from dfm_jax.motion.clip import MotionClip
 from dfm_jax.motion.processing import sample
 
 LOG = logging.getLogger(__name__)
-TRANSITION_S = 0.5  # DFM Hardware Inference: "set to 0.5 seconds" (= transitions.TRANSITION_S).
+TRANSITION_S = 0.5  # DFM Hardware Inference: "set to 0.5 seconds" (= experiments.latent_blend.TRANSITION_S).
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,7 +100,7 @@ class CommandResult:
 
 
 def blend_latents(a: tuple, b: tuple, alpha: float) -> tuple:
-  """NumPy twin of `transitions.blend` (phase on the shorter arc, theta linear); tests check they agree. The jax
+  """NumPy twin of `experiments.latent_blend.blend` (phase on the shorter arc, theta linear); tests check they agree. The jax
   version costs ~0.3 ms per call on a CPU, a sixth of the step budget."""
   wrap = lambda p: np.mod(p + 0.5, 1.0) - 0.5
   phase = wrap(a[0] + alpha * wrap(b[0] - a[0]))
@@ -108,15 +108,10 @@ def blend_latents(a: tuple, b: tuple, alpha: float) -> tuple:
 
 
 def build_observation(q, qd, last_action, foot_contact, gravity, latents) -> np.ndarray:
-  """Table II observation (89 dims for c = 8) from named pieces.
-
-  TODO(lead): must match `dfm_jax.learning.env.DanceEnv._observation` + `_reference_obs` (conditioning 'dfm');
-  replace with a public env function building the observation from these pieces once env.py exposes one.
-  """
-  phase, frequency, amplitude, offset = latents
-  angle = 2.0 * np.pi * phase
-  return np.concatenate([q, qd, last_action, foot_contact, gravity, np.sin(angle), np.cos(angle), frequency,
-                         amplitude, offset]).astype(np.float32)
+  """Table II observation (89 dims for c = 8) of a 'dfm' dance policy from named pieces, through policy_io as the
+  env builds it; latents: (phase, frequency, amplitude, offset), each [c]."""
+  return policy_io.observation(q, qd, last_action, foot_contact, gravity,
+                               policy_io.latent_features(*latents)).astype(np.float32)
 
 
 class _Playback:
@@ -154,10 +149,11 @@ class DanceController:
     self.config = config
     h = bundle.header
     self.dt = float(h["ctrl_dt"])
-    self.action_scale = float(h["action_scale"])
-    self.residual = h["action_mode"] == "residual"
-    self.lower = np.asarray(h["joint_lower"], np.float32)
-    self.upper = np.asarray(h["joint_upper"], np.float32)
+    self.action_mode = h["action_mode"]
+    self.residual = self.action_mode == "residual"
+    env_config = h.get("env_config", {})
+    self.joint_action_scale = policy_io.joint_action_scale(float(h["action_scale"]),
+                                                           float(env_config.get("head_action_gain", 1.0)))
     self.home = np.asarray(h["home_qpos"], np.float32)
     self._tracks = {d.name: d for d in bundle.dances}
     self.gravity = GravityFilter(self.dt, config.gravity_filter)
@@ -219,6 +215,7 @@ class DanceController:
     self.gravity.reset()
     self.latents: Optional[tuple] = None
     self.q_star: Optional[np.ndarray] = None
+    self.observation: Optional[np.ndarray] = None  # The last observation the policy saw (for logs and checks).
 
   # --- The control step.
   def step(self, reading: SensorReading) -> np.ndarray:
@@ -260,11 +257,10 @@ class DanceController:
     if not np.all(np.isfinite(action)):
       faults.append("policy_output_invalid")
       return self._hold.copy(), "safe_hold"
-    base = q_star if self.residual else self.home
-    targets = np.clip(base + self.action_scale * action, self.lower, self.upper).astype(np.float32)
+    targets = policy_io.joint_targets(q_star, action, self.joint_action_scale, self.action_mode).astype(np.float32)
     self._last_action = action
     self._hold = targets
-    self.latents, self.q_star = latents, q_star
+    self.latents, self.q_star, self.observation = latents, q_star, obs
     return targets.copy(), ("transition" if self._previous is not None else "dancing")
 
   def _reference(self) -> tuple[tuple, np.ndarray]:

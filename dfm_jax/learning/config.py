@@ -8,12 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import policy_io, robot
+from dfm_jax.policy_io import ACTION_MODES, COMMAND_SIZE, CONDITIONINGS  # The policy's contract owns them.
 
-CONDITIONINGS = ("dfm", "fld", "deepmimic")
-ACTION_MODES = ("residual", "home")
 TASKS = ("imitation", "locomotion", "gaze")  # What the command asks besides dancing: nothing, yaw rate, head angles.
-COMMAND_SIZE = {"imitation": 0, "locomotion": 1, "gaze": 2}
 INTEGRATORS = ("euler", "implicitfast")  # Offered for the speed study (MJX also has RK4, about 4x the cost).
 PHYSICS_IMPLS = ("jax", "warp")  # mjx.put_model's impl: MJX in JAX, or MuJoCo Warp through MJX (optional extra).
 RESET_POOL_REFILLS = ("step", "iteration")  # When the reset pool is drawn afresh (DanceEnvConfig.reset_pool_refill).
@@ -165,8 +163,7 @@ class DanceEnvConfig:
   @property
   def joint_action_scale(self) -> np.ndarray:
     """[14] rad per unit action in robot.JOINT_NAMES order: action_scale, times head_action_gain on the head."""
-    head = np.isin(robot.JOINT_NAMES, robot.HEAD_JOINTS)
-    return np.where(head, self.action_scale * self.head_action_gain, self.action_scale).astype(np.float32)
+    return policy_io.joint_action_scale(self.action_scale, self.head_action_gain)
 
   @property
   def command_size(self) -> int:

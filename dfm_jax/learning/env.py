@@ -41,14 +41,15 @@ from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
 from mujoco import mjx
 
-from dfm_jax import robot
+from dfm_jax import policy_io, robot
 from dfm_jax.learning import rewards
-from dfm_jax.learning.config import COMMAND_SIZE, DanceEnvConfig
+from dfm_jax.learning.config import DanceEnvConfig
 from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_index
 
 REWARD_TERMS = ("joint_pos_imitation", "yaw_rate_tracking", "head_orientation_tracking", "torque",
                 "joint_acceleration", "action_rate", "self_collision", "foot_slip", "feet_air_time")
-PROPRIO_SIZE = 14 + 14 + 14 + 4 + 3  # q, qd, last action, foot contacts, gravity.
+PROPRIO_SIZE = policy_io.PROPRIO_SIZE  # q, qd, last action, foot contacts, gravity.
+observation_size = policy_io.observation_size  # Table II, defined with the runtime's in policy_io.
 # MJX-Warp buffers (robots/aibo/README.md, "MJX speed"): a step makes at most 19 contacts (one per pair, two for the
 # trunk capsule on the floor) and 54 constraint rows (7 floor contacts x 4, 12 self-collision rows, 14 joint limits).
 WARP_CONTACTS_PER_ENV = 20
@@ -69,12 +70,6 @@ class DanceInfo:
   last_contact: jax.Array  # [4] bool
   yaw_rate_cmd: jax.Array  # [] rad/s (locomotion curriculum; 0 in dance imitation).
   head_cmd: jax.Array  # [2] head pitch, yaw in rad in the heading frame (gaze curriculum; 0 otherwise).
-
-
-def observation_size(conditioning: str, channels: int = 8, task: str = "imitation") -> int:
-  """Table II: 49 proprioceptive dims + 5c latent dims (89 for c = 8); DeepMimic: + q_ref (14) + clip phase (2);
-  curricula append their command (locomotion 1, gaze 2)."""
-  return PROPRIO_SIZE + (14 + 2 if conditioning == "deepmimic" else 5 * channels) + COMMAND_SIZE[task]
 
 
 def load_model(config: DanceEnvConfig) -> mujoco.MjModel:
@@ -165,8 +160,6 @@ class DanceEnv(brax_base.Env):
       raise ValueError(f"{src}: no contact sensor named 'fall_*'; expected trunk/head-floor sensors for falls "
                        "(robots/aibo/scene.xml)")
     self._home_qpos = np.array(m.key_qpos[need(mujoco.mjtObj.mjOBJ_KEY, "home")], dtype=np.float32)
-    self._lower = jnp.asarray(robot.JOINT_LOWER, jnp.float32)
-    self._upper = jnp.asarray(robot.JOINT_UPPER, jnp.float32)
 
   # --- brax Env interface.
   @property
@@ -303,10 +296,9 @@ class DanceEnv(brax_base.Env):
                          done=done.astype(jnp.float32), metrics=metrics, info={**state.info, "dance": info})
 
   def joint_targets(self, q_star: jax.Array, action: jax.Array) -> jax.Array:
-    """PD targets: q* (residual mode) or the home pose, plus the per-joint action scale times the action, clipped
-    to the joint limits."""
-    base = q_star if self.config.action_mode == "residual" else jnp.asarray(robot.HOME_QPOS, jnp.float32)
-    return jnp.clip(base + jnp.asarray(self.config.joint_action_scale) * action, self._lower, self._upper)
+    """PD targets (policy_io.joint_targets): q* (residual mode) or the home pose, plus the per-joint action scale
+    times the action, clipped to the joint limits."""
+    return policy_io.joint_targets(q_star, action, self.config.joint_action_scale, self.config.action_mode, jnp)
 
   # --- Reference lookup.
   def _q_star(self, info: DanceInfo, frame: jax.Array, k: jax.Array) -> jax.Array:
@@ -320,21 +312,14 @@ class DanceEnv(brax_base.Env):
     k = info.step + 1
     frame = frame_index(self.table, info.clip, info.start + k)
     if self.config.conditioning == "deepmimic":
-      clip_phase = 2.0 * jnp.pi * frame / self.table.num_frames
-      return jnp.concatenate([self.table.q_ref[info.clip, frame],  # q_ref 14
-                              jnp.sin(clip_phase)[None], jnp.cos(clip_phase)[None]])  # clip phase 2
+      return policy_io.deepmimic_features(self.table.q_ref[info.clip, frame], frame, self.table.num_frames, jnp)
     if self.config.conditioning == "fld":
       phase, freq, amp, off = fld_latents_at(self.table.fld_latents0[info.clip, info.fld_start], k,
                                              self.config.ctrl_dt)
     else:
       phase, freq, amp, off = (x[info.clip, frame] for x in (self.table.phase, self.table.frequency,
                                                             self.table.amplitude, self.table.offset))
-    angle = 2.0 * jnp.pi * phase
-    return jnp.concatenate([jnp.sin(angle),  # sin phi 8
-                            jnp.cos(angle),  # cos phi 8
-                            freq,  # f 8
-                            amp,  # a 8
-                            off])  # b 8
+    return policy_io.latent_features(phase, freq, amp, off, jnp)
 
   # --- Sensors.
   def _foot_contacts(self, data: mjx.Data) -> jax.Array:
@@ -369,7 +354,7 @@ class DanceEnv(brax_base.Env):
     return data.sensordata[self._selfcol_sensor] > 0.5
 
   def _observation(self, data: mjx.Data, info: DanceInfo, key: jax.Array) -> jax.Array:
-    """Table II with uniform noise U(-s, s) (FLD); widths in the comments add up to 89 for dfm/fld."""
+    """Table II (policy_io.observation) with uniform noise U(-s, s) (FLD) on q, qd and gravity."""
     noise = self.config.noise
     level = self.config.noise_level
     k_q, k_qd, k_g = jax.random.split(key, 3)
@@ -378,13 +363,8 @@ class DanceEnv(brax_base.Env):
     qd = data.qvel[self._dadr] + uniform(k_qd, (14,), noise.joint_vel)
     gravity = self._gravity(data) + uniform(k_g, (3,), noise.gravity)
     contact = self._foot_contacts(data).astype(jnp.float32)
-    return jnp.concatenate([q,  # q 14
-                            qd,  # qd 14
-                            info.last_action,  # a* 14
-                            contact,  # f_c 4
-                            gravity,  # g 3
-                            self._reference_obs(info),  # 5c = 40 (DeepMimic: 16)
-                            self.command(info)])  # locomotion 1, gaze 2, imitation 0
+    return policy_io.observation(q, qd, info.last_action, contact, gravity, self._reference_obs(info),
+                                 self.command(info), jnp)
 
   def _reward_terms(self, data: mjx.Data, info: DanceInfo, action: jax.Array, q_star: jax.Array,
                     contact: jax.Array) -> tuple[dict[str, jax.Array], jax.Array]:

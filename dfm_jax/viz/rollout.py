@@ -98,19 +98,19 @@ def transition_table(model, clip_a, clip_b, switch_s: float, rep=None, duration_
   """A one-clip ReferenceTable that dances A, then moves to B by latent interpolation (DFM, Hardware Inference).
 
   Latents are each clip's fresh encodings; from `switch_s` on they are blended A -> B over
-  `inference.transitions.TRANSITION_S` and q* is their reconstruction. q_ref switches hard from A to B (what the
+  `experiments.latent_blend.TRANSITION_S` and q* is their reconstruction. q_ref switches hard from A to B (what the
   designer's two clips say); its velocities are those of A, then B.
   """
   from dfm_jax import representation  # pylint: disable=import-outside-toplevel
-  from dfm_jax.inference import transitions  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import latent_blend  # pylint: disable=import-outside-toplevel
   rep = rep or representation
   n = min(clip_a.num_frames, clip_b.num_frames) if duration_s is None else int(round(duration_s * robot.MOTION_FPS))
   if n > min(clip_a.num_frames, clip_b.num_frames):
     raise ValueError(f"transition_table: {n} frames asked; clips have {clip_a.num_frames} and {clip_b.num_frames}")
   lat_a = rep.encode_clip(model, clip_a.qpos, clip_a.loop)[:n]
   lat_b = rep.encode_clip(model, clip_b.qpos, clip_b.loop)[:n]
-  alpha = transitions.ramp(jnp.arange(n) / robot.MOTION_FPS - switch_s)
-  lat = transitions.blend(lat_a, lat_b, alpha)
+  alpha = latent_blend.ramp(jnp.arange(n) / robot.MOTION_FPS - switch_s)
+  lat = latent_blend.blend(lat_a, lat_b, alpha)
   q_star = jnp.asarray(rep.reconstruct(model, lat), jnp.float32)
   after = (np.arange(n) / robot.MOTION_FPS >= switch_s)[:, None]
   q_ref = np.where(after, clip_b.qpos[:n], clip_a.qpos[:n]).astype(np.float32)

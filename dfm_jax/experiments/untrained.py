@@ -7,8 +7,8 @@ from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from dfm_jax import policy_io
 from dfm_jax.inference import bundle as bundle_lib
 from dfm_jax.inference.numpy_pae import NumpyPAE
 
@@ -49,13 +49,9 @@ def tiny_bundle(dances: Sequence[str] = ("head_bob", "side_sway", "bounce"), see
   """(bundle, PAE model, brax params) of a tiny untrained PAE + random policy over a few library dances."""
   from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
   model = tiny_pae(seed)
-  obs_size = 14 * 3 + 4 + 3 + 5 * model.config.channels
+  obs_size = policy_io.observation_size("dfm", model.config.channels)
   params, _ = random_policy(obs_size, seed)
   policy = bundle_lib.NumpyPolicy.from_brax_params(params)
   b = bundle_lib.make_bundle(NumpyPAE.from_model(model), policy, env_config or DanceEnvConfig(),
                              bundle_lib.dance_tracks(dances), {"tiny_untrained": True})
   return b, model, params
-
-
-def as_numpy(x) -> np.ndarray:
-  return np.asarray(jax.device_get(x))

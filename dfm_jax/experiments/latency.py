@@ -1,7 +1,7 @@
 """Latency of one controller step on one CPU core, encoder and decoder included.
 
-    python -m dfm_jax.inference.latency                  # the committed bundle
-    python -m dfm_jax.inference.latency --full-size-random  # paper-size PAE (Table I) + 3 x 256 MLP, untrained
+    python -m dfm_jax.experiments.latency                  # the committed bundle
+    python -m dfm_jax.experiments.latency --full-size-random  # paper-size PAE (Table I) + 3 x 256 MLP, untrained
 
 Reports median and p99 in ms for plain dancing steps (one encode) and transition steps (two encodes + blend).
 """
@@ -18,7 +18,7 @@ import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from dfm_jax import robot  # noqa: E402
+from dfm_jax import policy_io, robot  # noqa: E402
 from dfm_jax.inference import bundle as bundle_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
@@ -44,11 +44,11 @@ def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
 def full_size_random_bundle() -> bundle_lib.ControllerBundle:
   import jax  # pylint: disable=import-outside-toplevel
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  from dfm_jax.inference import testing  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
   from dfm_jax.inference.numpy_pae import NumpyPAE  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
   model = rep.init_model(rep.PAEConfig(), jax.random.PRNGKey(0))
-  params, _ = testing.random_policy(89, hidden=(256, 256, 256))
+  params, _ = untrained.random_policy(policy_io.observation_size("dfm"), hidden=(256, 256, 256))
   return bundle_lib.make_bundle(NumpyPAE.from_model(model), bundle_lib.NumpyPolicy.from_brax_params(params),
                                 DanceEnvConfig(), bundle_lib.dance_tracks(("head_bob", "side_sway", "bounce")))
 

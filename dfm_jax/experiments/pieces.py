@@ -43,11 +43,11 @@ def load_policy_params(policy_dir: Optional[pathlib.Path], name: str = "dfm") ->
 def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir: Optional[pathlib.Path] = None,
          bundle_path: Optional[pathlib.Path] = None, dances=("head_bob", "side_sway", "bounce")) -> Pieces:
   if tiny:
-    from dfm_jax.inference import testing  # pylint: disable=import-outside-toplevel
+    from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
     from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
     env_config = DanceEnvConfig()
-    b, model, params = testing.tiny_bundle(dances, env_config=env_config)
-    _, inference = testing.random_policy(b.policy.observation_size)
+    b, model, params = untrained.tiny_bundle(dances, env_config=env_config)
+    _, inference = untrained.random_policy(b.policy.observation_size)
     return Pieces(model, params, inference, env_config, b, True, {"tiny_untrained": True})
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
   model = rep.load_model(pae_dir) if pae_dir else rep.load_committed("dfm")
