@@ -1,0 +1,230 @@
+"""The robot as a value: a frozen `RobotSpec` read from `robots/<name>/robot.json` by `load_robot(name)`.
+
+One folder per robot (MuJoCo Playground's layout): the MJCF, the scene and `robot.json`, the joint contract every
+stage needs (names and order, limits, servo speeds, home pose, PD gains, feet, mirror map, timing). The JSON is the
+single source; each robot's README gives every number's source, and each robot's tests check the MJCF against it.
+
+`robot.json` layout (angles of `range` in `range_unit`, "deg" or "rad"; every other angle in rad):
+
+  {"name": str, "mjcf": file, "scene": file, "range_unit": "deg" | "rad",
+   "sim_dt": s, "ctrl_dt": s, "motion_fps": Hz,
+   "trunk_body": str, "imu_site": str, "feet": [geom, ...], "fall_geoms": [geom, ...], "head_joints": [joint, ...],
+   "joints": [{"name": str, "range": [lo, hi], "speed_limit": rad/s, "home": rad, "kp": N*m/rad, "kv": N*m*s/rad,
+               "mirror": joint, "mirror_sign": 1 | -1}, ...]}
+"""
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+
+ROBOTS_DIR = pathlib.Path(os.environ.get("DFM_ROBOTS_DIR", pathlib.Path(__file__).resolve().parents[1] / "robots"))
+ROBOT_FILE = "robot.json"
+
+_TOP_FIELDS = ("name", "mjcf", "scene", "range_unit", "sim_dt", "ctrl_dt", "motion_fps", "trunk_body", "imu_site",
+               "feet", "fall_geoms", "head_joints", "joints")
+_JOINT_FIELDS = ("name", "range", "speed_limit", "home", "kp", "kv", "mirror", "mirror_sign")
+_RANGE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
+
+
+class RobotSpecError(ValueError):
+  """A bad robot.json: the message names the file, the field, what was found and how to fix it."""
+
+
+def _read_only(values, dtype) -> np.ndarray:
+  arr = np.array(values, dtype=dtype)
+  arr.setflags(write=False)
+  return arr
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobotSpec:
+  """Everything the pipeline needs to know about one robot; arrays are [J] in `joint_names` order, read-only.
+
+  Attributes:
+    name: folder name under `robots/`.
+    joint_names: actuated joints; qpos[7:], qvel[6:], ctrl and every motion clip follow this order.
+    joint_lower, joint_upper: joint range in rad (= the MJCF's range and ctrlrange).
+    joint_speed_limit: servo speed limits in rad/s (MuJoCo does not enforce them; motion and RL code clip).
+    home_qpos: standing pose in rad (= the scene's `home` keyframe).
+    kp, kv: position-servo gains (N*m/rad, N*m*s/rad) of the MJCF actuators.
+    mirror_permutation, mirror_sign: left/right mirror of a pose, `q_mirror = mirror_sign * q[mirror_permutation]`.
+    feet: foot geoms (each has a `<geom>_floor` pair and a `<geom>_contact` sensor in the scene).
+    fall_geoms: geoms whose floor contact is a fall (each has a `fall_<geom>` pair and sensor in the scene).
+    head_joints: joints of the head, for the gaze terms (empty when the robot has none).
+    trunk_body, imu_site: the floating base body and the site carrying the IMU sensors.
+    sim_dt, ctrl_dt: physics and control periods in s (ctrl_dt is a whole number of sim_dt).
+    motion_fps: frame rate of the reference motions.
+    mjcf, scene: paths of the robot MJCF and of the scene the envs load.
+  """
+
+  name: str
+  joint_names: tuple[str, ...]
+  joint_lower: np.ndarray
+  joint_upper: np.ndarray
+  joint_speed_limit: np.ndarray
+  home_qpos: np.ndarray
+  kp: np.ndarray
+  kv: np.ndarray
+  mirror_permutation: np.ndarray
+  mirror_sign: np.ndarray
+  feet: tuple[str, ...]
+  fall_geoms: tuple[str, ...]
+  head_joints: tuple[str, ...]
+  trunk_body: str
+  imu_site: str
+  sim_dt: float
+  ctrl_dt: float
+  motion_fps: float
+  mjcf: pathlib.Path
+  scene: pathlib.Path
+
+  @property
+  def num_joints(self) -> int:
+    return len(self.joint_names)
+
+  @property
+  def n_substeps(self) -> int:
+    return int(round(self.ctrl_dt / self.sim_dt))
+
+  def joint_index(self, name: str) -> int:
+    return self.joint_names.index(name)
+
+  def mirror(self, qpos: np.ndarray) -> np.ndarray:
+    """[..., J] the left/right mirror image of poses (or velocities)."""
+    return self.mirror_sign * np.asarray(qpos)[..., self.mirror_permutation]
+
+
+def _fail(path: pathlib.Path, field: str, found: Any, fix: str) -> RobotSpecError:
+  return RobotSpecError(f"{path}: field '{field}': found {found!r}; {fix}")
+
+
+def _number(path, field, value, positive=False) -> float:
+  if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    raise _fail(path, field, value, "expected a finite number")
+  if positive and value <= 0:
+    raise _fail(path, field, value, "expected a number > 0")
+  return float(value)
+
+
+def _names(path, field, value) -> tuple[str, ...]:
+  if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+    raise _fail(path, field, value, "expected a list of non-empty names, e.g. [\"left_foot\", \"right_foot\"]")
+  if len(set(value)) != len(value):
+    raise _fail(path, field, value, "expected each name once")
+  return tuple(value)
+
+
+def _text(path, field, value) -> str:
+  if not isinstance(value, str) or not value:
+    raise _fail(path, field, value, "expected a non-empty string")
+  return value
+
+
+def _check_keys(path, where: str, obj: Any, fields: tuple[str, ...]) -> None:
+  if not isinstance(obj, dict):
+    raise _fail(path, where or "(top level)", type(obj).__name__, f"expected an object with {', '.join(fields)}")
+  prefix = f"{where}." if where else ""
+  for key in fields:
+    if key not in obj:
+      raise _fail(path, prefix + key, "nothing", "add it (see the robot.json layout in dfm_jax/robots.py)")
+  for key in obj:
+    if key not in fields:
+      raise _fail(path, prefix + key, "an unknown field", f"remove it or use one of {', '.join(fields)}")
+
+
+def _parse_joints(path: pathlib.Path, joints: Any, scale: float) -> dict[str, np.ndarray | tuple]:
+  if not isinstance(joints, list) or not joints:
+    raise _fail(path, "joints", joints, "expected a non-empty list of joint objects")
+  names = []
+  for i, joint in enumerate(joints):
+    _check_keys(path, f"joints[{i}]", joint, _JOINT_FIELDS)
+    names.append(_text(path, f"joints[{i}].name", joint["name"]))
+  if len(set(names)) != len(names):
+    raise _fail(path, "joints[].name", names, "expected each joint name once")
+  lower, upper, speed, home, kp, kv, perm, sign = ([] for _ in range(8))
+  for i, joint in enumerate(joints):
+    where = f"joints[{i}] ({joint['name']})"
+    rng = joint["range"]
+    if not isinstance(rng, list) or len(rng) != 2:
+      raise _fail(path, f"{where}.range", rng, "expected [lower, upper]")
+    lo, hi = (_number(path, f"{where}.range", v) * scale for v in rng)
+    if not lo < hi:
+      raise _fail(path, f"{where}.range", rng, "expected lower < upper")
+    q0 = _number(path, f"{where}.home", joint["home"])
+    if not lo <= q0 <= hi:
+      raise _fail(path, f"{where}.home", q0, f"expected a value inside the range [{lo:.6g}, {hi:.6g}] rad")
+    lower.append(lo)
+    upper.append(hi)
+    home.append(q0)
+    speed.append(_number(path, f"{where}.speed_limit", joint["speed_limit"], positive=True))
+    kp.append(_number(path, f"{where}.kp", joint["kp"], positive=True))
+    gain = _number(path, f"{where}.kv", joint["kv"])
+    if gain < 0:
+      raise _fail(path, f"{where}.kv", gain, "expected a number >= 0")
+    kv.append(gain)
+    if joint["mirror"] not in names:
+      raise _fail(path, f"{where}.mirror", joint["mirror"], f"expected one of the joint names {names}")
+    perm.append(names.index(joint["mirror"]))
+    if joint["mirror_sign"] not in (1, -1) or isinstance(joint["mirror_sign"], bool):
+      raise _fail(path, f"{where}.mirror_sign", joint["mirror_sign"], "expected 1 or -1")
+    sign.append(float(joint["mirror_sign"]))
+  for i, j in enumerate(perm):
+    if perm[j] != i or sign[j] != sign[i]:
+      raise _fail(path, f"joints[{i}] ({names[i]}).mirror", names[j],
+                  f"expected a mirror pair: '{names[j]}' must name '{names[i]}' as its mirror with the same sign")
+  return dict(joint_names=tuple(names), joint_lower=lower, joint_upper=upper, joint_speed_limit=speed,
+              home_qpos=home, kp=kp, kv=kv, mirror_permutation=perm, mirror_sign=sign)
+
+
+def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
+  """The spec from the decoded JSON of `path` (files are resolved beside it)."""
+  _check_keys(path, "", raw, _TOP_FIELDS)
+  unit = raw["range_unit"]
+  if unit not in _RANGE_UNITS:
+    raise _fail(path, "range_unit", unit, f"expected one of {sorted(_RANGE_UNITS)}")
+  joints = _parse_joints(path, raw["joints"], _RANGE_UNITS[unit])
+  sim_dt = _number(path, "sim_dt", raw["sim_dt"], positive=True)
+  ctrl_dt = _number(path, "ctrl_dt", raw["ctrl_dt"], positive=True)
+  substeps = ctrl_dt / sim_dt
+  if substeps < 1 or abs(substeps - round(substeps)) > 1e-9:
+    raise _fail(path, "ctrl_dt", ctrl_dt, f"expected a whole multiple of sim_dt = {sim_dt}")
+  files = {}
+  for field in ("mjcf", "scene"):
+    file = path.parent / _text(path, field, raw[field])
+    if not file.is_file():
+      raise _fail(path, field, raw[field], f"no such file {file}; expected a path relative to {path.parent}")
+    files[field] = file
+  head = _names(path, "head_joints", raw["head_joints"]) if raw["head_joints"] else ()
+  for name in head:
+    if name not in joints["joint_names"]:
+      raise _fail(path, "head_joints", name, f"expected joint names from 'joints' ({', '.join(joints['joint_names'])})")
+  arrays = {k: _read_only(v, np.int64 if k == "mirror_permutation" else np.float64) for k, v in joints.items()
+            if k != "joint_names"}
+  return RobotSpec(
+      name=_text(path, "name", raw["name"]), joint_names=joints["joint_names"], **arrays,
+      feet=_names(path, "feet", raw["feet"]), fall_geoms=_names(path, "fall_geoms", raw["fall_geoms"]),
+      head_joints=head, trunk_body=_text(path, "trunk_body", raw["trunk_body"]),
+      imu_site=_text(path, "imu_site", raw["imu_site"]), sim_dt=sim_dt, ctrl_dt=ctrl_dt,
+      motion_fps=_number(path, "motion_fps", raw["motion_fps"], positive=True), **files)
+
+
+def load_robot(name: str, robots_dir: str | pathlib.Path | None = None) -> RobotSpec:
+  """The spec in `<robots_dir>/<name>/robot.json` (default `robots/` of the repo, or $DFM_ROBOTS_DIR)."""
+  root = pathlib.Path(robots_dir) if robots_dir is not None else ROBOTS_DIR
+  path = root / name / ROBOT_FILE
+  if not path.is_file():
+    known = sorted(p.parent.name for p in root.glob(f"*/{ROBOT_FILE}"))
+    raise RobotSpecError(f"{path}: field 'robot': found no robot '{name}'; expected one of {known}")
+  try:
+    raw = json.loads(path.read_text())
+  except json.JSONDecodeError as err:
+    raise RobotSpecError(f"{path}: field '(file)': found invalid JSON ({err}); fix the syntax") from None
+  spec = parse_robot(path, raw)
+  if spec.name != name:
+    raise _fail(path, "name", spec.name, f"expected '{name}', the folder's name")
+  return spec

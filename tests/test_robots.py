@@ -1,0 +1,107 @@
+"""The robot spec: aibo's robot.json equals dfm_jax/robot.py and its MJCF; bad robot.json files fail clearly."""
+
+import json
+import pathlib
+import shutil
+
+import mujoco
+import numpy as np
+import pytest
+
+from dfm_jax import robot, robots
+
+
+@pytest.fixture(scope="module")
+def aibo() -> robots.RobotSpec:
+  return robots.load_robot("aibo")
+
+
+def test_aibo_spec_equals_robot_py(aibo):
+  assert aibo.name == "aibo"
+  assert aibo.joint_names == robot.JOINT_NAMES and aibo.num_joints == robot.NUM_JOINTS
+  for field, constant in [("joint_lower", robot.JOINT_LOWER), ("joint_upper", robot.JOINT_UPPER),
+                          ("joint_speed_limit", robot.JOINT_SPEED_LIMIT), ("home_qpos", robot.HOME_QPOS),
+                          ("mirror_permutation", robot.MIRROR_PERMUTATION), ("mirror_sign", robot.MIRROR_SIGN)]:
+    np.testing.assert_array_equal(getattr(aibo, field), constant, err_msg=field)  # bit-equal: figures cannot move.
+  assert aibo.feet == robot.FEET and aibo.head_joints == robot.HEAD_JOINTS
+  assert (aibo.sim_dt, aibo.ctrl_dt, aibo.n_substeps, aibo.motion_fps) == (
+      robot.SIM_DT, robot.CTRL_DT, robot.N_SUBSTEPS, robot.MOTION_FPS)
+  assert aibo.mjcf == robot.AIBO_XML and aibo.scene == robot.SCENE_XML
+
+
+def test_aibo_spec_matches_its_mjcf(aibo):
+  model = mujoco.MjModel.from_xml_path(str(aibo.scene))
+  assert tuple(model.actuator(i).name for i in range(model.nu)) == aibo.joint_names
+  np.testing.assert_allclose(model.actuator_gainprm[:, 0], aibo.kp)
+  np.testing.assert_allclose(-model.actuator_biasprm[:, 2], aibo.kv)
+  np.testing.assert_allclose(model.key("home").qpos[7:], aibo.home_qpos)
+  assert model.body(aibo.trunk_body).jntnum[0] == 1 and model.jnt_type[model.body(aibo.trunk_body).jntadr[0]] == 0
+  assert model.site(aibo.imu_site).bodyid[0] == model.body(aibo.trunk_body).id
+  for geom in aibo.fall_geoms:
+    assert model.sensor(f"fall_{geom}").type == mujoco.mjtSensor.mjSENS_CONTACT
+  for foot in aibo.feet:
+    assert model.sensor(f"{foot}_contact").type == mujoco.mjtSensor.mjSENS_CONTACT
+
+
+def test_spec_arrays_are_read_only(aibo):
+  with pytest.raises(ValueError):
+    aibo.joint_lower[0] = 0.0
+  np.testing.assert_array_equal(aibo.mirror(aibo.mirror(aibo.home_qpos)), aibo.home_qpos)
+
+
+def _edited_copy(tmp_path: pathlib.Path, edit) -> pathlib.Path:
+  """A copy of robots/aibo/ under tmp_path whose robot.json was changed by `edit(raw)`."""
+  folder = tmp_path / "aibo"
+  shutil.copytree(robots.ROBOTS_DIR / "aibo", folder)
+  raw = json.loads((folder / robots.ROBOT_FILE).read_text())
+  edit(raw)
+  (folder / robots.ROBOT_FILE).write_text(json.dumps(raw))
+  return tmp_path
+
+
+def _set(path: str, value):
+  def edit(raw):
+    *keys, last = path.split("/")
+    obj = raw
+    for key in keys:
+      obj = obj[int(key)] if isinstance(obj, list) else obj[key]
+    if value is KeyError:
+      del obj[last]
+    else:
+      obj[last] = value
+  return edit
+
+
+@pytest.mark.parametrize("path, value, message", [
+    ("sim_dt", KeyError, "field 'sim_dt': found 'nothing'; add it"),
+    ("colour", KeyError, None),  # a no-op edit: the copy loads.
+    ("joints/2/range", [1.0, -1.0], "field 'joints[2] (FL_knee).range'"),
+    ("joints/2/home", 3.0, "field 'joints[2] (FL_knee).home'"),
+    ("joints/0/mirror", "FL_hip_pitch", "expected a mirror pair"),
+    ("joints/0/mirror_sign", 0, "expected 1 or -1"),
+    ("joints/0/kp", "5", "field 'joints[0] (FL_hip_pitch).kp'"),
+    ("ctrl_dt", 0.011, "expected a whole multiple of sim_dt"),
+    ("scene", "missing.xml", "field 'scene'"),
+    ("range_unit", "grad", "field 'range_unit'"),
+    ("head_joints", ["neck"], "field 'head_joints'"),
+    ("name", "dog", "expected 'aibo', the folder's name"),
+])
+def test_bad_robot_json_names_file_field_and_fix(tmp_path, path, value, message):
+  root = _edited_copy(tmp_path, _set(path, value) if path != "colour" else lambda raw: None)
+  if message is None:
+    assert robots.load_robot("aibo", root).joint_names == robot.JOINT_NAMES
+    return
+  with pytest.raises(robots.RobotSpecError) as err:
+    robots.load_robot("aibo", root)
+  assert str(root / "aibo" / "robot.json") in str(err.value) and message in str(err.value)
+
+
+def test_unknown_field_and_unknown_robot(tmp_path):
+  root = _edited_copy(tmp_path, lambda raw: raw.update(colour="white"))
+  with pytest.raises(robots.RobotSpecError, match="field 'colour': found 'an unknown field'; remove it"):
+    robots.load_robot("aibo", root)
+  with pytest.raises(robots.RobotSpecError, match=r"no robot 'cat'; expected one of \['aibo'\]"):
+    robots.load_robot("cat", root)
+  (root / "aibo" / robots.ROBOT_FILE).write_text("{")
+  with pytest.raises(robots.RobotSpecError, match="invalid JSON"):
+    robots.load_robot("aibo", root)
