@@ -43,7 +43,7 @@
       <position kp="320" kv="15" forcerange="-144 144"/>
     </default>
     <default class="ankle">
-      <joint axis="0 -1 0" range="-1 1" armature="0.04752"/>
+      <joint axis="0 -1 0" range="-1.5 1.5" armature="0.04752"/>
       <position kp="240" kv="12" forcerange="-68 68"/>
     </default>
     <default class="shoulder_pitch">
