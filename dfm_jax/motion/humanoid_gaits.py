@@ -119,7 +119,8 @@ def trunk_pose(gait: Gait, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
   return np.stack([x, y], -1), yaw
 
 
-def trunk_height(gait: Gait, t: np.ndarray) -> np.ndarray:
+def pelvis_height(gait: Gait, t: np.ndarray) -> np.ndarray:
+  """[...] pelvis height at times t: the gait's mean height with a bob at the step frequency."""
   return gait.trunk_height + gait.bob * np.cos(4.0 * np.pi * (t / gait.period - gait.duty / 2.0))
 
 
@@ -169,12 +170,6 @@ def leg_ik(foot: np.ndarray, foot_yaw: np.ndarray) -> np.ndarray:
   return np.stack([foot_yaw, abad, pitch, knee, knee - pitch], -1)
 
 
-def _finite_velocity(q: np.ndarray, dt: float, loop: bool) -> np.ndarray:
-  if loop:
-    return (np.roll(q, -1, 0) - np.roll(q, 1, 0)) / (2.0 * dt)
-  return np.gradient(q, dt, axis=0)
-
-
 def generate(spec: robots.RobotSpec, gait: Gait, strides: int = 3) -> GaitClip:
   """`strides` whole strides of `gait` at the spec's motion frame rate, checked against its limits."""
   fps = spec.motion_fps
@@ -183,7 +178,7 @@ def generate(spec: robots.RobotSpec, gait: Gait, strides: int = 3) -> GaitClip:
     raise GaitError(f"gait '{gait.name}': period {gait.period} s is not a whole number of frames at {fps} fps")
   t = np.arange(int(round(frames_per_stride)) * strides) / fps
   root_xy, root_yaw = trunk_pose(gait, t)
-  root_z = trunk_height(gait, t)
+  root_z = pelvis_height(gait, t)
   q = np.zeros((t.size, spec.num_joints))
   contact = np.zeros((t.size, 2), bool)
   for k, (side, offset, prefix) in enumerate(((1.0, 0.0, "left"), (-1.0, 0.5, "right"))):
@@ -204,7 +199,7 @@ def generate(spec: robots.RobotSpec, gait: Gait, strides: int = 3) -> GaitClip:
     q[:, spec.joint_index(f"{prefix}_shoulder_pitch")] = gait.arm_swing * np.cos(arm_phase)
     q[:, spec.joint_index(f"{prefix}_shoulder_abad")] = SHOULDER_ABAD
     q[:, spec.joint_index(f"{prefix}_elbow")] = gait.elbow + 0.5 * gait.arm_swing * (1.0 + np.cos(arm_phase))
-  qvel = _finite_velocity(q, 1.0 / fps, loop=True)
+  qvel = (np.roll(q, -1, 0) - np.roll(q, 1, 0)) * (fps / 2.0)  # central differences across the loop's seam too.
   _check_limits(spec, gait, q, qvel)
   return GaitClip(name=gait.name, joint_names=spec.joint_names, fps=fps, qpos=q, qvel=qvel,
                   root_pos=np.concatenate([root_xy, root_z[:, None]], -1), root_yaw=root_yaw, foot_contact=contact,
