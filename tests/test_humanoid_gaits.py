@@ -131,3 +131,5 @@ def test_infeasible_gait_is_refused(spec):
     humanoid_gaits.generate(spec, humanoid_gaits.Gait("sprint", vx=5.0, period=0.6, duty=0.4))
   with pytest.raises(humanoid_gaits.GaitError, match="speed limit"):
     humanoid_gaits.generate(spec, humanoid_gaits.Gait("flail", vx=0.4, period=0.2, duty=0.5, step_height=0.2))
+  with pytest.raises(humanoid_gaits.GaitError, match="expected 'mit_humanoid'"):
+    humanoid_gaits.generate(robots.load_robot("aibo"), humanoid_gaits.Gait("walk"))

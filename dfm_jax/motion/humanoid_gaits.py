@@ -172,6 +172,9 @@ def leg_ik(foot: np.ndarray, foot_yaw: np.ndarray) -> np.ndarray:
 
 def generate(spec: robots.RobotSpec, gait: Gait, strides: int = 3) -> GaitClip:
   """`strides` whole strides of `gait` at the spec's motion frame rate, checked against its limits."""
+  if spec.name != "mit_humanoid":
+    raise GaitError(f"gait '{gait.name}': robot '{spec.name}'; expected 'mit_humanoid', whose leg geometry this "
+                    "module's IK encodes")
   fps = spec.motion_fps
   frames_per_stride = gait.period * fps
   if abs(frames_per_stride - round(frames_per_stride)) > 1e-9:
