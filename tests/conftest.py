@@ -1,6 +1,6 @@
 """Shared test setup: JAX on CPU with a persistent compilation cache, so repeated runs compile once; and the tiny
 DFM env that several test files share (each compiled env program costs ~15 s cold on 2 cores, so every file uses it
-and `dfm_jax.learning.testing`'s sizes rather than building its own). The tiny brax training run lives in
+and `dfm_jax.learning.testing`'s sizes rather than building its own). The tiny training run lives in
 test_train_dance.py, next to every test that uses it."""
 
 import os
@@ -46,7 +46,7 @@ def tiny_dfm_env():
 # private function names) once other programs were traced in the same process, so the cache shares programs only
 # between processes with the same history (experiments/RESULTS.md "Test suite", sessions 16 and 17). They run one
 # after another on one worker (`make test` uses --dist loadgroup), lest they compile the same programs at once.
-SHARE_PROGRAMS = ("test_curriculum.py", "test_lean_ppo.py", "test_notebooks.py")
+SHARE_PROGRAMS = ("test_curriculum.py", "test_notebooks.py")
 
 
 def pytest_collection_modifyitems(items):

@@ -1,5 +1,5 @@
-"""bench_ppo rebuilds one brax PPO iteration from brax's pieces: at a tiny size on CPU every part must run, and the
-iteration's accounting (unrolls, env steps, gradient steps, modelled time) must follow from the PPO config."""
+"""bench_ppo, by one smoke call at a tiny size on CPU: every part of the trainer's iteration runs, and the iteration's
+accounting (unrolls, env steps, gradient steps, modelled time) follows from the PPO config."""
 
 import math
 
@@ -17,8 +17,8 @@ def test_bench_ppo_parts_run_and_add_up(tiny_dfm_env):
   assert r["unrolls_per_iteration"] == 2  # batch_size * num_minibatches / num_envs
   assert r["env_steps_per_iteration"] == 2 * 5 * 8
   assert r["gradient_steps_per_iteration"] == 2 * 4
-  for part in ("env_s", "unroll_s", "sgd_s", "sgd_tf32_s", "callback_s", "iteration_s"):
+  for part in ("env_s", "unroll_s", "sgd_s", "sgd_highest_s", "iteration_s"):
     assert math.isfinite(r[part]) and r[part] > 0, part
-  assert r["iteration_model_s"] == pytest.approx(r["unroll_s"] + r["sgd_s"] + r["callback_s"])
+  assert r["iteration_model_s"] == pytest.approx(r["unroll_s"] + r["sgd_s"])
   assert r["iteration_model_env_steps_per_s"] == pytest.approx(80 / r["iteration_model_s"])
   assert r["iteration_env_steps_per_s"] == pytest.approx(80 / r["iteration_s"])

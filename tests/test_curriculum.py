@@ -104,18 +104,13 @@ def test_extend_observation_keeps_the_policy():
   np.testing.assert_allclose(wide[0].std[obs_size:], 1.0)
 
 
-# The chains train with the lean trainer: the curriculum is the same for both trainers (train.train picks one), and
-# the lean trainer's programs, unlike brax's, are kept in JAX's persistent cache, so the chains, tiny_lean_run and
-# notebook 04 share them (the tiny locomotion chain alone: 294 s cold against 407 s with brax's trainer on 2 cores,
-# experiments/RESULTS.md "Test suite"). brax's trainer keeps its own tiny runs (tiny_train_run, the 2-device run).
-LEAN = ["--set", "ppo.trainer=lean"]
 
 
 @pytest.fixture(scope="module")
 def locomotion_run(tmp_path_factory, run_in_fresh_process):
   out = tmp_path_factory.mktemp("loco")
   args = ["-m", "dfm_jax.experiments.locomotion", "--out", str(out), "--tiny", "--conditioning", "deepmimic",
-          "--eval-clips", "2"] + LEAN
+          "--eval-clips", "2"]
   run_in_fresh_process(args, out)  # In a fresh process, as every run of the tiny lean task: see tests/conftest.py.
   first = json.loads((out / "summary.json").read_text())
   run_in_fresh_process(args, out)  # A finished run resumes as a no-op and re-evaluates.
@@ -145,11 +140,10 @@ def test_gaze_from_imitation_policy(locomotion_run, tmp_path, run_in_fresh_proce
   # Relative run and policy folders (orbax itself accepts only absolute paths).
   imitation = os.path.relpath(loco / "1_imitation" / "policy", tmp_path)
   run_in_fresh_process(["-m", "dfm_jax.experiments.gaze", "--out", "run", "--tiny", "--from-policy", imitation,
-                        "--eval-clips", "2"] + LEAN, tmp_path)
+                        "--eval-clips", "2"], tmp_path)
   summary = json.loads((tmp_path / "run" / "summary.json").read_text())
   assert not (tmp_path / "run" / "1_imitation").exists()
   saved = json.loads((tmp_path / "run" / "2_gaze" / "config.json").read_text())
-  assert saved["ppo"]["trainer"] == "lean"
   assert saved["env"]["task"] == "gaze" and saved["env"]["head_action_gain"] == cfg_lib.GAZE_HEAD_ACTION_GAIN
   assert np.isfinite(summary["head_angle_rmse_rad"]) and 0.0 < summary["imitation_mae_rad"] < 1.0
   assert (tmp_path / "run" / "eval" / "fig10_gaze.png").exists()

@@ -221,7 +221,7 @@ def test_reset_pool_staggers_time_limits_and_restarts_ended_envs_from_the_pool()
   """reset_pool_size P: time limits spread over the steps, and the envs that end on a step share P fresh resets,
   each on its reference pose, with a random stream of its own."""
   env = testing.tiny_env("deepmimic")
-  env = env_lib.DanceEnv(env.config.replace(reset_pool_size=2), env.table)
+  env = env_lib.DanceEnv(env.config.replace(reset_pool_size=2, reset_pool_refill="step"), env.table)
   num_envs, length = 8, 3
   wrapped = env_lib.wrap_for_training(env, episode_length=length)
   state = jax.jit(wrapped.reset)(jax.random.split(jax.random.key(3), num_envs))
@@ -289,5 +289,5 @@ def test_reset_pool_drawn_once_per_iteration_serves_the_ends_in_turn():
 def test_reset_pool_refill_options_are_checked():
   with pytest.raises(ValueError, match="DanceEnvConfig.reset_pool_refill"):
     cfg_lib.DanceEnvConfig(reset_pool_size=8, reset_pool_refill="epoch")
-  with pytest.raises(ValueError, match="found reset_pool_size 0: set env.reset_pool_size"):
-    cfg_lib.DanceEnvConfig(reset_pool_refill="iteration")
+  with pytest.raises(ValueError, match="DanceEnvConfig.reset_pool_size: found -1"):
+    cfg_lib.DanceEnvConfig(reset_pool_size=-1)

@@ -84,27 +84,11 @@ def test_pae_training_on_two_devices_matches_one_device(tmp_path, run_on_host_de
     np.testing.assert_allclose(sharded[f"arr_{i}"], np.asarray(leaf), rtol=1e-4, atol=0.1 * TINY_PAE.learning_rate)
 
 
-@pytest.mark.slow
-def test_train_dance_runs_on_two_devices(tmp_path, run_on_host_devices):
-  """brax's ppo.train pmaps the 16 tiny envs over both devices (8 each) and the run writes its policy and summary.
-
-  It runs without brax's evaluator (`ppo.run_evals=false`), which saves compilation: the evaluator runs on the first
-  device only, as on one device, where tests/test_train_dance.py covers it, and under jax 0.10 it compiles its rollout
-  twice per session, about 20 s each on 2 cores (experiments/RESULTS.md, Stage 3, session 16). Learning on 2
-  devices is test_lean_trains_on_two_devices's to show."""
-  out = tmp_path / "run"
-  run_on_host_devices(["-m", "dfm_jax.experiments.train_dance", "--tiny", "--conditioning", "deepmimic",
-                        "--out", str(out), "--max-epochs", "1", "--set", "ppo.run_evals=false"], num_devices=2)
-  assert (out / "policy" / "policy_meta.json").exists()
-  summary = json.loads((out / "summary.json").read_text())
-  assert summary["env_steps"] > 0, summary
-
-
-# On 2 host devices (argv[1]: a run folder): the tiny run with its 16 envs split 8 + 8 (with a reset pool drawn once
-# per iteration, which splits over the devices too), then one SGD step of the lean trainer under shard_map against
-# the 1-device step, and the refusal of an indivisible num_envs.
+# On 2 host devices (argv[1]: a run folder): the tiny run through train_dance with its 16 envs split 8 + 8 (and its
+# reset pool drawn once per iteration, 4 resets, split 2 + 2), then one SGD step of the trainer under shard_map
+# against the 1-device step, and the refusal of an indivisible num_envs.
 _TWO_DEVICE_LEAN_SCRIPT = """
-import sys
+import json, sys
 import jax, jax.numpy as jnp, numpy as np
 from brax.training import types
 from brax.training.agents.ppo import losses as ppo_losses
@@ -113,12 +97,11 @@ from jax.sharding import PartitionSpec as P
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import config as cfg_lib, lean_ppo, policy as policy_lib
 assert jax.local_device_count() == 2, jax.devices()
-assert train_dance.main(["--out", sys.argv[1], "--max-epochs", "1", "--tiny", "--conditioning", "deepmimic",
-                         "--set", "ppo.trainer=lean", "env.reset_pool_size=8", "env.reset_pool_refill=iteration"]) == 0
+assert train_dance.main(["--out", sys.argv[1], "--max-epochs", "1", "--tiny", "--conditioning", "deepmimic"]) == 0
 
 # One pass of one minibatch (entropy off, so the loss key does not matter) on 8 trajectories of 5 steps.
-ppo = cfg_lib.PPOConfig(trainer="lean", num_envs=8, batch_size=8, num_minibatches=1, num_updates_per_batch=1,
-                        entropy_cost=0.0)
+ppo = cfg_lib.PPOConfig(num_envs=8, batch_size=8, num_minibatches=1, num_updates_per_batch=1,
+                        entropy_cost=0.0, network_precision="highest")
 nets = lean_ppo.make_networks(5, 3, ppo, policy_lib.network_factory((8, 8), 1.0))
 optimizer = lean_ppo.make_optimizer(ppo)
 k = jax.random.split(jax.random.PRNGKey(0), 8)
@@ -166,13 +149,15 @@ try:
   raise SystemExit("num_envs 15 on 2 devices was accepted")
 except ValueError as e:
   assert "PPOConfig.num_envs = 15" in str(e) and "2 local devices" in str(e), e
+config = json.load(open(sys.argv[1] + "/config.json"))
+assert config["env"]["reset_pool_size"] == 4, config["env"]
 print("ok")
 """
 
 
 @pytest.mark.slow
-def test_lean_trains_on_two_devices(tmp_path, run_on_host_devices):
-  """The lean trainer splits the envs (and a per-iteration reset pool) over both host devices, learns, and its SGD
+def test_trains_on_two_devices(tmp_path, run_on_host_devices):
+  """The trainer splits the envs (and the per-iteration reset pool) over both host devices, learns, and its SGD
   step averages across them."""
   out = tmp_path / "run"
   result = run_on_host_devices(["-c", _TWO_DEVICE_LEAN_SCRIPT, str(out)], num_devices=2)

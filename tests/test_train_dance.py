@@ -1,11 +1,12 @@
-"""train_dance --tiny end to end on CPU (`tiny_train_run`): a run killed after one epoch resumes at its
-checkpoint and ends at the planned total; brax's PPO learns the tiny task; the exported policy loads without training
-code and rolls out in evaluate. (Every test of that run lives in this file: with `make test`'s workers, each taking
-whole files, the run is then trained once, not once per worker.)
+"""train_dance --tiny end to end on CPU, in this process (`tiny_train_run`: its programs compile once and every test
+of the run shares them): a run killed after one epoch, whose metrics row was then lost and metrics.csv torn, resumes
+at its checkpoint with every row and ends at the planned total; PPO learns the tiny task; the exported policy loads
+without training code and rolls out in evaluate. Then the CLI's refusals (exit 2, `error: ...`, no run folder) and
+its stop on a diverged epoch (the last good checkpoint kept, nothing exported).
 
 The task (train_dance.TINY_TASK_OFFSET): hold knees +0.2 rad and head +0.3 rad off the home pose, with small sines
 on top, from the home-pose action base, so the untrained policy (mean action ~0) is measurably off. brax's
-deterministic evaluator runs before training and after the first epoch (fixed seed 0)."""
+deterministic evaluator runs before training and after each epoch (fixed seed 0)."""
 
 import csv
 import json
@@ -14,44 +15,78 @@ import numpy as np
 import pytest
 
 from dfm_jax.experiments import evaluate, train_dance
+from dfm_jax.learning import lean_ppo
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning import train as train_lib
+
+TINY = ["--tiny", "--conditioning", "deepmimic"]
 
 
 @pytest.fixture(scope="module")
 def tiny_train_run(tmp_path_factory):
   """`train_dance --tiny --conditioning deepmimic` killed after one epoch, then resumed to the planned total.
 
-  Returns (run folder, summary.json of the first session, summary.json of the resumed one). The tiny task is
-  learnable (see `train_dance.configs`), so tests of learning and of resume share one compiled training program."""
+  Between the two, metrics.csv loses the first epoch's row and ends in a torn line, as a kill between the checkpoint
+  and the row's write (or during the write) would leave it. Returns (run folder, summary.json of the first session,
+  summary.json of the resumed one, the first session's metrics row)."""
   out = tmp_path_factory.mktemp("tiny_run")
-  args = ["--out", str(out), "--tiny", "--conditioning", "deepmimic"]
-  assert train_dance.main(args + ["--max-epochs", "1"]) == 0
+  assert train_dance.main(["--out", str(out), "--max-epochs", "1"] + TINY) == 0
   first = json.loads((out / "summary.json").read_text())
-  assert train_dance.main(args) == 0
-  return out, first, json.loads((out / "summary.json").read_text())
+  with (out / "metrics.csv").open() as f:
+    lost = next(csv.DictReader(f))
+  header = (out / "metrics.csv").read_text().splitlines()[0]
+  (out / "metrics.csv").write_text(header + "\n" + header.split(",")[0][:2])  # No row, and a torn one.
+  assert train_dance.main(["--out", str(out)] + TINY) == 0
+  return out, first, json.loads((out / "summary.json").read_text()), lost
 
 
 @pytest.mark.slow
-def test_resume_continues_to_total(tiny_train_run):
-  out, first, summary = tiny_train_run
+def test_resume_continues_to_total_and_keeps_every_metrics_row(tiny_train_run):
+  out, first, summary, lost = tiny_train_run
   _, ppo = train_dance.configs("deepmimic", "tiny", None)
   plan = train_lib.plan_epochs(ppo)
   assert first["env_steps"] == plan.epoch_steps and first["resumed_from_step"] == 0
   assert summary["resumed_from_step"] == plan.epoch_steps
-  assert summary["env_steps"] == plan.total_steps
+  assert summary["env_steps"] == plan.total_steps and summary["complete"]
   # The time spent compiling (counted from jax.monitoring's events) is part of the session's wall-clock time.
   assert 0.0 < first["compile_s"] < first["wall_time_s"]
   assert np.isfinite(summary["imitation_reward"]) and 0.0 < summary["imitation_reward"] <= 1.0
   steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir())
   assert steps == [plan.epoch_steps * (i + 1) for i in range(plan.num_epochs)]
   with (out / "metrics.csv").open() as f:
-    assert [int(float(r["step"])) for r in csv.DictReader(f)] == steps
+    rows = list(csv.DictReader(f))
+  assert [int(float(r["step"])) for r in rows] == steps
+  # The lost row came back from the checkpoint's own record.
+  assert float(rows[0]["imitation_per_step"]) == pytest.approx(float(lost["imitation_per_step"]))
+  config = json.loads((out / train_lib.CONFIG_FILE).read_text())
+  assert config["env"]["physics_impl"] == "jax" and config["env"]["reset_pool_size"] == 4  # Resolved: 16 envs / 4.
+
+
+@pytest.mark.slow
+def test_first_epoch_beats_untrained_policy(tiny_train_run):
+  _, first, _, _ = tiny_train_run
+  before, after = first["eval_before"], first["eval_after"]
+  assert all(np.isfinite(v) for v in (*before.values(), *after.values())), first
+  # No falls either way on this task, so episode reward compares like for like.
+  assert before["episode_length"] == after["episode_length"] == 20.0, first
+  # exp(-||q* - q||^2) per step: the untrained policy sits near exp(-0.34) = 0.71 (the offset's squared norm).
+  assert after["imitation_per_step"] > before["imitation_per_step"] + 0.08, first
+  assert after["episode_reward"] > 1.1 * before["episode_reward"], first
+  # Episode metrics are averaged on the device over the episodes that ended in the epoch: every one ran 20 steps.
+  assert first["episode_length"] == 20.0 and 0.0 < first["imitation_reward"] <= 1.0, first
+
+
+@pytest.mark.slow
+def test_resumed_session_starts_from_the_learned_policy(tiny_train_run):
+  _, first, resumed, _ = tiny_train_run
+  # The resumed session restores the first session's policy (not a fresh one): its evaluation before training
+  # already shows the first epoch's gain. (Its own epoch is not asserted to help: the optimiser restarts on resume.)
+  assert resumed["eval_before"]["imitation_per_step"] > first["eval_before"]["imitation_per_step"] + 0.05
 
 
 @pytest.mark.slow
 def test_policy_loads_and_evaluates(tiny_train_run, tmp_path):
-  out, _, _ = tiny_train_run
+  out, _, _, _ = tiny_train_run
   _, env_cfg, meta = policy_lib.load_policy(out / "policy")
   assert env_cfg.conditioning == "deepmimic" and env_cfg.action_mode == "home" and meta["step"] > 0
   result = evaluate.rollout(out / "policy")
@@ -66,39 +101,46 @@ def test_policy_loads_and_evaluates(tiny_train_run, tmp_path):
 
 
 @pytest.mark.slow
-def test_first_epoch_beats_untrained_policy(tiny_train_run):
-  _, first, _ = tiny_train_run
-  before, after = first["eval_before"], first["eval_after"]
-  assert all(np.isfinite(v) for v in (*before.values(), *after.values())), first
-  # No falls either way on this task, so episode reward compares like for like.
-  assert before["episode_length"] == after["episode_length"] == 20.0, first
-  # exp(-||q* - q||^2) per step: the untrained policy sits near exp(-0.34) = 0.71 (the offset's squared norm).
-  assert after["imitation_per_step"] > before["imitation_per_step"] + 0.08, first
-  assert after["episode_reward"] > 1.1 * before["episode_reward"], first
+def test_a_diverged_epoch_stops_with_the_last_good_checkpoint_and_exports_nothing(tiny_train_run, tmp_path,
+                                                                                 monkeypatch, capsys):
+  """The second epoch reports a non-finite loss (as ppo.learning_rate=1e6 makes it): exit 2 with the step and the
+  likely cause, the first epoch's checkpoint kept, no checkpoint of the diverged epoch, no policy folder."""
+  del tiny_train_run  # Its programs are compiled: this run shares them.
+  calls = []
+  real = lean_ppo.non_finite
+  def second_epoch_diverges(losses, params):
+    calls.append(1)
+    return ["total_loss"] if len(calls) == 2 else real(losses, params)
+  monkeypatch.setattr(lean_ppo, "non_finite", second_epoch_diverges)
+  out = tmp_path / "run"
+  assert train_dance.main(["--out", str(out)] + TINY) == 2
+  err = capsys.readouterr().err
+  _, ppo = train_dance.configs("deepmimic", "tiny", None)
+  step = train_lib.plan_epochs(ppo).epoch_steps
+  assert err.startswith("error: training diverged: non-finite total_loss in the epoch ending at env step "
+                        f"{2 * step:,d}") and "ppo.learning_rate = 0.003 too high" in err, err
+  assert "Traceback" not in err
+  assert [int(p.name) for p in (out / "checkpoints").iterdir()] == [step]
+  assert not (out / "policy").exists() and not (out / "summary.json").exists()
 
 
-@pytest.mark.slow
-def test_resumed_session_starts_from_the_learned_policy(tiny_train_run):
-  _, first, resumed = tiny_train_run
-  # The resumed session restores the first session's policy (not a fresh one): its evaluation before training
-  # already shows the first epoch's gain. (Its own epoch is not asserted to help: brax restarts Adam on resume, and
-  # at the tiny task's lr 3e-3 that epoch has been seen to undo much of the gain; see the learning stage notes.)
-  assert resumed["eval_before"]["imitation_per_step"] > first["eval_before"]["imitation_per_step"] + 0.05
-
-
-def test_training_refuses_an_env_without_auto_reset(tmp_path):
-  env_cfg, ppo = train_dance.configs("deepmimic", "tiny", None)
-  with pytest.raises(ValueError, match="DanceEnvConfig.auto_reset = False is for evaluation envs"):
-    train_lib.train(tmp_path / "run", env_cfg.replace(auto_reset=False), ppo, None, [], "none")
-  assert not (tmp_path / "run").exists()  # Refused before the run folder is made.
-
-
-def test_training_refuses_a_per_iteration_reset_pool_without_the_lean_trainer(tmp_path):
-  env_cfg, ppo = train_dance.configs("deepmimic", "tiny", None)
-  env_cfg = env_cfg.replace(reset_pool_size=4, reset_pool_refill="iteration")
-  with pytest.raises(ValueError, match="reset_pool_refill = 'iteration' needs the lean trainer"):
-    train_lib.train(tmp_path / "run", env_cfg, ppo, None, [], "none")
-  assert not (tmp_path / "run").exists()
+@pytest.mark.parametrize("assignment,match", [
+    ("ppo.learning_rate=nan", "PPOConfig.learning_rate: found nan; expected a finite number"),
+    ("ppo.discounting=2", "PPOConfig.discounting: found 2.0"), ("ppo.num_envs=-16", "PPOConfig.num_envs"),
+    ("env.noise_level=-1", "DanceEnvConfig.noise_level"), ("ppo.num_minibatches=0", "PPOConfig.num_minibatches"),
+    ("ppo.episode_length=30", "PPOConfig.episode_length = 30 differs from DanceEnvConfig.episode_length = 20"),
+    ("env.auto_reset=false", "auto_reset = False is for evaluation envs"),
+    ("env.reset_pool_size=-1", "DanceEnvConfig.reset_pool_size")])
+def test_cli_refuses_bad_configs_before_making_the_run_folder(tmp_path, capsys, assignment, match):
+  out = tmp_path / "run"
+  try:  # A bad value exits through argparse (SystemExit), a cross-field error through main's return.
+    code = train_dance.main(["--out", str(out), "--set", assignment] + TINY)
+  except SystemExit as e:
+    code = e.code
+  assert code == 2
+  err = capsys.readouterr().err
+  assert "error: " in err and match in err and "Traceback" not in err, err
+  assert not out.exists()
 
 
 def test_a_run_folder_saved_before_a_config_field_existed_still_resumes(tmp_path):
@@ -108,12 +150,20 @@ def test_a_run_folder_saved_before_a_config_field_existed_still_resumes(tmp_path
   assert train_lib._prepare_run_dir(tmp_path, config) == 0  # Reads it back: the same.
   older = json.loads((tmp_path / train_lib.CONFIG_FILE).read_text())
   del older["env"]["auto_reset"]  # As saved before the field was added: its default applies.
+  older["ppo"]["trainer"] = "brax"  # A retired field, with the value that meant what the trainer does.
   (tmp_path / train_lib.CONFIG_FILE).write_text(json.dumps(older))
   assert train_lib._prepare_run_dir(tmp_path, config) == 0
   other = train_lib._run_config(env_cfg.replace(action_scale=0.3), ppo, train_dance.network_config("tiny"),
                                 ["a", "b"], "none")
   with pytest.raises(ValueError, match=r"different config \(sections \['env'\] differ\)"):
     train_lib._prepare_run_dir(tmp_path, other)
+
+
+def test_gpu_configuration_is_the_fast_one():
+  env, ppo = train_dance.configs("dfm", "gpu", None)
+  assert (ppo.num_envs, ppo.batch_size, ppo.num_evals, ppo.num_timesteps) == (8192, 2048, 18, 36_765_696)
+  assert ppo.network_precision == "tensorfloat32" and env.reset_pool_refill == "iteration"
+  assert env.physics_impl == "auto" and env.reset_pool_size == 0  # Resolved by train.check_config at start.
 
 
 def test_stop_reason_time_limit_and_imitation_goal():

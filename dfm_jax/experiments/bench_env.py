@@ -8,7 +8,7 @@ training wrappers (EpisodeWrapper, Vmap, full reset); no-reset = the same withou
 episodes step on), so full vs no-reset is the cost of computing a fresh reset for every env at every step; pool = the
 full step with `--reset-pool` fresh resets per step shared among the ended envs (DanceEnvConfig.reset_pool_size);
 iteration pool = the full step with `--iteration-pool` fresh resets drawn once per `--unroll-length` steps, as the
-lean trainer draws them once per PPO iteration (DanceEnvConfig.reset_pool_refill = "iteration"; it runs
+trainer draws them once per PPO iteration (DanceEnvConfig.reset_pool_refill = "iteration"; it runs
 steps // unroll-length such stretches).
 Env steps/s = envs * steps / wall-clock of the timed scan.
 The effective DanceEnvConfig is saved in the results file under "env_config".
@@ -113,6 +113,8 @@ def main(argv=None) -> int:
     config = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(conditioning=args.conditioning)}, args.set)["env"]
   except ValueError as e:
     parser.error(str(e))
+  config, physics = cfg_lib.resolve_physics_impl(config)
+  print(physics)
   # Lookup cost does not depend on the table's contents: 170 synthetic 600-frame clips, stand-in latents.
   table = reference.build_reference_table(testing.synthetic_clips(170, 600), config, model="standin",
                                           rep=testing.standin_representation())

@@ -116,7 +116,8 @@ def main(argv=None) -> int:
   args = parser.parse_args(argv)
   if "paper" not in args.variants:
     parser.error("--variants: expected 'paper' among them (the drift is measured against it)")
-  base = cfg_lib.DanceEnvConfig(conditioning="deepmimic", noise_level=0.0)
+  # MJX-JAX unless a variant names Warp: the variants compare options of one backend.
+  base = cfg_lib.DanceEnvConfig(conditioning="deepmimic", noise_level=0.0, physics_impl="jax")
   clips = library.all_clips()
   table = reference.build_reference_table(clips, base)
   results = {"device": str(jax.devices()[0]), "envs": args.envs, "steps": args.steps,

@@ -34,11 +34,13 @@ TINY_TASK_AMPLITUDE = 0.1
 
 def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cfg_lib.DanceEnvConfig,
                                                                               cfg_lib.PPOConfig]:
-  """'gpu': paper/FLD defaults; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task in seconds for tests
+  """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task in seconds for tests
   (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the lr)."""
   env = cfg_lib.DanceEnvConfig(conditioning=conditioning)
   ppo = cfg_lib.PPOConfig()
-  if mode == "cpu":
+  if mode == "gpu":  # The fastest configuration measured to learn as well as FLD's 4096 envs (RESULTS.md, Stage 3).
+    ppo = ppo.replace(num_timesteps=36_765_696, num_envs=8192, batch_size=2048, num_evals=18)
+  elif mode == "cpu":
     env = env.replace(episode_length=200, fld_start_stride=50)
     ppo = ppo.replace(num_timesteps=1_500_000, num_envs=32, batch_size=8, unroll_length=24, episode_length=200,
                       num_evals=11)
@@ -88,17 +90,6 @@ def load_inputs(conditioning: str, mode: str):
   return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
 
 
-def init_distributed() -> None:
-  """jax.distributed.initialize() before any other JAX call, so brax's ppo.train spans every process's devices.
-  jax reads JAX_COORDINATOR_ADDRESS itself; JAX_NUM_PROCESSES and JAX_PROCESS_ID are read here (on SLURM and other
-  clusters jax detects all three when they are unset)."""
-  env = {k: os.environ.get(k) for k in ("JAX_NUM_PROCESSES", "JAX_PROCESS_ID")}
-  jax.distributed.initialize(num_processes=int(env["JAX_NUM_PROCESSES"]) if env["JAX_NUM_PROCESSES"] else None,
-                             process_id=int(env["JAX_PROCESS_ID"]) if env["JAX_PROCESS_ID"] else None)
-  print(f"jax.distributed: process {jax.process_index()} of {jax.process_count()}, "
-        f"{jax.local_device_count()} local / {jax.device_count()} devices")
-
-
 def main(argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -110,29 +101,29 @@ def main(argv=None) -> int:
   parser.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (tests)")
   parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                       help="stop after the last epoch expected to end within this time (resume to go on)")
-  parser.add_argument("--distributed", action="store_true",
-                      help="multi-host run: jax.distributed.initialize() from JAX_COORDINATOR_ADDRESS, "
-                           "JAX_NUM_PROCESSES, JAX_PROCESS_ID (see experiments/MULTI_GPU.md)")
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
   args = parser.parse_args(argv)
-  if args.distributed:
-    init_distributed()
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
     print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "
           "cores); the paper-scale run needs a GPU.")
-  env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps)
   try:
+    env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps)
     env_cfg, ppo, network = apply_overrides(env_cfg, ppo, network_config(mode), args.set)
-  except ValueError as e:
+  except ValueError as e:  # A bad --set value or name, or a field out of its range (cfg_lib.ConfigError).
     parser.error(str(e))
-  clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
-  table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
-              max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
+  try:
+    train.check_config(env_cfg, ppo)  # Before the inputs load and the PAE compiles.
+    clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
+    table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
+    from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+    train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
+                max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
+  except (cfg_lib.ConfigError, train.TrainingError) as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
   return 0
 
 

@@ -15,9 +15,14 @@ ACTION_MODES = ("residual", "home")
 TASKS = ("imitation", "locomotion", "gaze")  # What the command asks besides dancing: nothing, yaw rate, head angles.
 COMMAND_SIZE = {"imitation": 0, "locomotion": 1, "gaze": 2}
 INTEGRATORS = ("euler", "implicitfast")  # Offered for the speed study (MJX also has RK4, about 4x the cost).
-PHYSICS_IMPLS = ("jax", "warp")  # mjx.put_model's impl: MJX in JAX, or MuJoCo Warp through MJX (optional extra).
+# mjx.put_model's impl: MJX in JAX, or MuJoCo Warp through MJX (optional extra); "auto" resolves to one of them.
+PHYSICS_IMPLS = ("auto", "jax", "warp")
 RESET_POOL_REFILLS = ("step", "iteration")  # When the reset pool is drawn afresh (DanceEnvConfig.reset_pool_refill).
 WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")  # warp.JaxCallableGraphMode names
+
+
+class ConfigError(ValueError):
+  """A config value out of its range, or two that do not fit together; the message names the field and the fix."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,18 +95,14 @@ class DanceEnvConfig:
   head_yaw_cmd_max: float = 0.5  # rad: head yaw ~ U(-max, max).
   zero_command_prob: float = 0.2  # Share of commands that are exactly zero (plain dancing stays in the data).
   command_resample_mean_s: float = 3.0  # Mean time between command changes within an episode.
-  # Training's auto-reset (env.wrap_for_training). 0: every step computes a fresh reset for every env and keeps it
-  # where an episode ended (exact, but a reset costs about one physics substep per env per step). P > 0: only P
-  # fresh resets per step, shared among the envs that ended, and the first episodes' time limits staggered so that
-  # ends spread over the steps; not part of the paper, and the committed policies trained with 0.
+  # Training's auto-reset (env.wrap_for_training): P fresh resets drawn once per PPO iteration, before its unroll,
+  # which the envs that end during it take in turn, and the first episodes' time limits staggered so that ends spread
+  # over the steps. One batched reset per iteration instead of one per env per step: on an H100 it made training 11 %
+  # faster and learned as well (experiments/RESULTS.md, Stage 3). Not part of the paper. 0: the trainer sizes it
+  # (`reset_pool_for`); an env wrapped outside the trainer with 0 resets every ended env afresh on each step.
+  # "step" draws the P resets on every step instead, as the committed policies trained (with P = 0: full resets).
   reset_pool_size: int = 0
-  # "step": the P fresh resets are drawn on every step. "iteration" (lean trainer only): P fresh resets are drawn
-  # once per PPO iteration, before its unroll, and the envs that end during it take them in turn (after P ends they
-  # take them again, each with a random stream of its own). One batched reset per iteration instead of a small one
-  # per step: on a GPU, 256 resets cost 62 % of what 8192 do (session 23; 256 per step are 14 % of a Warp
-  # iteration). Size P for the ends of one iteration: num_envs * unroll_length * unrolls per iteration /
-  # episode length, and more early in training, when falls end episodes sooner.
-  reset_pool_refill: str = "step"
+  reset_pool_refill: str = "iteration"
   # False for evaluation envs only: brax's evaluator counts each env's first episode, so an env that ended holds its
   # final state (env.HoldWhenDoneWrapper) instead of paying for a reset on every step; reset_pool_size is then unused.
   auto_reset: bool = True
@@ -112,51 +113,54 @@ class DanceEnvConfig:
   # False drops the 12 selfcol_* contact pairs from the physics: legs may then pass through each other, and the
   # Table III self-collision penalty (which counts those pairs' contacts) is always 0.
   self_collision_contacts: bool = True
-  # MJX's backend: "jax" (every committed policy), or "warp", MuJoCo Warp's kernels through MJX (MuJoCo Playground's
-  # default; `pip install warp-lang==1.18.0`, the version mujoco-mjx 3.17.0's [warp] extra pins). Warp keeps one
-  # contact buffer for all envs of a batch, sized warp_max_envs x 20 (a step here makes at most 19 contacts), so a
-  # batch may hold at most warp_max_envs envs; and it runs on one device only.
-  physics_impl: str = "jax"
+  # MJX's backend: "auto" is MuJoCo Warp's kernels through MJX (MuJoCo Playground's default; the `warp` extra,
+  # warp-lang 1.18.0 as mujoco-mjx 3.17.0 pins) where warp-lang imports and one GPU is the only device, else MJX in
+  # JAX ("jax", every committed policy); `resolve_physics_impl` says which. On an H100, PPO trained on Warp more than
+  # twice as fast and its policy tracks as well (experiments/RESULTS.md, Stage 3). Warp keeps one contact buffer for
+  # all envs of a batch, sized warp_max_envs x 20 (a step makes at most 19 contacts): a batch holds <= warp_max_envs.
+  physics_impl: str = "auto"
   warp_max_envs: int = 8192
-  warp_graph_mode: str = ""  # "": MJX's default (WARP on a GPU: Warp captures CUDA graphs); or one of WARP_GRAPH_MODES.
+  # "": MJX's default (WARP on a GPU: Warp captures CUDA graphs); or one of WARP_GRAPH_MODES.
+  warp_graph_mode: str = ""
 
   def __post_init__(self):
     if self.conditioning not in CONDITIONINGS:
-      raise ValueError(f"DanceEnvConfig.conditioning: found {self.conditioning!r}; expected one of {CONDITIONINGS}")
+      raise ConfigError(f"DanceEnvConfig.conditioning: found {self.conditioning!r}; expected one of {CONDITIONINGS}")
     if self.task not in TASKS:
-      raise ValueError(f"DanceEnvConfig.task: found {self.task!r}; expected one of {TASKS}")
+      raise ConfigError(f"DanceEnvConfig.task: found {self.task!r}; expected one of {TASKS}")
     if self.action_mode not in ACTION_MODES:
-      raise ValueError(f"DanceEnvConfig.action_mode: found {self.action_mode!r}; expected one of {ACTION_MODES}")
+      raise ConfigError(f"DanceEnvConfig.action_mode: found {self.action_mode!r}; expected one of {ACTION_MODES}")
+    check_fields(self, counts=("episode_length", "fld_start_stride", "warp_max_envs"),
+                 positive=("ctrl_dt", "sim_dt", "action_scale", "head_action_gain", "tilt_limit_rad",
+                           "yaw_rate_sigma_sq", "command_resample_mean_s"),
+                 nonnegative=("noise_level", "air_time_threshold_s", "head_orientation_gain", "yaw_rate_cmd_max",
+                              "head_yaw_cmd_max"),
+                 finite=("head_pitch_cmd_min", "head_pitch_cmd_max"), unit=(("zero_command_prob", True),))
+    check_fields(self.noise, nonnegative=tuple(f.name for f in dataclasses.fields(self.noise)))
+    check_fields(self.reward_scales, finite=tuple(f.name for f in dataclasses.fields(self.reward_scales)))
     ratio = self.ctrl_dt / self.sim_dt
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
-      raise ValueError(f"DanceEnvConfig.ctrl_dt / sim_dt: found {ratio}; expected a positive integer")
-    for name in ("episode_length", "fld_start_stride"):
-      if getattr(self, name) < 1:
-        raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected >= 1")
+      raise ConfigError(f"DanceEnvConfig.ctrl_dt / sim_dt: found {ratio}; expected a positive integer")
+    if self.head_pitch_cmd_min > self.head_pitch_cmd_max:
+      raise ConfigError(f"DanceEnvConfig.head_pitch_cmd_min = {self.head_pitch_cmd_min} is above head_pitch_cmd_max "
+                        f"= {self.head_pitch_cmd_max}; expected min <= max")
     if self.solver_iterations < 0:
-      raise ValueError(f"DanceEnvConfig.solver_iterations: found {self.solver_iterations}; expected >= 1, or 0 for "
-                       "the scene XML's")
+      raise ConfigError(f"DanceEnvConfig.solver_iterations: found {self.solver_iterations}; expected >= 1, or 0 for "
+                        "the scene XML's")
     if self.integrator and self.integrator not in INTEGRATORS:
-      raise ValueError(f"DanceEnvConfig.integrator: found {self.integrator!r}; expected one of {INTEGRATORS}, or "
-                       "'' for the scene XML's")
+      raise ConfigError(f"DanceEnvConfig.integrator: found {self.integrator!r}; expected one of {INTEGRATORS}, or "
+                        "'' for the scene XML's")
     if self.physics_impl not in PHYSICS_IMPLS:
-      raise ValueError(f"DanceEnvConfig.physics_impl: found {self.physics_impl!r}; expected one of {PHYSICS_IMPLS}")
+      raise ConfigError(f"DanceEnvConfig.physics_impl: found {self.physics_impl!r}; expected one of {PHYSICS_IMPLS}")
     if self.warp_graph_mode and self.warp_graph_mode not in WARP_GRAPH_MODES:
-      raise ValueError(f"DanceEnvConfig.warp_graph_mode: found {self.warp_graph_mode!r}; expected one of "
-                       f"{WARP_GRAPH_MODES}, or '' for MJX's default")
-    if self.warp_max_envs < 1:
-      raise ValueError(f"DanceEnvConfig.warp_max_envs: found {self.warp_max_envs}; expected >= 1")
+      raise ConfigError(f"DanceEnvConfig.warp_graph_mode: found {self.warp_graph_mode!r}; expected one of "
+                        f"{WARP_GRAPH_MODES}, or '' for MJX's default")
     if self.reset_pool_size < 0:
-      raise ValueError(f"DanceEnvConfig.reset_pool_size: found {self.reset_pool_size}; expected >= 0 (0: full reset)")
+      raise ConfigError(f"DanceEnvConfig.reset_pool_size: found {self.reset_pool_size}; expected >= 0 (0: the "
+                        "trainer sizes it)")
     if self.reset_pool_refill not in RESET_POOL_REFILLS:
-      raise ValueError(f"DanceEnvConfig.reset_pool_refill: found {self.reset_pool_refill!r}; expected one of "
-                       f"{RESET_POOL_REFILLS}")
-    if self.reset_pool_refill == "iteration" and self.reset_pool_size == 0:
-      raise ValueError("DanceEnvConfig.reset_pool_refill = 'iteration' draws reset_pool_size fresh resets per "
-                       "iteration; found reset_pool_size 0: set env.reset_pool_size, e.g. 1024")
-    for name in ("action_scale", "head_action_gain"):
-      if not getattr(self, name) > 0:
-        raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected > 0")
+      raise ConfigError(f"DanceEnvConfig.reset_pool_refill: found {self.reset_pool_refill!r}; expected one of "
+                        f"{RESET_POOL_REFILLS}")
 
   @property
   def n_substeps(self) -> int:
@@ -191,7 +195,41 @@ class DanceEnvConfig:
       data["noise"] = NoiseScales(**data["noise"])
     if "scene_xml" in data:
       data["scene_xml"] = _local_robot_path(data["scene_xml"])
-    return cls(**data)
+    for name, value in LEGACY_ENV_DEFAULTS.items():  # What a config saved before the field existed trained with.
+      data.setdefault(name, value)
+    return _build(cls, data, source)
+
+
+def resolve_physics_impl(config: DanceEnvConfig) -> tuple[DanceEnvConfig, str]:
+  """(config with physics_impl "jax" or "warp", a line that says which and why). "auto" is Warp where warp-lang
+  imports and the only device is a GPU (Warp runs on one device), MJX-JAX otherwise."""
+  import jax  # pylint: disable=import-outside-toplevel
+  if config.physics_impl != "auto":
+    return config, f"physics: MJX-{'JAX' if config.physics_impl == 'jax' else 'Warp'} (env.physics_impl)"
+  if jax.default_backend() != "gpu":
+    return config.replace(physics_impl="jax"), f"physics: MJX-JAX (no GPU: {jax.default_backend()})"
+  if jax.device_count() > 1:
+    return config.replace(physics_impl="jax"), (f"physics: MJX-JAX ({jax.device_count()} devices; Warp runs on one: "
+                                                 "CUDA_VISIBLE_DEVICES=0 for it)")
+  try:
+    import warp  # pylint: disable=import-outside-toplevel
+  except ImportError:
+    return config.replace(physics_impl="jax"), ("physics: MJX-JAX (warp-lang not installed; pip install -e '.[warp]' "
+                                                "for MJX-Warp)")
+  return config.replace(physics_impl="warp"), f"physics: MJX-Warp (warp-lang {warp.__version__} found)"
+
+
+def reset_pool_for(config: DanceEnvConfig, num_envs: int, num_devices: int = 1) -> DanceEnvConfig:
+  """config with its training reset pool sized: reset_pool_size 0 becomes num_envs / 4 (2048 at 8192 envs, the size
+  measured fastest, experiments/RESULTS.md, Stage 3), rounded up to a multiple of `num_devices`, which share it."""
+  if config.reset_pool_size:
+    return config
+  size = max(num_envs // 4, 1)
+  return config.replace(reset_pool_size=-(-size // num_devices) * num_devices)
+
+
+# DanceEnvConfig fields whose default changed: a saved config without them trained with these values.
+LEGACY_ENV_DEFAULTS = {"physics_impl": "jax", "reset_pool_refill": "step"}
 
 
 def _local_robot_path(path: str) -> str:
@@ -215,19 +253,21 @@ def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfi
   widens the head's action scale (GAZE_HEAD_ACTION_GAIN)."""
   scales = {"locomotion": RewardScales.locomotion, "gaze": RewardScales.gaze}
   if task not in scales:
-    raise ValueError(f"curriculum_env_config: task {task!r}; expected one of {sorted(scales)}")
+    raise ConfigError(f"curriculum_env_config: task {task!r}; expected one of {sorted(scales)}")
   config = imitation.replace(task=task, reward_scales=scales[task]())
   return config.replace(head_action_gain=GAZE_HEAD_ACTION_GAIN) if task == "gaze" else config
 
 
-TRAINERS = ("brax", "lean")
 NETWORK_PRECISIONS = ("highest", "tensorfloat32")  # jax.default_matmul_precision names
-NOT_BRAX_FIELDS = ("trainer", "network_precision")  # PPOConfig fields that choose our trainer's behaviour
+LEARNING_RATE_SCHEDULES = ("ADAPTIVE_KL", "NONE")  # brax's ppo LearningRateSchedule names that lean_ppo implements
+# Fields of run folders and policies saved by earlier versions, which a saved config may still hold. Each had one value
+# that meant what the trainer does now (the other: a trainer or an option that is gone); from_json drops them then.
+RETIRED_PPO_FIELDS = {"trainer": ("brax", "lean"), "bootstrap_on_timeout": (False,), "num_resets_per_eval": (0,)}
 
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
-  """brax `ppo.train` keyword arguments (same names, so a typo fails at the call).
+  """The PPO of `lean_ppo` (brax's algorithm and argument names).
 
   Defaults follow FLD's rsl_rl PPO (fld_pae_reference.md section 3), which DFM adheres to: 4096 envs, 24 steps per
   env, 5 epochs, 4 minibatches, lr 1e-3 with adaptive KL (desired 0.01), clip 0.2, entropy 0.01, gamma 0.99,
@@ -252,36 +292,35 @@ class PPOConfig:
   vf_loss_coefficient: float = 2.0
   reward_scaling: float = 1.0
   normalize_observations: bool = True
-  bootstrap_on_timeout: bool = False
   num_evals: int = 21  # Checkpoints and progress lines: num_evals - 1 epochs.
-  num_resets_per_eval: int = 0  # Our wrapper resets each env fully on done (see env.wrap_for_training).
   action_repeat: int = 1
   seed: int = 0
   run_evals: bool = False  # brax's evaluator before training and after each epoch (tests of learning turn it on).
-  num_eval_envs: int = 16  # brax compiles the evaluator's reset even when run_evals is off: keep it small.
+  num_eval_envs: int = 16
   deterministic_eval: bool = True  # Evaluate the policy mean, so before/after numbers are not sampling noise.
-  # Not a brax argument (brax_kwargs leaves it out): "brax" is brax's ppo.train (every device, processes too); "lean"
-  # is lean_ppo.train, the same algorithm in a loop of ours that keeps the epoch on the devices (the local ones).
-  trainer: str = "brax"
-  # Not a brax argument either: the matmul precision of the actor and critic in the lean trainer. The MJX physics
-  # keeps the process's `highest` (mjx_performance.md 4a). On an H100, TF32 cut SGD from 71 to 43 ms per iteration
-  # (bench_ppo, experiments/RESULTS.md, Stage 3, session 10); training learned the same (session 19).
-  network_precision: str = "highest"
+  # The matmul precision of the actor and critic; the MJX physics keeps the process's `highest` (mjx_performance.md
+  # 4a). On an H100, TF32 cut SGD from 71 to 43 ms per iteration and training learned the same (experiments/RESULTS.md,
+  # Stage 3); on a CPU it changes nothing.
+  network_precision: str = "tensorfloat32"
 
   def __post_init__(self):
-    if self.trainer not in TRAINERS:
-      raise ValueError(f"PPOConfig.trainer: found {self.trainer!r}; expected one of {list(TRAINERS)}")
+    check_fields(self, counts=("num_timesteps", "num_envs", "episode_length", "unroll_length", "batch_size",
+                               "num_minibatches", "num_updates_per_batch", "action_repeat", "num_eval_envs"),
+                 positive=("learning_rate", "desired_kl", "clipping_epsilon", "max_grad_norm", "reward_scaling"),
+                 nonnegative=("vf_loss_coefficient",), finite=("entropy_cost",),
+                 unit=(("discounting", False), ("gae_lambda", True)))
     if self.network_precision not in NETWORK_PRECISIONS:
-      raise ValueError(f"PPOConfig.network_precision: found {self.network_precision!r}; expected one of "
-                       f"{list(NETWORK_PRECISIONS)}")
-    if self.network_precision != "highest" and self.trainer != "lean":
-      raise ValueError(f"PPOConfig.network_precision = {self.network_precision!r} needs the lean trainer; set "
-                       "--set ppo.trainer=lean, or ppo.network_precision=highest for brax's")
+      raise ConfigError(f"PPOConfig.network_precision: found {self.network_precision!r}; expected one of "
+                         f"{list(NETWORK_PRECISIONS)}")
+    if self.learning_rate_schedule not in LEARNING_RATE_SCHEDULES:
+      raise ConfigError(f"PPOConfig.learning_rate_schedule: found {self.learning_rate_schedule!r}; expected one of "
+                         f"{list(LEARNING_RATE_SCHEDULES)}")
     if (self.batch_size * self.num_minibatches) % self.num_envs:
-      raise ValueError(f"PPOConfig: batch_size * num_minibatches = {self.batch_size * self.num_minibatches} must be "
-                       f"a multiple of num_envs = {self.num_envs} (brax ppo.train)")
+      raise ConfigError(f"PPOConfig: batch_size * num_minibatches = {self.batch_size * self.num_minibatches} must be "
+                         f"a multiple of num_envs = {self.num_envs} (each iteration unrolls every env); set "
+                         "ppo.batch_size or ppo.num_minibatches")
     if self.num_evals < 2:
-      raise ValueError(f"PPOConfig.num_evals: found {self.num_evals}; expected >= 2 (one checkpoint per epoch)")
+      raise ConfigError(f"PPOConfig.num_evals: found {self.num_evals}; expected >= 2 (one checkpoint per epoch)")
 
   def replace(self, **changes) -> "PPOConfig":
     return dataclasses.replace(self, **changes)
@@ -289,14 +328,23 @@ class PPOConfig:
   def to_json(self) -> dict[str, Any]:
     return dataclasses.asdict(self)
 
-  def brax_kwargs(self) -> dict[str, Any]:
-    """brax ppo.train's keyword arguments: every field but ours (NOT_BRAX_FIELDS)."""
-    return {k: v for k, v in self.to_json().items() if k not in NOT_BRAX_FIELDS}
-
   @classmethod
   def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "PPOConfig":
+    """Rebuilds a config saved by `to_json`; `source` names the file in errors. A field that is retired
+    (RETIRED_PPO_FIELDS) is dropped where it holds what the trainer does, refused otherwise; a field that the save
+    predates gets the value it meant then (network_precision: `highest`)."""
+    if not isinstance(data, dict):
+      _check_fields(cls, data, source)
+    data = dict(data)
+    for name, meaning_now in RETIRED_PPO_FIELDS.items():
+      if name in data:
+        value = data.pop(name)
+        if value not in meaning_now:
+          raise ConfigError(f"{source}: PPOConfig.{name} = {value!r} is no longer supported; expected one of "
+                             f"{list(meaning_now)} or the field removed")
+    data.setdefault("network_precision", "highest")
     _check_fields(cls, data, source)
-    return cls(**data)
+    return _build(cls, data, source)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -312,7 +360,7 @@ class EpochPlan:
 
 
 def plan_epochs(ppo: PPOConfig) -> EpochPlan:
-  """The same arithmetic as brax ppo.train (num_training_steps_per_epoch = ceil(...)); lean_ppo follows it."""
+  """brax ppo.train's arithmetic (num_training_steps_per_epoch = ceil(...)), which lean_ppo follows."""
   per_update = ppo.batch_size * ppo.unroll_length * ppo.num_minibatches * ppo.action_repeat
   epochs = ppo.num_evals - 1
   updates = math.ceil(ppo.num_timesteps / (epochs * per_update))
@@ -320,13 +368,13 @@ def plan_epochs(ppo: PPOConfig) -> EpochPlan:
 
 
 def check_split_over_devices(ppo: PPOConfig, num_devices: int, devices: str) -> None:
-  """Both trainers give each device num_envs / n envs and batch_size / n of every minibatch; `devices` names them
-  in the message ("devices brax splits it over")."""
+  """Each device takes num_envs / n envs and batch_size / n of every minibatch; `devices` names them in the message
+  ("local devices the trainer splits it over")."""
   for name in ("num_envs", "batch_size"):
     if getattr(ppo, name) % num_devices:
-      raise ValueError(f"PPOConfig.{name} = {getattr(ppo, name)} is not divisible by the {num_devices} {devices}; "
-                       f"set --set ppo.{name}=<a multiple of {num_devices}> or expose fewer devices "
-                       "(CUDA_VISIBLE_DEVICES)")
+      raise ConfigError(f"PPOConfig.{name} = {getattr(ppo, name)} is not divisible by the {num_devices} {devices}; "
+                        f"set --set ppo.{name}=<a multiple of {num_devices}> or expose fewer devices "
+                        "(CUDA_VISIBLE_DEVICES)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -337,9 +385,9 @@ class NetworkConfig:
 
   def __post_init__(self):
     if not self.hidden or min(self.hidden) < 1:
-      raise ValueError(f"NetworkConfig.hidden: found {self.hidden}; expected positive layer widths")
+      raise ConfigError(f"NetworkConfig.hidden: found {self.hidden}; expected positive layer widths")
     if self.init_noise_std <= 0:
-      raise ValueError(f"NetworkConfig.init_noise_std: found {self.init_noise_std}; expected > 0")
+      raise ConfigError(f"NetworkConfig.init_noise_std: found {self.init_noise_std}; expected > 0")
 
   def replace(self, **changes) -> "NetworkConfig":
     return dataclasses.replace(self, **changes)
@@ -353,16 +401,56 @@ class NetworkConfig:
     data = dict(data)
     if "hidden" in data:
       data["hidden"] = tuple(int(h) for h in data["hidden"])
-    return cls(**data)
+    return _build(cls, data, source)
 
 
 def _check_fields(cls, data: Any, source: str) -> None:
   if not isinstance(data, dict):
-    raise ValueError(f"{source}: found {type(data).__name__}; expected a JSON object for {cls.__name__}")
+    raise ConfigError(f"{source}: found {type(data).__name__}; expected a JSON object for {cls.__name__}")
   known = {f.name for f in dataclasses.fields(cls)}
   unknown = sorted(set(data) - known)
   if unknown:
-    raise ValueError(f"{source}: unknown {cls.__name__} fields {unknown}; expected a subset of {sorted(known)}")
+    raise ConfigError(f"{source}: unknown {cls.__name__} fields {unknown}; expected a subset of {sorted(known)}")
+
+
+def _build(cls, data: dict[str, Any], source: str):
+  """cls(**data), with a value of the wrong type (a string for a count) reported as a ConfigError naming `source`."""
+  try:
+    return cls(**data)
+  except ConfigError as e:
+    raise ConfigError(f"{source}: {e}") from None
+  except TypeError as e:
+    raise ConfigError(f"{source}: {cls.__name__}: {e}") from None
+
+
+def check_fields(config: Any, counts=(), positive=(), nonnegative=(), finite=(), unit=()) -> None:
+  """Range checks of a config's fields, each failing with the field, its value and the expected range: `counts`
+  integers >= 1, `positive` finite > 0, `nonnegative` finite >= 0, `finite` any finite number, `unit` (name,
+  zero_allowed) in (0, 1] or [0, 1]."""
+  name_of = lambda field: f"{type(config).__name__}.{field}"
+  def number(field):
+    value = getattr(config, field)
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+      raise ConfigError(f"{name_of(field)}: found {value!r}; expected a number")
+    if not math.isfinite(value):
+      raise ConfigError(f"{name_of(field)}: found {value}; expected a finite number")
+    return value
+  for field in counts:
+    value = getattr(config, field)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+      raise ConfigError(f"{name_of(field)}: found {value!r}; expected an integer >= 1")
+  for field in positive:
+    if not number(field) > 0:
+      raise ConfigError(f"{name_of(field)}: found {getattr(config, field)}; expected > 0")
+  for field in nonnegative:
+    if not number(field) >= 0:
+      raise ConfigError(f"{name_of(field)}: found {getattr(config, field)}; expected >= 0")
+  for field in finite:
+    number(field)
+  for field, zero_allowed in unit:
+    value = number(field)
+    if not (0 <= value <= 1 if zero_allowed else 0 < value <= 1):
+      raise ConfigError(f"{name_of(field)}: found {value}; expected {'0 <=' if zero_allowed else '0 <'} value <= 1")
 
 
 def dumps(obj: Any) -> str:

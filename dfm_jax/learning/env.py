@@ -43,7 +43,7 @@ from mujoco import mjx
 
 from dfm_jax import robot
 from dfm_jax.learning import rewards
-from dfm_jax.learning.config import COMMAND_SIZE, DanceEnvConfig
+from dfm_jax.learning.config import COMMAND_SIZE, DanceEnvConfig, resolve_physics_impl
 from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_index
 
 REWARD_TERMS = ("joint_pos_imitation", "yaw_rate_tracking", "head_orientation_tracking", "torque",
@@ -126,6 +126,7 @@ class DanceEnv(brax_base.Env):
     if config.conditioning == "fld" and table.fld_q_star.shape[2] < config.episode_length + 1:
       raise ValueError(f"DanceEnv: FLD table covers {table.fld_q_star.shape[2]} steps; expected >= "
                        f"episode_length + 1 = {config.episode_length + 1}")
+    config = resolve_physics_impl(config)[0]  # "auto": Warp or JAX, as train.py says at start.
     self.config = config
     self.table = table
     self.mj_model = load_model(config)
@@ -454,11 +455,10 @@ class FullResetWrapper(brax_training.Wrapper):
   a random stream of its own), and `reset` starts brax's step counters at U{0, ..., episode_length - 1}, so that
   time limits, and with them resets, spread over the steps instead of all falling on one.
   refill_per_iteration (P > 0): the P fresh resets live in `info["reset_pool"]` and are drawn afresh only by
-  `refill_reset_pool`, which the lean trainer calls before each unroll; the envs that end take them in turn, counted
+  `refill_reset_pool`, which the trainer calls before each unroll; the envs that end take them in turn, counted
   by `info["reset_pool_used"]` (one count per env, all equal, so that it keeps the env axis that shard_map splits;
   the pool's axis is its P resets, split the same way). `reset` draws a first pool, which the first refill replaces.
-  A caller that never refills reuses the same P resets for the whole run: train.py allows this mode only with the
-  lean trainer."""
+  A caller that never refills reuses the same P resets for the whole run."""
 
   def __init__(self, env: brax_base.Env, pool_size: int = 0, episode_length: int = 1,
                refill_per_iteration: bool = False):
@@ -547,5 +547,5 @@ def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: in
   env = brax_training.VmapWrapper(env)
   if not config.auto_reset:
     return HoldWhenDoneWrapper(env)
-  return FullResetWrapper(env, config.reset_pool_size, episode_length,
-                          refill_per_iteration=config.reset_pool_refill == "iteration")
+  return FullResetWrapper(env, config.reset_pool_size, episode_length,  # Pool 0 (unsized): full resets.
+                          refill_per_iteration=config.reset_pool_refill == "iteration" and config.reset_pool_size > 0)

@@ -1,27 +1,30 @@
-"""brax's PPO in a loop of our own, built from brax's pieces, that keeps the whole epoch on the device.
+"""PPO as brax 0.14.2 implements it, in a loop of our own built from brax's pieces, that keeps the whole epoch on the
+device.
 
-Why: brax's `ppo.train` hands each iteration's episode metrics to the host (a `jax.debug.callback` inside its training
-scan, which our progress lines and the 0.9 gate read) and runs through `pmap` even on one device. On one H100 its
-iteration took 612 ms where its parts add up to 475 ms (experiments/RESULTS.md, Stage 3, session 10). Here the
-episode metrics are summed on the device and come back once per epoch, and an epoch is one jitted function of
-explicit state (`TrainingState`).
+Why not brax's `ppo.train`: it hands each iteration's episode metrics to the host (a `jax.debug.callback` inside its
+training scan, which the progress lines and the 0.9 gate read) and runs through `pmap` even on one device. On one
+H100 its iteration took 612 ms where its parts add up to 475 ms (experiments/RESULTS.md, Stage 3). Here the episode
+metrics are summed on the device and come back once per epoch, and an epoch is one jitted function of explicit state
+(`TrainingState`).
 
 The algorithm is brax 0.14.2's (`agents/ppo/train.py`, `training_step`), with the same pieces and order: the
 unroll (`acting.generate_unroll`, batch_size * num_minibatches / num_envs unrolls of unroll_length steps), then
 num_updates_per_batch shuffled passes of num_minibatches steps on `ppo_losses.compute_ppo_loss`, Adam after global
 norm clipping, the adaptive-KL learning rate per minibatch, and the observation normaliser updated after the passes
-(adaptive KL) or before them (otherwise). Policy params are brax's [normaliser, policy, value], so checkpoints,
-`policy.py` and evaluation take either trainer's policies.
+(adaptive KL) or before them (otherwise). Policy params are brax's [normaliser, policy, value], so checkpoints and
+`policy.py` are brax's format (`ppo.checkpoint`).
 
 On several local devices the epoch runs under `shard_map`: each device steps its share of the envs and shuffles its
 own minibatches, and gradients, the adaptive-KL statistic and the normaliser are averaged across devices, as brax's
 pmap does. On one device it is the plain jitted epoch, with no collectives.
 
-Episode metrics differ in one way: brax's logger averages the last 100 episodes that ended; here they are averaged
-over every episode that ended during the epoch (thousands at 8192 envs), which lags by half an epoch.
+Episode metrics are averaged over every episode that ended during the epoch (brax's logger: the last 100), which
+lags by half an epoch. After each epoch the losses, gradient norms and parameters must be finite (`NonFiniteError`
+otherwise, before the epoch's parameters reach the caller).
 """
 
 import functools
+import time
 from typing import Any, Callable, NamedTuple, Optional
 
 import jax
@@ -35,7 +38,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
 from jax.sharding import NamedSharding, PartitionSpec
 
-from dfm_jax.learning.config import PPOConfig, check_split_over_devices, plan_epochs
+from dfm_jax.learning.config import ConfigError, PPOConfig, check_split_over_devices, plan_epochs
 
 STATE_EXTRAS = ("truncation", "episode_metrics", "episode_done")  # What the loss and the metrics read of each state.
 DEVICE_AXIS = "envs"  # The mesh axis that splits the envs over local devices.
@@ -43,6 +46,14 @@ DEVICE_AXIS = "envs"  # The mesh axis that splits the envs over local devices.
 
 def _mean_over_devices(x, axis_name: Optional[str]):
   return x if axis_name is None else jax.lax.pmean(x, axis_name)
+
+
+class NonFiniteError(RuntimeError):
+  """An epoch produced a non-finite loss, gradient or parameter; `step` is the env step it ended at."""
+
+  def __init__(self, step: int, what: list[str]):
+    super().__init__(f"non-finite {', '.join(what)} in the epoch ending at env step {step:,d}")
+    self.step, self.what = step, what
 
 
 class TrainingState(NamedTuple):
@@ -55,9 +66,9 @@ class TrainingState(NamedTuple):
 
 
 def make_optimizer(ppo: PPOConfig) -> optax.GradientTransformation:
-  """Adam after global-norm clipping; with adaptive KL the learning rate is a hyperparameter it can rewrite."""
-  adam = (optax.inject_hyperparams(optax.adam)(learning_rate=ppo.learning_rate)
-          if ppo.learning_rate_schedule == "ADAPTIVE_KL" else optax.adam(ppo.learning_rate))
+  """Adam after global-norm clipping. The learning rate is a hyperparameter in the optimiser state (adaptive KL
+  rewrites it), also without adaptive KL, so that runs that differ only in it share one compiled program."""
+  adam = optax.inject_hyperparams(optax.adam)(learning_rate=ppo.learning_rate)
   return optax.chain(optax.clip_by_global_norm(ppo.max_grad_norm), adam)
 
 
@@ -136,9 +147,6 @@ def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransfo
   num_updates_per_batch shuffled passes of num_minibatches gradient steps, and the normaliser update. Under
   `axis_name` (shard_map) each device holds its share of the transitions, and the devices average their gradients,
   KL and normaliser statistics, so their parameters stay equal."""
-  if ppo.bootstrap_on_timeout:
-    raise ValueError("PPOConfig.bootstrap_on_timeout: the lean trainer does not implement it; set "
-                     "ppo.trainer=brax or ppo.bootstrap_on_timeout=False")
   adaptive_kl = ppo.learning_rate_schedule == "ADAPTIVE_KL"
   loss = functools.partial(ppo_losses.compute_ppo_loss, ppo_network=nets, entropy_cost=ppo.entropy_cost,
                            discounting=ppo.discounting, reward_scaling=ppo.reward_scaling, gae_lambda=ppo.gae_lambda,
@@ -149,6 +157,7 @@ def make_sgd_fn(nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransfo
     opt_state, params, key = carry
     key, key_loss = jax.random.split(key)
     (_, metrics), grads = loss_and_grad(params, normalizer, batch, key_loss)
+    metrics["grad_norm"] = optax.global_norm(grads)  # Read by the finite-value check, after the epoch.
     if adaptive_kl:
       kl_mean = _mean_over_devices(metrics["kl_mean"], axis_name)
       opt_state, metrics["learning_rate"] = ppo_optimizer.adaptive_kl_learning_rate(opt_state, kl_mean, ppo.desired_kl)
@@ -219,9 +228,18 @@ def brax_params(state: TrainingState) -> list[Any]:
 def check_devices(ppo: PPOConfig) -> None:
   """Each local device takes num_envs / n envs and batch_size / n of each minibatch; one process only."""
   if jax.process_count() > 1:
-    raise ValueError(f"PPOConfig.trainer = 'lean' runs in one process; found {jax.process_count()} (jax.distributed). "
-                     "Set --set ppo.trainer=brax, whose pmap spans processes")
-  check_split_over_devices(ppo, jax.local_device_count(), "local devices the lean trainer splits it over")
+    raise ConfigError(f"the trainer runs in one process; found {jax.process_count()} (jax.distributed): start one "
+                      "process per host")
+  check_split_over_devices(ppo, jax.local_device_count(), "local devices the trainer splits it over")
+
+
+def non_finite(losses: dict[str, Any], params: list[Any]) -> list[str]:
+  """Names of what is not finite: loss metrics (incl. `grad_norm`) by name, and `parameters`."""
+  bad = [name for name, value in losses.items() if not np.all(np.isfinite(value))]
+  leaves = jax.tree.leaves(params)
+  if not all(np.all(np.isfinite(np.asarray(x))) for x in leaves if np.issubdtype(np.asarray(x).dtype, np.floating)):
+    bad.append("parameters")
+  return bad
 
 
 def local_mesh() -> jax.sharding.Mesh:
@@ -253,15 +271,15 @@ def spread_over_devices(epoch: Callable, state: TrainingState) -> tuple[Callable
 
 
 def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo_networks.PPONetworks],
-          ppo: PPOConfig, progress_fn: Callable[[int, dict], None],
-          policy_params_fn: Callable[[int, Any, list], None], restore_params: Optional[list[Any]] = None,
-          eval_env=None) -> list[Any]:
-  """Trains like brax's `ppo.train` with the callbacks train.py gives it, and returns the final params.
+          ppo: PPOConfig, on_epoch: Callable[[int, list, dict], None], restore_params: Optional[list[Any]] = None,
+          eval_env=None, log: Callable[[str], None] = print) -> list[Any]:
+  """Trains for `config.plan_epochs(ppo)`'s epochs (brax's arithmetic) and returns the final params.
 
-  The epochs are `config.plan_epochs(ppo)`'s, brax's arithmetic.
-  After each epoch: progress_fn(step, episode metrics), policy_params_fn(step, make_policy, params), then
-  progress_fn(step, training metrics, with brax's evaluation when ppo.run_evals). With run_evals, brax's evaluator
-  also runs once before training (progress_fn(0, eval metrics)).
+  on_epoch(step, params, metrics) after each epoch, with brax's params [normaliser, policy, value] on the host and
+  the metrics `episode/*` (the episodes that ended in the epoch), `training/*` (mean losses) and, with
+  ppo.run_evals, brax's evaluator's `eval/*`; with run_evals also once before training, at step 0, with the
+  evaluation of the starting params. An epoch with a non-finite loss, gradient norm or parameter raises
+  NonFiniteError instead of its on_epoch. `log` gets a line when compilation starts and one when it ends.
   """
   check_devices(ppo)
   env = wrap_env_fn(environment, episode_length=ppo.episode_length, action_repeat=ppo.action_repeat)
@@ -269,14 +287,18 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   key_train, key_eval = jax.random.split(key)
   nets = make_networks(environment.observation_size, environment.action_size, ppo, network_factory)
   optimizer = make_optimizer(ppo)
-  state = init_state(env, nets, optimizer, ppo, key_train, restore_params)
   plan = plan_epochs(ppo)
+  t_compile = time.perf_counter()
+  log(f"compiling the training epoch ({ppo.num_envs} envs, {plan.epoch_steps // plan.steps_per_update} iterations "
+      "per epoch)...")
+  state = init_state(env, nets, optimizer, ppo, key_train, restore_params)
   several_devices = jax.local_device_count() > 1  # One device: the plain epoch, with no collectives.
   epoch_fn = make_epoch_fn(env, nets, optimizer, ppo, plan.epoch_steps // plan.steps_per_update,
                            DEVICE_AXIS if several_devices else None)
   if several_devices:
     epoch_fn, state = spread_over_devices(epoch_fn, state)
-  epoch_fn = jax.jit(epoch_fn, donate_argnums=0)
+  epoch_fn = jax.jit(epoch_fn, donate_argnums=0).lower(state).compile()
+  log(f"compiled in {time.perf_counter() - t_compile:.1f} s")
   make_policy = ppo_networks.make_inference_fn(nets)
   evaluator = None
   if ppo.run_evals:
@@ -285,16 +307,20 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
     evaluator = acting.Evaluator(eval_wrapped, functools.partial(make_policy, deterministic=ppo.deterministic_eval),
                                  num_eval_envs=ppo.num_eval_envs, episode_length=ppo.episode_length,
                                  action_repeat=ppo.action_repeat, key=key_eval)
-    progress_fn(0, evaluator.run_evaluation(brax_params(state), training_metrics={}))
+    params = brax_params(state)
+    metrics = evaluator.run_evaluation(params, training_metrics={})
+    on_epoch(0, params, {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0})
   step = 0
   for _ in range(plan.num_epochs):
     state, losses, episodes = epoch_fn(state)
     step += plan.epoch_steps
-    progress_fn(step, {k: float(v) for k, v in jax.device_get(episodes).items()})
-    params = brax_params(state)
-    policy_params_fn(step, make_policy, params)
-    metrics = {f"training/{k}": float(np.mean(v)) for k, v in jax.device_get(losses).items()}
+    losses, params = jax.device_get(losses), brax_params(state)
+    bad = non_finite(losses, params)
+    if bad:
+      raise NonFiniteError(step, bad)
+    metrics = {k: float(v) for k, v in jax.device_get(episodes).items()}
+    metrics.update({f"training/{k}": float(np.mean(v)) for k, v in losses.items()})
     if evaluator is not None:
       metrics = evaluator.run_evaluation(params, metrics)
-    progress_fn(step, metrics)
+    on_epoch(step, params, {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0})
   return brax_params(state)

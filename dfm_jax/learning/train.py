@@ -1,13 +1,17 @@
-"""brax PPO on the dance env with a run folder, checkpoints and resume; `PPOConfig.trainer` picks brax's
-`ppo.train` or `lean_ppo.train` (the same algorithm in a loop of ours).
+"""PPO (`lean_ppo`) on the dance env with a run folder, checkpoints and resume.
 
 Run folder: `config.json` (env, PPO, clips, representation), `metrics.csv`, `tb/` (TensorBoard), `checkpoints/<step>/`
-(each a policy folder, see `policy.py`), `policy/` (the last checkpoint), `summary.json`.
+(each a policy folder, see `policy.py`, whose `policy_meta.json` also holds the epoch's metrics row), `policy/` (the
+last checkpoint), `summary.json`.
 
-Resume: brax's `restore_checkpoint_path` restores the normaliser and the policy and value params but restarts the
-optimiser state, the adaptive learning rate and brax's step counter. So a resumed run counts the steps of its last
-checkpoint as an offset, trains only the remaining epochs (same epoch size, so the same compiled program), and
-writes checkpoints under offset + brax's step; it ends at the same total step count as an uninterrupted run.
+Resume restores the normaliser and the policy and value params of the last checkpoint but restarts the optimiser
+state and the adaptive learning rate. A resumed run counts the steps of its last checkpoint as an offset, trains only
+the remaining epochs (same epoch size, so the same compiled program), and ends at the same total step count as an
+uninterrupted run. metrics.csv keeps the rows up to that checkpoint and rebuilds any that a kill lost (a kill after a
+checkpoint, before its row was written) from the checkpoints' own records.
+
+Divergence: an epoch with a non-finite loss, gradient or parameter ends the run with `TrainingError`; its checkpoint
+is not written, so the last checkpoint and `policy/` stay the last good ones.
 """
 
 import csv
@@ -16,21 +20,21 @@ import pathlib
 import time
 from typing import Any, Callable, Optional
 
+import jax
 import jax.monitoring
 import numpy as np
 
-from dfm_jax.learning import brax_jax_compat  # noqa: F401  (restores jax.device_put_replicated for ppo.train)
 from dfm_jax.learning import lean_ppo
 from dfm_jax.learning import policy as policy_lib
-from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, PPOConfig, check_split_over_devices, plan_epochs
+from dfm_jax.learning.config import (ConfigError, DanceEnvConfig, NetworkConfig, PPOConfig, plan_epochs,
+                                     reset_pool_for, resolve_physics_impl)
 from dfm_jax.learning.env import DanceEnv, wrap_for_training
 from dfm_jax.learning.reference import ReferenceTable
-
-from brax.training.agents.ppo import train as ppo_train  # noqa: E402  (after the compat import)
 
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 IMITATION_GOAL = 0.9  # DFM: the curricula start once the imitation reward passes 0.9.
+ROW_KEY = "metrics"  # The checkpoint's metrics row in its policy_meta.json.
 
 
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
@@ -46,12 +50,48 @@ def _count_compile_time(event: str, duration_s: float, **_) -> None:
 jax.monitoring.register_event_duration_secs_listener(_count_compile_time)
 
 
+class TrainingError(RuntimeError):
+  """Training cannot go on (a non-finite loss, gradient or parameter); the message names the step, the likely cause
+  and the checkpoint that was kept."""
+
+
 class _StopTraining(Exception):
-  """Raised after a checkpoint to end brax's loop early (time limit, imitation goal); the run can be resumed."""
+  """Raised after a checkpoint to end the loop early (time limit, imitation goal); the run can be resumed."""
+
+
+def _read_rows(path: pathlib.Path, up_to: int) -> list[dict[str, str]]:
+  """metrics.csv's rows with step <= up_to; a torn or malformed row (a kill mid-write) is dropped."""
+  if not path.exists():
+    return []
+  rows = []
+  with path.open(newline="") as f:
+    for row in csv.DictReader(f):
+      try:
+        step = float(row["step"])
+      except (KeyError, TypeError, ValueError):
+        continue
+      if None not in row.values() and None not in row and step <= up_to:
+        rows.append(row)
+  return rows
+
+
+def _checkpoint_rows(checkpoints: pathlib.Path, up_to: int) -> dict[int, dict[str, Any]]:
+  """{step: metrics row} from the checkpoints' policy_meta.json (those that hold one), steps <= up_to."""
+  rows = {}
+  for folder in sorted(checkpoints.glob("[0-9]" * 12)):
+    meta_path = folder / policy_lib.META_FILE
+    if int(folder.name) <= up_to and meta_path.exists():
+      try:
+        row = json.loads(meta_path.read_text()).get(ROW_KEY)
+      except (json.JSONDecodeError, AttributeError):
+        continue
+      if isinstance(row, dict):
+        rows[int(folder.name)] = row
+  return rows
 
 
 class RunLogger:
-  """metrics.csv + TensorBoard + progress lines with wall-clock env steps/s and ETA."""
+  """metrics.csv + TensorBoard + progress lines with env steps/s and an ETA, both without compilation time."""
 
   def __init__(self, run_dir: pathlib.Path, total_steps: int, start_step: int, print_fn: Callable[[str], None]):
     from tensorboardX import SummaryWriter  # pylint: disable=import-outside-toplevel
@@ -61,41 +101,41 @@ class RunLogger:
     self._print = print_fn
     self._t0 = self._t_last = time.time()
     self._start = self._step_last = start_step
-    self.episode: dict[str, float] = {}
-    self.initial_eval: dict[str, float] = {}  # brax's evaluation of the untrained policy (run_evals only).
+    self.initial_eval: dict[str, float] = {}  # The evaluation of the starting policy (run_evals only).
     self.rows: list[dict[str, float]] = []
-    self._old: list[dict[str, str]] = []  # Rows of the interrupted run up to the resumed checkpoint.
-    if start_step > 0 and self._csv_path.exists():
-      with self._csv_path.open() as f:
-        self._old = [r for r in csv.DictReader(f) if float(r["step"]) <= start_step]
+    # Rows of the interrupted run up to the resumed checkpoint, and those that only its checkpoints recorded.
+    old = {int(float(r["step"])): r for r in _read_rows(self._csv_path, start_step)} if start_step else {}
+    if start_step:
+      for step, row in _checkpoint_rows(run_dir / "checkpoints", start_step).items():
+        old.setdefault(step, row)
+    self._old = [old[k] for k in sorted(old)]
 
-  def episode_metrics(self, metrics: dict[str, Any]) -> None:
-    """From brax's EpisodeMetricsLogger: means over the last finished training episodes."""
-    self.episode = {k: float(v) for k, v in metrics.items()}
-
-  def epoch(self, step: int, metrics: dict[str, Any]) -> dict[str, float]:
+  def row(self, step: int, metrics: dict[str, float], compile_s: float) -> dict[str, float]:
+    """The epoch's metrics row; `compile_s`: the seconds of the epoch spent compiling, left out of its speed."""
     now = time.time()
-    sps = (step - self._step_last) / max(now - self._t_last, 1e-9)
+    steady = max(now - self._t_last - compile_s, 1e-9)
+    sps = (step - self._step_last) / steady
     self._t_last, self._step_last = now, step
-    length = self.episode.get("episode/length", float("nan"))
-    row = {"step": step, "wall_s": now - self._t0, "env_steps_per_s": sps,
-           "episode_length": length,
-           "episode_reward": self.episode.get("episode/sum_reward", float("nan")),
-           "imitation_per_step": self.episode.get("episode/reward/joint_pos_imitation", float("nan")) / length}
-    for k, v in {**metrics, **self.episode}.items():
-      if np.ndim(v) == 0 and k not in ("episode/sps",):
-        row[k] = float(v)
+    length = metrics.get("episode/length", float("nan"))
+    row = {"step": step, "wall_s": now - self._t0, "env_steps_per_s": sps, "compile_s": compile_s,
+           "episode_length": length, "episode_reward": metrics.get("episode/sum_reward", float("nan")),
+           "imitation_per_step": metrics.get("episode/reward/joint_pos_imitation", float("nan")) / length}
+    row.update({k: float(v) for k, v in metrics.items() if k not in ("episode/sps", "episode/count")})
+    return row
+
+  def write(self, row: dict[str, float]) -> None:
     self.rows.append(row)
     self._write_csv()
     for k, v in row.items():
       if k != "step" and np.isfinite(v):
-        self._writer.add_scalar(k, v, step)
+        self._writer.add_scalar(k, v, row["step"])
     self._writer.flush()
-    eta = (self._total - step) / sps if sps > 0 else float("inf")
-    self._print(f"step {step:>11,d}/{self._total:,d}  {sps:9.0f} env steps/s  reward/episode "
+    sps = row["env_steps_per_s"]
+    eta = (self._total - row["step"]) / sps if sps > 0 else float("inf")
+    self._print(f"step {row['step']:>11,d}/{self._total:,d}  {sps:9.0f} env steps/s  reward/episode "
                 f"{row['episode_reward']:8.3f}  imitation/step {row['imitation_per_step']:.3f}  "
-                f"len {length:6.1f}  ETA {eta / 60:6.1f} min")
-    return row
+                f"len {row['episode_length']:6.1f}  ETA {eta / 60:6.1f} min"
+                + (f"  (compiled {row['compile_s']:.0f} s)" if row["compile_s"] >= 1 else ""))
 
   def _write_csv(self) -> None:
     rows = self._old + self.rows
@@ -125,20 +165,63 @@ def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
   run_dir.mkdir(parents=True, exist_ok=True)
   path = run_dir / CONFIG_FILE
   if path.exists():
-    saved = json.loads(path.read_text())
+    try:
+      saved = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+      raise ConfigError(f"{path}: not JSON ({e}); expected the run's config: use a new --out folder") from None
     for name, cls in (("env", DanceEnvConfig), ("ppo", PPOConfig), ("network", NetworkConfig)):
       if isinstance(saved.get(name), dict):
         saved[name] = cls.from_json(saved[name], f"{path}: {name}").to_json()
     if saved != config:
       diff = sorted(k for k in set(saved) | set(config) if saved.get(k) != config.get(k))
-      raise ValueError(f"{path}: run folder holds a different config (sections {diff} differ); expected the same "
-                       "config to resume, or use a new --out folder")
+      raise ConfigError(f"{path}: run folder holds a different config (sections {diff} differ); expected the same "
+                        "config to resume, or use a new --out folder")
   else:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(config, indent=2, sort_keys=True))
     tmp.rename(path)
   latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
   return latest[0] if latest else 0
+
+
+def check_config(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> tuple[DanceEnvConfig, str]:
+  """The checks across fields and devices, before anything is written or compiled; returns the env config as
+  training runs it (physics backend resolved, reset pool sized) and the line that says which physics."""
+  if ppo.episode_length != env_cfg.episode_length:
+    raise ConfigError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
+                      f"= {env_cfg.episode_length}; set both (env.episode_length sets both)")
+  if not env_cfg.auto_reset:
+    raise ConfigError("DanceEnvConfig.auto_reset = False is for evaluation envs (train builds its own); training "
+                      "needs ended envs to restart: remove env.auto_reset=false")
+  lean_ppo.check_devices(ppo)
+  env_cfg, physics = resolve_physics_impl(env_cfg)
+  devices = jax.local_device_count()
+  if env_cfg.reset_pool_refill == "iteration":
+    env_cfg = reset_pool_for(env_cfg, ppo.num_envs, devices)
+    if env_cfg.reset_pool_size % devices:
+      raise ConfigError(f"DanceEnvConfig.reset_pool_size = {env_cfg.reset_pool_size} does not split over the "
+                        f"{devices} local devices; set env.reset_pool_size to a multiple of {devices} (or 0)")
+  if env_cfg.physics_impl == "warp":  # MJX-Warp sizes its batch-wide contact buffer for warp_max_envs envs.
+    pool = env_cfg.reset_pool_size if env_cfg.reset_pool_refill == "iteration" else 0  # One batch of P resets.
+    envs = max(ppo.num_envs, ppo.num_eval_envs if ppo.run_evals else 0, pool)
+    if envs > env_cfg.warp_max_envs:
+      raise ConfigError(f"DanceEnvConfig.warp_max_envs = {env_cfg.warp_max_envs} is below the {envs} envs of "
+                        f"ppo.num_envs / ppo.num_eval_envs / env.reset_pool_size; set env.warp_max_envs={envs}")
+    if jax.device_count() > 1:
+      raise ConfigError(f"DanceEnvConfig.physics_impl = 'warp' runs on one device; found {jax.device_count()}. "
+                        "Set env.physics_impl=jax, or show one GPU (CUDA_VISIBLE_DEVICES=0)")
+  return env_cfg, physics
+
+
+def _divergence_message(error: lean_ppo.NonFiniteError, offset: int, ppo: PPOConfig, run_dir: pathlib.Path) -> str:
+  latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
+  kept = (f"the last good checkpoint, step {latest[0]:,d}, is kept in {latest[1]}" if latest else
+          "no checkpoint was written")
+  return (f"training diverged: non-finite {', '.join(error.what)} in the epoch ending at env step "
+          f"{offset + error.step:,d}; {kept}, and nothing of the diverged epoch was saved. Likely cause: "
+          f"ppo.learning_rate = {ppo.learning_rate:g} too high (FLD's 1e-3 is the default; "
+          f"ppo.learning_rate_schedule={ppo.learning_rate_schedule}), or a reward scale (env.reward_scales.*) too "
+          "large; lower it and train in a new --out folder")
 
 
 def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table: ReferenceTable,
@@ -153,76 +236,61 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   and re-running with the same folder trains the remaining epochs. `stop_at_imitation` ends training after the
   first epoch whose imitation reward per step reaches it (DFM's 0.9 gate before a curriculum). `init_params`
   (brax's [normaliser, policy, value]) start a fresh run, e.g. a curriculum from its imitation policy; a run
-  folder with checkpoints resumes from them instead.
+  folder with checkpoints resumes from them instead. Raises ConfigError (before the run folder is made) for configs
+  that do not fit together, TrainingError when training diverges.
   """
-  if ppo.episode_length != env_cfg.episode_length:
-    raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
-                     f"= {env_cfg.episode_length}; expected equal")
-  if not env_cfg.auto_reset:
-    raise ValueError("DanceEnvConfig.auto_reset = False is for evaluation envs (train builds its own); training "
-                     "needs ended envs to restart: remove env.auto_reset=false")
-  _check_devices(ppo)
-  _check_warp_batch(env_cfg, ppo)
-  _check_reset_pool(env_cfg, ppo)
+  env_cfg, physics = check_config(env_cfg, ppo)
   run_dir = pathlib.Path(run_dir).resolve()  # orbax writes only to absolute paths.
   offset = _prepare_run_dir(run_dir, _run_config(env_cfg, ppo, network, clip_names, representation))
   plan = plan_epochs(ppo)
   done_epochs = offset // plan.epoch_steps
   epochs = plan.num_epochs - done_epochs if max_epochs is None else min(max_epochs, plan.num_epochs - done_epochs)
   print_fn(f"run folder: {run_dir.resolve()}")
+  print_fn(physics)
   print_fn(f"conditioning {env_cfg.conditioning}, {len(clip_names)} clips, {ppo.num_envs} envs, "
            f"{plan.total_steps:,d} env steps in {plan.num_epochs} epochs of {plan.epoch_steps:,d}"
            + (f"; resuming at step {offset:,d}" if offset else ""))
   t_start = time.time()
   logger = RunLogger(run_dir, plan.total_steps, offset, print_fn)
-  env = DanceEnv(env_cfg, table)
   meta = {"conditioning": env_cfg.conditioning, "representation": representation, "clips": clip_names}
 
   epoch_walls: list[float] = []
-  epoch_compile_s: list[float] = []  # compilation time inside each epoch (the first compiles brax's programs).
+  epoch_compile_s: list[float] = []  # Compilation time inside each epoch (the first compiles the programs).
   compile_at_start = _compile_seconds[0]
+  stopped = ""
+  if epochs > 0:
+    env = DanceEnv(env_cfg, table)
+    # The evaluator's env holds ended episodes instead of resetting them (env.HoldWhenDoneWrapper).
+    eval_env = DanceEnv(env_cfg.replace(auto_reset=False), table) if ppo.run_evals else None
 
-  def save(step, make_policy, params):
-    del make_policy
-    if step > 0:
-      policy_lib.save_policy(run_dir / "checkpoints", offset + step, params, env_cfg, env.observation_size,
-                             ppo.normalize_observations, meta, network)
-
-  def progress(step, metrics):
-    if any(k.startswith("episode/") for k in metrics):
-      logger.episode_metrics(metrics)
-    elif step == 0:  # brax's evaluation before the first epoch (run_evals only).
-      logger.initial_eval = {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
-    else:  # brax calls this after the epoch's checkpoint was saved, so stopping here loses nothing.
-      row = logger.epoch(offset + step, metrics)
+    def on_epoch(step, params, metrics):
+      if step == 0:  # The evaluation before the first epoch (run_evals only).
+        logger.initial_eval = metrics
+        return
       epoch_walls.append(time.time())
       epoch_compile_s.append(_compile_seconds[0] - sum(epoch_compile_s) - compile_at_start)
+      row = logger.row(offset + step, metrics, epoch_compile_s[-1])
+      # The row goes into the checkpoint first: a kill before metrics.csv is written loses no row (RunLogger).
+      policy_lib.save_policy(run_dir / "checkpoints", offset + step, params, env_cfg, env.observation_size,
+                             ppo.normalize_observations, {**meta, ROW_KEY: row}, network)
+      logger.write(row)
       reason = stop_reason(epoch_walls, t_start, epochs, row["imitation_per_step"], time_limit_s, stop_at_imitation,
                            epoch_compile_s[-1])
       if reason:
         raise _StopTraining(reason)
 
-  stopped = ""
-  if epochs > 0:
     restore = policy_lib.latest_checkpoint(run_dir / "checkpoints")
     remaining = ppo.replace(num_timesteps=epochs * plan.epoch_steps, num_evals=epochs + 1)
     factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
-    # The evaluator's env is wrapped with wrap_env_fn too: without auto-reset it neither resets every env on every
-    # step nor, with a reset pool, staggers the time limits that would cut its episodes short.
-    eval_env = DanceEnv(env_cfg.replace(auto_reset=False), table)
     try:
-      if ppo.trainer == "lean":
-        lean_ppo.train(env, wrap_for_training, factory, remaining, progress, save, eval_env=eval_env,
-                       restore_params=policy_lib.load_params(restore[1]) if restore else init_params)
-      else:
-        ppo_train.train(environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, network_factory=factory,
-                        log_training_metrics=True, training_metrics_steps=plan.epoch_steps,
-                        progress_fn=progress, policy_params_fn=save,
-                        restore_checkpoint_path=str(restore[1]) if restore else None,
-                        restore_params=None if restore else init_params, **remaining.brax_kwargs())
+      lean_ppo.train(env, wrap_for_training, factory, remaining, on_epoch, eval_env=eval_env, log=print_fn,
+                     restore_params=policy_lib.load_params(restore[1]) if restore else init_params)
     except _StopTraining as stop:
       stopped = str(stop)
       print_fn(f"{stopped}; run the same command again to train the rest")
+    except lean_ppo.NonFiniteError as error:
+      logger.close()
+      raise TrainingError(_divergence_message(error, offset, ppo, run_dir)) from None
   logger.close()
   timing = {"compile_s": sum(epoch_compile_s)}
   if len(epoch_walls) > 1:  # Epochs after the first, which compiles: PPO training speed without compilation.
@@ -230,48 +298,8 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   return _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped, timing)
 
 
-def _check_devices(ppo: PPOConfig) -> None:
-  """brax splits num_envs, and each update's batch_size, over all devices (pmap; processes too); the lean trainer
-  over the local devices of its one process."""
-  import jax  # pylint: disable=import-outside-toplevel
-  if ppo.trainer == "lean":
-    lean_ppo.check_devices(ppo)
-  else:
-    check_split_over_devices(ppo, jax.device_count(), "devices brax splits it over")
-
-
-def _check_warp_batch(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> None:
-  """MJX-Warp sizes its batch-wide contact buffer for warp_max_envs envs, on one device."""
-  import jax  # pylint: disable=import-outside-toplevel
-  if env_cfg.physics_impl != "warp":
-    return
-  pool = env_cfg.reset_pool_size if env_cfg.reset_pool_refill == "iteration" else 0  # One batch of P resets.
-  envs = max(ppo.num_envs, ppo.num_eval_envs if ppo.run_evals else 0, pool)
-  if envs > env_cfg.warp_max_envs:
-    raise ValueError(f"DanceEnvConfig.warp_max_envs = {env_cfg.warp_max_envs} is below the {envs} envs of "
-                     f"ppo.num_envs / ppo.num_eval_envs / env.reset_pool_size; set env.warp_max_envs={envs}")
-  if jax.device_count() > 1:
-    raise ValueError(f"DanceEnvConfig.physics_impl = 'warp' runs on one device; found {jax.device_count()}. Set "
-                     "env.physics_impl=jax, or show one GPU (CUDA_VISIBLE_DEVICES=0)")
-
-
-def _check_reset_pool(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> None:
-  """A pool drawn once per iteration needs the lean trainer, which draws it, and an equal share on each device."""
-  import jax  # pylint: disable=import-outside-toplevel
-  if env_cfg.reset_pool_refill != "iteration":
-    return
-  if ppo.trainer != "lean":
-    raise ValueError("DanceEnvConfig.reset_pool_refill = 'iteration' needs the lean trainer, which refills the pool "
-                     f"before each unroll; found ppo.trainer={ppo.trainer!r}: add ppo.trainer=lean, or set "
-                     "env.reset_pool_refill=step")
-  if env_cfg.reset_pool_size % jax.local_device_count():
-    raise ValueError(f"DanceEnvConfig.reset_pool_size = {env_cfg.reset_pool_size} does not split over the "
-                     f"{jax.local_device_count()} local devices of the lean trainer; expected a multiple of "
-                     f"{jax.local_device_count()}")
-
-
 def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
-  """brax evaluator metrics as episode reward, length and imitation reward per step."""
+  """brax's evaluator's metrics as episode reward, length and imitation reward per step."""
   length = metrics.get("eval/avg_episode_length", float("nan"))
   return {"episode_reward": metrics.get("eval/episode_reward", float("nan")), "episode_length": length,
           "imitation_per_step": metrics.get("eval/episode_reward/joint_pos_imitation", float("nan")) / length}
@@ -281,7 +309,7 @@ def stop_reason(epoch_ends: list[float], t_start: float, epochs: int, imitation:
                 time_limit_s: Optional[float], imitation_goal: Optional[float], compile_s: float = 0.0) -> str:
   """Why training should stop after the epoch that ended at epoch_ends[-1] ("" to go on): the imitation goal was
   reached, or the next epoch, assumed as long as the last one less the `compile_s` seconds it spent compiling (the
-  first epoch compiles brax's programs, minutes for a big env), would end past the time limit. Never after the
+  first epoch compiles the programs, minutes for a big env), would end past the time limit. Never after the
   planned last epoch, which ends anyway."""
   done = len(epoch_ends)
   if done >= epochs:
