@@ -13,7 +13,6 @@ dance policy or a `train_dance` run's `policy/`).
 """
 
 import argparse
-import json
 import os
 import pathlib
 import time
@@ -24,7 +23,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 
-from dfm_jax import atomic, overrides  # noqa: E402
+from dfm_jax import atomic, overrides, readers  # noqa: E402
 from dfm_jax.experiments import compile_cache, task_eval, train_dance  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
@@ -40,7 +39,7 @@ def _stage_done(folder: pathlib.Path) -> dict | None:
   path = folder / "summary.json"
   if not path.exists():
     return None
-  summary = json.loads(path.read_text())
+  summary = readers.read_json(path)
   passed = summary.get("imitation_reward", float("nan")) >= IMITATION_GATE
   return summary if (passed or summary.get("complete")) else None
 
@@ -116,7 +115,7 @@ def stage2_env_config(imitation: cfg_lib.DanceEnvConfig, task: str,
 
 def _network_of(policy_folder: pathlib.Path, default: cfg_lib.NetworkConfig) -> cfg_lib.NetworkConfig:
   """The imitation policy's layer sizes (brax's saved network config), so its params fit the curriculum net."""
-  saved = json.loads((pathlib.Path(policy_folder) / "ppo_network_config.json").read_text())
+  saved = readers.read_json(pathlib.Path(policy_folder) / "ppo_network_config.json")
   hidden = saved.get("network_factory_kwargs", {}).get("policy_hidden_layer_sizes")
   return default.replace(hidden=tuple(int(h) for h in hidden)) if hidden else default
 
@@ -175,7 +174,7 @@ def main(task: str, argv=None) -> int:
   for stage in ("1_imitation", f"2_{task}"):
     path = args.out / stage / "summary.json"
     if path.exists():
-      summary[stage] = json.loads(path.read_text())
+      summary[stage] = readers.read_json(path)
   atomic.write_json(args.out / "summary.json", summary)
   print(f"results: {args.out.resolve()}/summary.json, figures in {(args.out / 'eval').resolve()}")
   return 0

@@ -20,7 +20,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import readers, robot
 from dfm_jax.inference.numpy_pae import NumpyPAE
 
 FORMAT_VERSION = 1
@@ -158,33 +158,121 @@ def save_bundle(bundle: ControllerBundle, path: str | os.PathLike) -> pathlib.Pa
 
 
 def load_bundle(path: str | os.PathLike = COMMITTED_BUNDLE) -> ControllerBundle:
-  """Reads a bundle written by `save_bundle` (NumPy only); errors name the file and the field."""
+  """Reads a bundle written by `save_bundle` (NumPy only); errors name the file and the field.
+
+  The bundle is checked whole here (header types, every array's shape, finiteness, the policy's layer chain and
+  observation size), so a damaged one is refused at load, not by a fault at the first control step.
+  """
   path = pathlib.Path(path)
   if not path.exists():
     hint = f"; create it with: {CREATE_COMMAND}" if path == COMMITTED_BUNDLE else ""
     raise FileNotFoundError(f"{path}: no controller bundle here{hint}")
-  with np.load(path, allow_pickle=False) as npz:
-    arrays = {k: npz[k] for k in npz.files}
+  arrays = readers.load_npz(path)
   if "header" not in arrays:
-    raise ValueError(f"{path}: no 'header' entry; expected a controller bundle written by save_bundle")
-  header = json.loads(str(arrays["header"]))
-  version = header.get("format_version")
-  if version != FORMAT_VERSION:
-    raise ValueError(f"{path}: format_version {version!r}; expected {FORMAT_VERSION} (re-export with "
-                     "dfm_jax.inference.bundle)")
-  if tuple(header["joint_names"]) != robot.JOINT_NAMES:
-    raise ValueError(f"{path}: joint_names {header['joint_names']}; expected robot.JOINT_NAMES {robot.JOINT_NAMES}")
-  pae = NumpyPAE.from_arrays(arrays, header["pae"], source=str(path))
-  n = int(header["policy"]["num_layers"])
+    raise readers.fail(path, "header", "no such entry", "a controller bundle written by save_bundle")
+  if arrays["header"].dtype.kind != "U" or arrays["header"].ndim != 0:
+    raise readers.fail(path, "header", f"an array of dtype {arrays['header'].dtype}", "a JSON string")
   try:
-    policy = NumpyPolicy(arrays["policy/obs_mean"], arrays["policy/obs_std"],
-                         tuple(arrays[f"policy/kernel/{i}"] for i in range(n)),
-                         tuple(arrays[f"policy/bias/{i}"] for i in range(n)))
-    dances = tuple(DanceTrack(d["name"], arrays[f"dance/{i}/qpos"], arrays[f"dance/{i}/qvel"], bool(d["loop"]))
-                   for i, d in enumerate(header["dances"]))
-  except KeyError as e:
-    raise ValueError(f"{path}: missing array {e.args[0]!r}; expected a complete controller bundle") from None
-  return ControllerBundle(header, pae, policy, dances)
+    header = json.loads(str(arrays["header"]))
+  except (json.JSONDecodeError, RecursionError) as e:
+    raise readers.fail(path, "header", f"text that is not JSON ({e})", "the JSON header save_bundle writes") from None
+  version = readers.field(path, header, "format_version", int)
+  if version != FORMAT_VERSION:
+    raise readers.fail(path, "format_version", repr(version),
+                       f"{FORMAT_VERSION} (re-export with dfm_jax.inference.bundle)")
+  if readers.field(path, header, "joint_names", list) != list(robot.JOINT_NAMES):
+    raise readers.fail(path, "joint_names", str(header["joint_names"]), f"robot.JOINT_NAMES {robot.JOINT_NAMES}")
+  pae = _load_pae(path, header, arrays)
+  policy = _load_policy(path, header, arrays, pae.channels)
+  dances = []
+  for i, d in enumerate(readers.field(path, header, "dances", list)):
+    where = f"dances[{i}]."
+    name, loop = readers.field(path, d, "name", str, where), readers.field(path, d, "loop", bool, where)
+    qpos = readers.array(path, arrays, f"dance/{i}/qpos", (None, robot.NUM_JOINTS))
+    qvel = readers.array(path, arrays, f"dance/{i}/qvel", qpos.shape)
+    if qpos.shape[0] < 2:
+      raise readers.fail(path, f"dance/{i}/qpos", f"{qpos.shape[0]} frames", "at least 2 frames")
+    dances.append(DanceTrack(name, qpos, qvel, loop))
+  if not dances:
+    raise readers.fail(path, "dances", "an empty list", "at least one dance")
+  for key, size in (("joint_lower", robot.NUM_JOINTS), ("joint_upper", robot.NUM_JOINTS),
+                    ("home_qpos", robot.NUM_JOINTS)):
+    values = readers.field(path, header, key, list)
+    readers.array(path, {key: np.asarray(values) if all(_is_number(v) for v in values) else None}, key, (size,))
+  for key in ("ctrl_dt", "action_scale"):
+    value = readers.field(path, header, key, (int, float))
+    if not (np.isfinite(value) and value > 0):
+      raise readers.fail(path, key, repr(value), "a finite number > 0")
+  if readers.field(path, header, "action_mode", str) not in ("residual", "home"):
+    raise readers.fail(path, "action_mode", repr(header["action_mode"]), "'residual' or 'home'")
+  return ControllerBundle(header, pae, policy, tuple(dances))
+
+
+def _is_number(value: Any) -> bool:
+  return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _load_pae(path: pathlib.Path, header: dict, arrays: dict) -> NumpyPAE:
+  """The NumPy PAE, every array's shape checked against the window, channels and layer chain of its header."""
+  spec = readers.field(path, header, "pae", dict)
+  window = readers.field(path, spec, "window", int, "pae.")
+  c = readers.field(path, spec, "channels", int, "pae.")
+  dt = readers.field(path, spec, "dt", (int, float), "pae.")
+  if not (4 <= window <= 10_000 and 1 <= c <= 1024 and np.isfinite(dt) and dt > 0):
+    raise readers.fail(path, "pae", f"window {window}, channels {c}, dt {dt}",
+                       "window in [4, 10000], channels in [1, 1024], dt > 0")
+  counts = {n: readers.field(path, spec, f"num_{n}", int, "pae.") for n in
+            ("enc_kernels", "enc_biases", "dec_kernels", "dec_biases")}
+  get = lambda name, shape: readers.array(path, arrays, f"pae/{name}", shape)
+  d = robot.NUM_JOINTS
+  mean, std = get("state_mean", (d,)), get("state_std", (d,))
+  if not np.all(std > 0):
+    raise readers.fail(path, "pae/state_std", str(std), "positive standard deviations")
+
+  def chain(name: str, first_in: int, last_out: int | None) -> tuple[tuple, tuple]:
+    n = counts[f"{name}_kernels"]
+    if n < 1 or counts[f"{name}_biases"] != n:
+      raise readers.fail(path, f"pae.num_{name}_kernels", f"{n} kernels, {counts[f'{name}_biases']} biases",
+                         "as many biases as kernels, at least one")
+    kernels, biases, width = [], [], first_in
+    for i in range(n):
+      out = last_out if (i == n - 1 and last_out is not None) else None
+      k = get(f"{name}_kernels/{i}", (window, width, out))
+      kernels.append(k)
+      biases.append(get(f"{name}_biases/{i}", (k.shape[2],)))
+      width = k.shape[2]
+    return tuple(kernels), tuple(biases)
+
+  enc_k, enc_b = chain("enc", d, c)
+  dec_k, dec_b = chain("dec", c, d)
+  try:
+    return NumpyPAE(window=window, channels=c, dt=float(dt), state_mean=mean, state_std=std,
+                    enc_kernels=enc_k, enc_biases=enc_b, phase_kernel=get("phase_kernel", (c, window, 2)),
+                    phase_bias=get("phase_bias", (c, 2)), phase_scale=get("phase_scale", (c, 2)),
+                    dec_kernels=dec_k, dec_biases=dec_b)
+  except (ValueError, MemoryError) as e:
+    raise readers.fail(path, "pae", f"arrays that do not form a PAE ({e})", "a PAE exported by save_bundle") from None
+
+
+def _load_policy(path: pathlib.Path, header: dict, arrays: dict, channels: int) -> NumpyPolicy:
+  """The policy MLP, its layer chain and observation size (Table II with c channels) checked."""
+  n = readers.field(path, readers.field(path, header, "policy", dict), "num_layers", int, "policy.")
+  if not 1 <= n <= 64:
+    raise readers.fail(path, "policy.num_layers", str(n), "1 to 64 layers")
+  size = 14 * 3 + 4 + 3 + 5 * channels
+  mean = readers.array(path, arrays, "policy/obs_mean", (size,))
+  std = readers.array(path, arrays, "policy/obs_std", (size,))
+  if not np.all(std > 0):
+    raise readers.fail(path, "policy/obs_std", "values <= 0", "positive standard deviations")
+  kernels, biases, width = [], [], size
+  for i in range(n):
+    k = readers.array(path, arrays, f"policy/kernel/{i}", (width, None))
+    kernels.append(k)
+    biases.append(readers.array(path, arrays, f"policy/bias/{i}", (k.shape[1],)))
+    width = k.shape[1]
+  if width < robot.NUM_JOINTS:
+    raise readers.fail(path, f"policy/kernel/{n - 1}", f"{width} outputs", f">= {robot.NUM_JOINTS} (the actions)")
+  return NumpyPolicy(mean, std, tuple(kernels), tuple(biases))
 
 
 def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,

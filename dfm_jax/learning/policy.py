@@ -14,6 +14,7 @@ import numpy as np
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
+from dfm_jax import readers
 from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig
 
 ENV_CONFIG_FILE = "dance_env_config.json"
@@ -52,10 +53,20 @@ def load_policy(folder: pathlib.Path, deterministic: bool = True):
   for name in (ENV_CONFIG_FILE, META_FILE, "ppo_network_config.json"):
     if not (folder / name).exists():
       raise FileNotFoundError(f"{folder}: missing '{name}'; expected a policy folder written by save_policy")
-  policy = ppo_checkpoint.load_policy(folder, deterministic=deterministic)
-  env_config = DanceEnvConfig.from_json(json.loads((folder / ENV_CONFIG_FILE).read_text()),
-                                        source=str(folder / ENV_CONFIG_FILE))
-  meta = json.loads((folder / META_FILE).read_text())
+  for name in (META_FILE, "ppo_network_config.json", ENV_CONFIG_FILE):  # Damaged JSON is named before brax reads it.
+    if not isinstance(readers.read_json(folder / name), dict):
+      raise readers.fail(folder / name, "<root>", "a JSON value that is not an object", "a JSON object")
+  meta = readers.read_json(folder / META_FILE)
+  try:
+    env_config = DanceEnvConfig.from_json(readers.read_json(folder / ENV_CONFIG_FILE),
+                                          source=str(folder / ENV_CONFIG_FILE))
+  except TypeError as e:
+    raise readers.fail(folder / ENV_CONFIG_FILE, "<root>", str(e), "the fields DanceEnvConfig.to_json writes") from None
+  try:
+    policy = ppo_checkpoint.load_policy(folder, deterministic=deterministic)
+  except (KeyError, TypeError, ValueError, OSError) as e:
+    raise readers.fail(folder, "<checkpoint>", f"an unreadable brax policy ({type(e).__name__}: {e})",
+                       "a policy folder written by save_policy") from None
   return policy, env_config, meta
 
 
@@ -107,7 +118,7 @@ def export(checkpoint: pathlib.Path, dest: pathlib.Path) -> None:
 def _drop_null_kernel_inits(path: pathlib.Path) -> None:
   """brax 0.14.2 saves `*_kernel_init_fn: null` and its load_policy then fails (KeyError: None); drop them so the
   factory defaults apply."""
-  data = json.loads(path.read_text())
+  data = readers.read_json(path)
   kwargs = data["network_factory_kwargs"]
   data["network_factory_kwargs"] = {k: v for k, v in kwargs.items() if not (k.endswith("_init_fn") and v is None)}
   _write_json(path, data)

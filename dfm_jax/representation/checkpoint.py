@@ -14,6 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from dfm_jax import readers
+from dfm_jax.representation import pae
 from dfm_jax.representation.types import PAEConfig, PAEModel
 
 MODELS_DIR = pathlib.Path(__file__).resolve().parent / "models"
@@ -54,26 +56,54 @@ def save_model(model: PAEModel, path: str | pathlib.Path, format: str = "orbax")
 
 
 def load_model(path: str | pathlib.Path) -> PAEModel:
-  """Loads a model written by `save_model` (either format); needs no training code or optimiser state."""
+  """Loads a model written by `save_model` (either format); needs no training code or optimiser state.
+
+  The whole model is checked here (metadata types, every array's shape against the config's network, finiteness),
+  so a damaged folder is refused naming its file and field, never at the first encode.
+  """
   path = pathlib.Path(path).absolute()
   config_path = path / _CONFIG
   if not config_path.exists():
     raise FileNotFoundError(f"{config_path}: no PAE model here (expected {_CONFIG} written by save_model; train "
                             "and save one with python -m dfm_jax.experiments.encode --out DIR --save-models DIR)")
-  meta = json.loads(config_path.read_text())
-  if meta.get("format") not in _FORMATS or "config" not in meta:
-    raise ValueError(f"{config_path}: expected keys 'format' in {_FORMATS} and 'config', got {sorted(meta)}")
-  config = PAEConfig.from_json(meta["config"], str(config_path))
-  if meta["format"] == "orbax":
-    tree = ocp.StandardCheckpointer().restore(path / _ORBAX)
+  meta = readers.read_json(config_path)
+  fmt = readers.field(config_path, meta, "format", str)
+  if fmt not in _FORMATS:
+    raise readers.fail(config_path, "format", repr(fmt), f"one of {_FORMATS}")
+  try:
+    config = PAEConfig.from_json(readers.field(config_path, meta, "config", dict), f"{config_path}: field 'config'")
+  except ValueError as e:
+    raise readers.FileFormatError(str(e)) from None
+  if fmt == "orbax":
+    source = path / _ORBAX
+    try:
+      tree = ocp.StandardCheckpointer().restore(source)
+    except Exception as e:  # pylint: disable=broad-except  # orbax raises many types for a damaged checkpoint.
+      raise readers.fail(source, "<checkpoint>", f"an unreadable orbax checkpoint ({type(e).__name__}: {e})",
+                         "a checkpoint written by save_model (re-save the model)") from None
+    flat = flax.traverse_util.flatten_dict(tree, sep="/") if isinstance(tree, dict) else {}
   else:
-    with np.load(path / _NPZ) as npz:
-      tree = flax.traverse_util.unflatten_dict({k: npz[k] for k in npz.files}, sep="/")
-  for field in ("state_mean", "state_std"):
-    if np.shape(tree[field]) != (config.state_dim,):
-      raise ValueError(f"{path}: {field} has shape {np.shape(tree[field])}, expected ({config.state_dim},)")
-  return PAEModel(config=config, variables=jax.tree.map(jnp.asarray, tree["variables"]),
-                  state_mean=jnp.asarray(tree["state_mean"]), state_std=jnp.asarray(tree["state_std"]))
+    source = path / _NPZ
+    flat = readers.load_npz(source)
+  return PAEModel(config=config, **_checked_tree(source, flat, config))
+
+
+def _checked_tree(source: pathlib.Path, flat: dict, config: PAEConfig) -> dict:
+  """{'variables', 'state_mean', 'state_std'} from flat arrays, each matching the network `config` builds."""
+  variables = jax.eval_shape(lambda: pae.init_variables(config, jax.random.key(0)))
+  expected = flax.traverse_util.flatten_dict({"variables": variables}, sep="/")
+  expected.update({"state_mean": (config.state_dim,), "state_std": (config.state_dim,)})
+  expected = {k: tuple(getattr(v, "shape", v)) for k, v in expected.items()}
+  found = {k: np.asarray(v) if isinstance(v, (np.ndarray, jax.Array)) else v for k, v in flat.items()}
+  extra = sorted(set(found) - set(expected))
+  if extra:
+    raise readers.fail(source, extra[0], "an entry the config's network does not have",
+                       f"only the entries of a PAE with {config.to_json()}")
+  arrays = {k: readers.array(source, found, k, shape) for k, shape in expected.items()}
+  if not np.all(arrays["state_std"] > 0):
+    raise readers.fail(source, "state_std", str(arrays["state_std"]), "positive standard deviations")
+  tree = flax.traverse_util.unflatten_dict({k: jnp.asarray(v) for k, v in arrays.items()}, sep="/")
+  return {"variables": tree["variables"], "state_mean": tree["state_mean"], "state_std": tree["state_std"]}
 
 
 def load_committed(name: str) -> PAEModel:

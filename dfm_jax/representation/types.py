@@ -2,6 +2,8 @@
 
 import dataclasses
 import json
+import math
+import numbers
 from typing import Any
 
 import flax.struct
@@ -39,6 +41,14 @@ class PAEConfig:
   checkpoint_every: int = 500
 
   def __post_init__(self):
+    for f in dataclasses.fields(self):  # Types first: an edited config.json may hold "5" or [5] for a number.
+      value = getattr(self, f.name)
+      allowed = {int: numbers.Integral, float: numbers.Real}.get(f.type)
+      if allowed and (isinstance(value, bool) or not isinstance(value, allowed)):
+        raise ValueError(f"PAEConfig.{f.name} must be {'a number' if f.type is float else 'an integer'}, "
+                         f"got {value!r}")
+      if f.type is float and not math.isfinite(value):
+        raise ValueError(f"PAEConfig.{f.name} must be finite, got {value!r}")
     positive = ("dt", "batch_size", "learning_rate", "iterations", "channels", "window", "state_dim",
                 "val_every", "checkpoint_every", "val_windows")
     for name in positive:
@@ -46,6 +56,12 @@ class PAEConfig:
         raise ValueError(f"PAEConfig.{name} must be > 0, got {getattr(self, name)!r}")
     if self.window < 4:
       raise ValueError(f"PAEConfig.window must be >= 4 frames for a spectrum, got {self.window}")
+    if self.window % 2:
+      raise ValueError(f"PAEConfig.window must be even (as Table I's H = 100: the encoder's 'SAME' padding and the "
+                       f"runtime's NumPy PAE are built and tested for even H), got {self.window}; use "
+                       f"{self.window + 1}")
+    if not 0 <= self.seed < 2**32:
+      raise ValueError(f"PAEConfig.seed must be in [0, 2**32) (a uint32 PRNG seed), got {self.seed}")
     if self.forecast_steps < 0 or self.weight_decay < 0 or self.noise < 0:
       raise ValueError("PAEConfig.forecast_steps, weight_decay and noise must be >= 0, got "
                        f"{self.forecast_steps}, {self.weight_decay}, {self.noise}")
@@ -72,14 +88,21 @@ class PAEConfig:
   @classmethod
   def from_json(cls, data: dict[str, Any], source: str = "<dict>") -> "PAEConfig":
     """Rebuilds a config saved by `to_json`; `source` names the file in errors."""
+    if not isinstance(data, dict):
+      raise ValueError(f"{source}: found {type(data).__name__}; expected a JSON object of PAEConfig fields")
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - known)
     if unknown:
       raise ValueError(f"{source}: unknown PAEConfig fields {unknown}; expected a subset of {sorted(known)}")
     data = dict(data)
     if "hidden" in data:
-      data["hidden"] = tuple(int(w) for w in data["hidden"])
-    return cls(**data)
+      if not isinstance(data["hidden"], (list, tuple)):
+        raise ValueError(f"{source}: field 'hidden': found {data['hidden']!r}; expected a list of positive ints")
+      data["hidden"] = tuple(data["hidden"])
+    try:
+      return cls(**data)
+    except (TypeError, ValueError) as e:
+      raise ValueError(f"{source}: {e}") from None
 
   def dumps(self) -> str:
     return json.dumps(self.to_json(), indent=2, sort_keys=True)
