@@ -87,9 +87,9 @@ def test_controller_targets_finite_and_within_limits(tiny):
   assert c.play("head_bob").accepted
   rng = np.random.RandomState(0)
   for _ in range(30):
-    q = robot.HOME_QPOS + 0.5 * rng.randn(14)
-    t = c.step(runtime.SensorReading(q, 3 * rng.randn(14), rng.rand(4) > 0.5, rng.randn(3) + [0, 0, 9.81],
-                                     rng.randn(3)))
+    q = np.clip(robot.HOME_QPOS + 0.5 * rng.randn(14), robot.JOINT_LOWER, robot.JOINT_UPPER)  # Plausible readings.
+    qd = np.clip(3 * rng.randn(14), -robot.JOINT_SPEED_LIMIT, robot.JOINT_SPEED_LIMIT)
+    t = c.step(runtime.SensorReading(q, qd, rng.rand(4) > 0.5, rng.randn(3) + [0, 0, 9.81], rng.randn(3)))
     assert np.all(np.isfinite(t)) and np.all(t >= robot.JOINT_LOWER - 1e-6) and np.all(t <= robot.JOINT_UPPER + 1e-6)
   assert c.status.mode == "dancing" and c.status.faults == ()
 
@@ -207,7 +207,7 @@ def test_load_bundle_errors_name_file_and_field(tmp_path):
   with pytest.raises(FileNotFoundError, match="missing.npz"):
     bundle_lib.load_bundle(tmp_path / "missing.npz")
   np.savez(tmp_path / "bad.npz", header=np.asarray('{"format_version": 99}'))
-  with pytest.raises(ValueError, match="bad.npz: format_version 99"):
+  with pytest.raises(ValueError, match="bad.npz: field 'format_version': found 99"):
     bundle_lib.load_bundle(tmp_path / "bad.npz")
 
 

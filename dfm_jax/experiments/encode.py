@@ -70,9 +70,25 @@ def parse_args(argv=None) -> argparse.Namespace:
   args = p.parse_args(argv)
   try:
     model_configs(args)  # A typo in --set fails here, before the run folder exists.
+    check_args(args)
   except ValueError as e:
     p.error(str(e))
   return args
+
+
+def check_args(args: argparse.Namespace) -> None:
+  """Flags outside the PAEConfig, checked before any folder is created."""
+  if args.clips is not None and args.clips < 1:
+    raise ValueError(f"--clips {args.clips}: expected a number of clips >= 1 (leave it out for all)")
+  if args.synthetic_dances < 0:
+    raise ValueError(f"--synthetic-dances {args.synthetic_dances}: expected >= 0")
+  if args.models_dir is not None:
+    if not args.eval_only:
+      raise ValueError("--models-dir is read with --eval-only only; add --eval-only (or use --save-models DIR)")
+    missing = [str(args.models_dir / n) for n in MODELS if not (args.models_dir / n / "config.json").is_file()]
+    if missing:
+      raise ValueError(f"--models-dir {args.models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and "
+                       "DIR/fld as written by --save-models DIR")
 
 
 PER_MODEL_FIELDS = ("forecast_steps", "forecast_sample_steps")  # Set per model below; `pae.` cannot set them.
@@ -109,7 +125,7 @@ def clip_library(args: argparse.Namespace):
 def _pick_dance(names, wanted: str | None, default: str) -> str:
   if wanted is not None:
     if wanted not in names:
-      raise SystemExit(f"--dance/--speed-dance: unknown dance {wanted!r}; known: {', '.join(names)}")
+      raise ValueError(f"--dance/--speed-dance: unknown dance {wanted!r}; known: {', '.join(names)}")
     return wanted
   if default in names:
     return default
@@ -261,14 +277,26 @@ def plot_frequency_vs_speed(data: dict, out: pathlib.Path) -> pathlib.Path:
 
 
 def main(argv=None) -> dict:
+  """Runs the experiment; bad input or a diverged training prints `error: ...` and exits 2 (no traceback)."""
   args = parse_args(argv)
+  try:
+    return run(args, argv)
+  except (ValueError, FileNotFoundError) as e:  # The project's errors name the file, field and fix.
+    print(f"error: {e}", file=sys.stderr)
+    raise SystemExit(2) from None
+
+
+def run(args: argparse.Namespace, argv=None) -> dict:
+  library = clip_library(args)
+  names = library.dance_names()
+  dance = _pick_dance(names, args.dance, "rear_leg_alternate")  # Before training, so a typo costs nothing.
+  speed_dance = _pick_dance(names, args.speed_dance, "head_bob")
   out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
   print(f"[encode] run folder: {out}", flush=True)
   configs = model_configs(args)
   if not args.eval_only:
     atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
-  library = clip_library(args)
   clips = library.all_clips()
   models, info = obtain_models(args, configs, clips, out)
   if args.save_models is not None:
@@ -279,9 +307,6 @@ def main(argv=None) -> dict:
   rows = evaluate(models, eval_clips)
   eval_s = time.perf_counter() - start
   write_tables(rows, out)
-  names = library.dance_names()
-  dance = _pick_dance(names, args.dance, "rear_leg_alternate")
-  speed_dance = _pick_dance(names, args.speed_dance, "head_bob")
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)
   figures = [plot_reconstruction(models, fig_clip, out), plot_latents(models, fig_clip, out),

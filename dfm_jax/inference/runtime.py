@@ -10,10 +10,12 @@ Each `step` (one control period, `ctrl_dt` = 10 ms):
 4. decodes q* (the last decoded frame), builds the Table II observation, runs the policy MLP and returns
    clip(q* + action_scale * action, joint limits) (action_mode 'residual'; 'home' uses HOME_QPOS instead of q*),
    exactly as `dfm_jax.learning.env.DanceEnv.step`.
-Bad input never raises inside `step`: non-finite joint readings, a policy output that is not finite, or an IMU that
-is NaN or stale for longer than `imu_timeout_s` hold the last safe targets (mode 'safe_hold'); commands out of range
-are clamped and unknown dance names are refused. `status.faults` lists what happened this step; each new fault is
-logged once.
+Bad input never raises inside `step`. Joint readings that are not finite, outside the joint limits plus a margin,
+faster than `joint_speed_factor` times the servo speed, or bit-identical for `frozen_steps` steps while dancing, a
+policy output that is not finite, or an IMU that is NaN, beyond its full scale, stale, or stamped with a time that is
+not a number or goes backwards for longer than `imu_timeout_s`, hold the last safe targets (mode 'safe_hold'); paw
+readings outside [0, 1] count as no contact; commands out of range are clamped and unknown or unplayable dances are
+refused. `status.faults` lists what happened this step; each new fault is logged once.
 
 Example loop (a robot's 100 Hz control thread):
 
@@ -57,6 +59,12 @@ class RuntimeConfig:
   imu_timeout_s: float = 0.2  # Bad/stale IMU this long: hold the safe pose until it recovers.
   transition_s: float = TRANSITION_S
   gravity_filter: GravityFilterConfig = GravityFilterConfig()
+  # Plausibility of a reading (dfm_jax choices): beyond these it is a sensor or bus fault, not the robot's state.
+  joint_margin_rad: float = 0.1  # A joint reads at most this far outside its limit (hard stops, calibration).
+  joint_speed_factor: float = 3.0  # |qd| at most this times the servo's no-load speed (robot.JOINT_SPEED_LIMIT).
+  gyro_limit: float = 35.0  # rad/s, a +-2000 deg/s IMU's full scale.
+  accel_limit: float = 16.0 * 9.81  # m/s^2, a +-16 g accelerometer's full scale.
+  frozen_steps: int = 100  # Joint readings bit-identical this many steps (1 s) while dancing: the sensor is dead.
 
 
 @dataclasses.dataclass
@@ -139,11 +147,19 @@ class _Playback:
 
 
 def _finite(x, size: int) -> Optional[np.ndarray]:
+  """`x` as a finite float64 vector of `size`, or None (missing, wrong shape, not numbers, NaN or inf)."""
+  if x is None:
+    return None
   try:
     x = np.asarray(x, np.float64).reshape(size)
-  except (TypeError, ValueError):
+  except (TypeError, ValueError, OverflowError):
     return None
   return x if np.all(np.isfinite(x)) else None
+
+
+def _within(x: Optional[np.ndarray], lo, hi) -> Optional[np.ndarray]:
+  """`x` if every entry is in [lo, hi], else None."""
+  return x if x is not None and np.all(x >= lo) and np.all(x <= hi) else None
 
 
 class DanceController:
@@ -160,18 +176,26 @@ class DanceController:
     self.upper = np.asarray(h["joint_upper"], np.float32)
     self.home = np.asarray(h["home_qpos"], np.float32)
     self._tracks = {d.name: d for d in bundle.dances}
+    self._q_lo = self.lower - config.joint_margin_rad
+    self._q_hi = self.upper + config.joint_margin_rad
+    self._qd_max = config.joint_speed_factor * robot.JOINT_SPEED_LIMIT
     self.gravity = GravityFilter(self.dt, config.gravity_filter)
     self.reset()
 
   # --- Commands (return CommandResult; never raise).
   def play(self, name: str, speed: Optional[float] = None) -> CommandResult:
     """Starts `name` at its beginning; if a dance is playing, blends from it over `transition_s`."""
-    if name not in self._tracks:
+    if not isinstance(name, str) or name not in self._tracks:
       msg = f"unknown dance {name!r}; known: {', '.join(self._tracks)}"
       self._raise_fault("unknown_dance", msg)
       return CommandResult(False, msg)
     result = self.set_speed(self.command.speed if speed is None else speed)
-    new = _Playback(self._tracks[name], self.bundle.pae.window, self.dt, self.command.speed)
+    try:
+      new = _Playback(self._tracks[name], self.bundle.pae.window, self.dt, self.command.speed)
+    except (ValueError, TypeError) as e:  # A track that is not a valid clip (NaN, out of limits): keep playing.
+      msg = f"dance {name!r} cannot be played: {e}"
+      self._raise_fault("dance_invalid", msg)
+      return CommandResult(False, msg)
     self._previous = self._current
     self._since_switch = 0.0
     self._current = new
@@ -216,6 +240,8 @@ class DanceController:
     self._imu_bad_s = 0.0
     self._imu_last_stamp: Optional[float] = None
     self._imu_same_s = 0.0
+    self._q_previous: Optional[bytes] = None
+    self._q_same_steps = 0
     self.gravity.reset()
     self.latents: Optional[tuple] = None
     self.q_star: Optional[np.ndarray] = None
@@ -229,8 +255,10 @@ class DanceController:
     try:
       targets, mode = self._step(reading, faults)
     except Exception as e:  # pylint: disable=broad-except  # The loop must not die; hold and report.
-      LOG.exception("controller step failed")
-      faults.append(f"internal_error:{type(e).__name__}")
+      fault = f"internal_error:{type(e).__name__}"
+      if fault not in self._active_faults:  # The traceback once when it starts, not at 100 Hz.
+        LOG.exception("controller step failed")
+      faults.append(fault)
       targets, mode = self._hold.copy(), "safe_hold"
     self._report(faults)
     cur = self._current
@@ -240,13 +268,18 @@ class DanceController:
     return targets
 
   def _step(self, reading: SensorReading, faults: list[str]) -> tuple[np.ndarray, str]:
-    q, qd = _finite(reading.q, 14), _finite(reading.qd, 14)
-    contact = _finite(reading.foot_contact, 4)
+    q, qd = _finite(getattr(reading, "q", None), 14), _finite(getattr(reading, "qd", None), 14)
+    contact = _finite(getattr(reading, "foot_contact", None), 4)
     imu_ok = self._update_imu(reading, faults)
     if q is None or qd is None:
       faults.append("joint_state_invalid")
+    else:
+      q, qd = self._check_joints(q, qd, faults)
     if contact is None:
       faults.append("foot_contact_invalid")
+      contact = np.zeros(4)
+    elif _within(contact, 0.0, 1.0) is None:
+      faults.append("foot_contact_out_of_range")
       contact = np.zeros(4)
     if q is None or qd is None or not imu_ok:
       return self._hold.copy(), "safe_hold"
@@ -287,27 +320,65 @@ class DanceController:
       return 1.0
     return float(np.clip(self._since_switch / self.config.transition_s + 1e-9, 0.0, 1.0))
 
+  def _check_joints(self, q: np.ndarray, qd: np.ndarray, faults: list[str]) -> tuple:
+    """(q, qd), or None for a reading outside the joint limits plus margin, faster than the servos can turn, or
+    bit-identical for `frozen_steps` steps while dancing."""
+    same = q.tobytes() == self._q_previous
+    self._q_same_steps = self._q_same_steps + 1 if same and self._current is not None else 0
+    self._q_previous = q.tobytes()
+    if _within(q, self._q_lo, self._q_hi) is None:
+      faults.append("joint_position_out_of_range")
+      q = None
+    elif self._q_same_steps >= self.config.frozen_steps:
+      faults.append("joint_state_frozen")
+      q = None
+    if _within(qd, -self._qd_max, self._qd_max) is None:
+      faults.append("joint_velocity_out_of_range")
+      qd = None
+    return q, qd
+
+  def _imu_stamp(self, reading: SensorReading, faults: list[str]) -> tuple[bool, bool]:
+    """(stamp usable, stale). A stamp that is not a finite number or goes backwards makes this sample unusable."""
+    raw = getattr(reading, "imu_stamp", None)
+    if raw is None:
+      return True, False
+    try:
+      stamp = float(raw)
+    except (TypeError, ValueError, OverflowError):
+      stamp = float("nan")
+    if not np.isfinite(stamp):
+      faults.append("imu_stamp_invalid")
+      return False, False
+    last = self._imu_last_stamp
+    self._imu_same_s = self._imu_same_s + self.dt if stamp == last else 0.0
+    self._imu_last_stamp = stamp  # After a jump back (an IMU restart) the new clock is the reference.
+    if last is not None and stamp < last:
+      faults.append("imu_stamp_backwards")
+      return False, False
+    return True, self._imu_same_s >= self.config.imu_stale_s - 1e-9
+
   def _update_imu(self, reading: SensorReading, faults: list[str]) -> bool:
     """Filter update; False once the IMU has been unusable for longer than imu_timeout_s."""
-    accel, gyro = _finite(reading.accel, 3), _finite(reading.gyro, 3)
-    stale = False
-    if reading.imu_stamp is not None:
-      stamp = float(reading.imu_stamp)
-      self._imu_same_s = self._imu_same_s + self.dt if stamp == self._imu_last_stamp else 0.0
-      self._imu_last_stamp = stamp
-      stale = self._imu_same_s >= self.config.imu_stale_s - 1e-9
-    if stale:
+    accel, gyro = _finite(getattr(reading, "accel", None), 3), _finite(getattr(reading, "gyro", None), 3)
+    if accel is not None and _within(accel, -self.config.accel_limit, self.config.accel_limit) is None:
+      faults.append("accel_out_of_range")
+      accel = None
+    if gyro is not None and _within(gyro, -self.config.gyro_limit, self.config.gyro_limit) is None:
+      faults.append("gyro_out_of_range")
+      gyro = None
+    stamp_ok, stale = self._imu_stamp(reading, faults)
+    if stamp_ok and stale:
       faults.append("imu_stale")
-    elif accel is None or gyro is None:
+    elif stamp_ok and (accel is None or gyro is None) and not {"accel_out_of_range", "gyro_out_of_range"} & set(faults):
       faults.append("imu_invalid")
-    if stale or accel is None or gyro is None:
-      self._imu_bad_s += self.dt
-      if not stale:  # Use whichever half is good.
-        self.gravity.update(accel if accel is not None else np.full(3, np.nan),
-                            gyro if gyro is not None else np.full(3, np.nan))
-    else:
+    if stamp_ok and not stale and accel is not None and gyro is not None:
       self._imu_bad_s = 0.0
       self.gravity.update(accel, gyro)
+    else:
+      self._imu_bad_s += self.dt
+      if stamp_ok and not stale:  # Use whichever half is good; a sample of unknown time is not fused.
+        self.gravity.update(accel if accel is not None else np.full(3, np.nan),
+                            gyro if gyro is not None else np.full(3, np.nan))
     if self._imu_bad_s > self.config.imu_timeout_s:
       faults.append("imu_timeout")
       return False

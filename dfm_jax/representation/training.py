@@ -18,7 +18,7 @@ import orbax.checkpoint as ocp
 import tqdm
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from dfm_jax import atomic
+from dfm_jax import atomic, readers
 from dfm_jax.representation import data, pae
 from dfm_jax.representation.types import PAEConfig, PAEModel
 
@@ -27,6 +27,12 @@ from dfm_jax.representation.types import PAEConfig, PAEModel
 _RESUMABLE_FIELDS = ("iterations", "val_every", "checkpoint_every")
 # Steps between loss read-backs for the progress bar (each read-back waits for the device).
 _LOG_EVERY = 25
+# Bits of a step's `nonfinite` metric.
+_BAD_LOSS, _BAD_GRAD, _BAD_PARAMS = 1, 2, 4
+
+
+class TrainingDivergedError(ValueError):
+  """A step produced a non-finite loss, gradient or parameter; training stopped before saving anything from it."""
 
 
 @flax.struct.dataclass
@@ -144,7 +150,11 @@ def _train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array, 
   new_state = TrainState(step=state.step + 1, params=params, batch_stats=batch_stats, opt_state=opt_state)
   if sharding is not None:  # Keep the state replicated, as it came in.
     new_state = jax.lax.with_sharding_constraint(new_state, _replicated(sharding))
-  return new_state, {"loss": loss, "grad_norm": optax.tree.norm(grads)}
+  grad_norm = optax.tree.norm(grads)
+  params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves((params, batch_stats))]))
+  nonfinite = (jnp.where(jnp.isfinite(loss), 0, _BAD_LOSS) + jnp.where(jnp.isfinite(grad_norm), 0, _BAD_GRAD)
+               + jnp.where(params_finite, 0, _BAD_PARAMS))
+  return new_state, {"loss": loss, "grad_norm": grad_norm, "nonfinite": nonfinite}
 
 
 def train_step(state: TrainState, bank: data.WindowBank, state_std: jax.Array, config: PAEConfig,
@@ -251,15 +261,21 @@ def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | path
   stop = config.iterations if max_steps is None else min(config.iterations, max_steps)
   bar = tqdm.tqdm(total=config.iterations, initial=start, desc=desc, disable=not progress, dynamic_ncols=True)
   timer_start, timed_from = None, None
+  first_bad = jnp.zeros(2, jnp.int32)  # (step, nonfinite bits) of the first bad step; kept on device, no sync.
   for step in range(start, stop):
     state, metrics = train_step(state, bank, step_std, config, sharding)
     done = step + 1
+    first_bad = _track_nonfinite(first_bad, metrics["nonfinite"], done)
     if timer_start is None:  # Time from the end of the first (compiling) step.
       jax.block_until_ready(state)
       timer_start, timed_from = time.perf_counter(), done
+    validate = val_windows.shape[0] and (done % config.val_every == 0 or done == config.iterations)
+    save = manager is not None and (done % config.checkpoint_every == 0 or done == config.iterations)
+    if done % _LOG_EVERY == 0 or done == stop or validate or save:  # Read back anyway: nothing NaN goes on.
+      _check_finite(first_bad, config, manager, desc, bar)
     if done % _LOG_EVERY == 0 or done == stop:
       bar.set_postfix(loss=f"{float(metrics['loss']):.4g}")
-    if val_windows.shape[0] and (done % config.val_every == 0 or done == config.iterations):
+    if validate:
       model = model_from_state(config, state, mean, std)
       val_mae, val_last = reconstruction_mae(model, val_windows)
       entry = {"step": done, "loss": float(metrics["loss"]), "val_mae_rad": val_mae, "val_last_frame_mae_rad": val_last}
@@ -267,16 +283,41 @@ def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | path
       if workdir is not None:
         _append_history(workdir, entry)
       bar.write(f"{desc} step {done}: loss {entry['loss']:.4g}, val MAE {val_mae:.4f} rad (last frame {val_last:.4f})")
-    if manager is not None and (done % config.checkpoint_every == 0 or done == config.iterations):
+    if save:
       _save(manager, state, mean, std, config)
     bar.update(1)
   jax.block_until_ready(state)
+  _check_finite(first_bad, config, manager, desc, bar)
   bar.close()
   timing = _timing(config, timer_start, timed_from, int(state.step))
   if workdir is not None:
     timing = _store_timing(workdir, timing)
   return TrainResult(model=model_from_state(config, state, mean, std), final_step=int(state.step),
                      resumed_from=resumed_from, history=history, timing=timing)
+
+
+@jax.jit
+def _track_nonfinite(first_bad: jax.Array, nonfinite: jax.Array, step: int) -> jax.Array:
+  return jnp.where((first_bad[0] == 0) & (nonfinite != 0), jnp.stack([jnp.int32(step), nonfinite]), first_bad)
+
+
+def _check_finite(first_bad: jax.Array, config: PAEConfig, manager: ocp.CheckpointManager | None, desc: str,
+                  bar: tqdm.tqdm) -> None:
+  """Raises TrainingDivergedError naming the first bad step; the checkpoints on disk are all from before it."""
+  step, bits = (int(v) for v in np.asarray(first_bad))
+  if step == 0:
+    return
+  bar.close()
+  what = [name for bit, name in ((_BAD_LOSS, "loss"), (_BAD_GRAD, "gradient"), (_BAD_PARAMS, "parameters"))
+          if bits & bit]
+  kept = manager.latest_step() if manager is not None else None
+  keep = (f"the last good checkpoint (step {kept}) is kept in {manager.directory}" if kept is not None else
+          "no checkpoint was written before it" if manager is not None else "no workdir, so nothing was saved")
+  raise TrainingDivergedError(
+      f"{desc} training diverged: non-finite {' and '.join(what)} at step {step}; likely cause: learning_rate "
+      f"{config.learning_rate:g} too high for this data (Table I: 1e-4), or non-finite motion data; {keep}, and "
+      "no model was saved. Lower the learning rate and use a new --out (or delete the checkpoints after "
+      f"step {kept or 0}) to continue")
 
 
 def _timing(config: PAEConfig, timer_start, timed_from, final_step: int) -> dict | None:
@@ -292,14 +333,32 @@ def _store_timing(workdir: pathlib.Path, timing: dict | None) -> dict | None:
   """Keeps the measurement of the last run that timed steps, so a finished run reports its speed when rerun."""
   path = workdir / "timing.json"
   if timing is None:
-    return json.loads(path.read_text()) if path.exists() else None
+    return readers.read_json(path) if path.exists() else None
   atomic.write(path, json.dumps(timing, indent=2))
   return timing
 
 
 def _read_history(workdir: pathlib.Path) -> list[dict]:
+  """The validation rows; a torn last line (a kill during an append) is dropped, any other bad line is an error."""
   path = workdir / "history.jsonl"
-  return [json.loads(line) for line in path.read_text().splitlines() if line] if path.exists() else []
+  if not path.exists():
+    return []
+  lines = path.read_bytes().split(b"\n")
+  rows = []
+  for number, line in enumerate(lines, 1):
+    if not line.strip():
+      continue
+    try:
+      row = json.loads(line)
+      if not isinstance(row, dict) or not isinstance(row.get("step"), int):
+        raise ValueError("not a row with an integer 'step'")
+    except (ValueError, UnicodeDecodeError) as e:
+      if number == len(lines):  # Not newline-terminated: the append was cut off; the step is redone.
+        break
+      raise readers.fail(path, f"line {number}", f"{line[:80]!r} ({e})",
+                         "one JSON object per line as training appends them (delete the damaged line)") from None
+    rows.append(row)
+  return rows
 
 
 def _append_history(workdir: pathlib.Path, entry: dict) -> None:
