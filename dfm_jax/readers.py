@@ -107,7 +107,7 @@ def array(path: Any, arrays: dict[str, np.ndarray], name: str, shape: tuple | No
   if ndim is not None and a.ndim != ndim:
     raise fail(path, name, f"shape {a.shape}", f"{ndim} dimensions")
   if shape is not None and (a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape))):
-    expected = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+    expected = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
     raise fail(path, name, f"shape {a.shape}", f"shape {expected}")
   a = a.astype(np.float32)
   if finite and not np.all(np.isfinite(a)):
