@@ -37,7 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax import atomic, overrides, readers, robot  # noqa: E402
 from dfm_jax.inference import pieces as pieces_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
@@ -195,7 +195,7 @@ def main(argv=None) -> int:
   try:
     pieces = pieces_lib.load(args.tiny, args.pae, args.policy, args.bundle,
                              dances=tuple(args.dances or DEFAULT_DANCES))
-  except FileNotFoundError as e:
+  except (FileNotFoundError, readers.FileFormatError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   dances = list(args.dances or DEFAULT_DANCES)

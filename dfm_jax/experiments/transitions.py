@@ -31,7 +31,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax import atomic, overrides, readers, robot  # noqa: E402
 
 WINDOW_S = 1.0  # Transition window after the switch: the 0.5 s blend plus 0.5 s of settling (dfm_jax choice).
 HEAD = (robot.JOINT_NAMES.index("head_pitch"), robot.JOINT_NAMES.index("head_yaw"))
@@ -223,7 +223,7 @@ def main(argv=None) -> int:
   args = parse_args(argv)
   try:
     pieces, names, deepmimic, note = _load(args)
-  except FileNotFoundError as e:
+  except (FileNotFoundError, readers.FileFormatError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel

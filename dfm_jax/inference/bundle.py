@@ -305,7 +305,7 @@ def main(argv=None) -> int:
   args = parser.parse_args(argv)
   try:
     path = export_committed(args.out, args.pae, args.policy)
-  except FileNotFoundError as e:
+  except (FileNotFoundError, readers.FileFormatError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   print(f"wrote {path}")
