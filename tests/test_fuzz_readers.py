@@ -142,6 +142,7 @@ def _header_edits(header: dict):
   yield "header_loop_string", edit(lambda h: h["dances"][0].update(loop="False"))
   yield "header_num_layers_huge", edit(lambda h: h["policy"].update(num_layers=10**9))
   yield "header_missing_key", edit(lambda h: h.pop("pae"))
+  yield "header_pae_int_where_object", edit(lambda h: h.update(pae=3))
   yield "header_ctrl_dt_nan", edit(lambda h: h.update(ctrl_dt=float("nan")))
   yield "header_joint_lower_strings", edit(lambda h: h.update(joint_lower=["a"] * 14))
   yield "header_action_mode_unknown", edit(lambda h: h.update(action_mode="torque"))

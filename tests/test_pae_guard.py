@@ -46,6 +46,12 @@ def test_diverging_training_stops_naming_the_step_and_keeps_the_last_good_checkp
   with pytest.raises(training.TrainingDivergedError, match=f"at step {bad_step};"):
     rep.train(cfg, clips, tmp_path, progress=False)
   assert training._manager(tmp_path).latest_step() == bad_step - 1
+  # A damaged checkpoint is named, with the way out.
+  for f in (tmp_path / "checkpoints" / str(bad_step - 1)).rglob("*"):
+    if f.is_file() and f.stat().st_size > 0:
+      f.write_bytes(f.read_bytes()[:f.stat().st_size // 2])
+  with pytest.raises(readers.FileFormatError, match=f"checkpoints/{bad_step - 1}: field '(config|state)'"):
+    rep.train(cfg, clips, tmp_path, progress=False)
 
 
 def test_torn_last_history_line_is_dropped_on_resume(clips, tmp_path):

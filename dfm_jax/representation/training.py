@@ -217,11 +217,16 @@ def _check_same_config(saved: dict, config: PAEConfig, where: pathlib.Path) -> N
 def _restore(manager: ocp.CheckpointManager, template: TrainState, config: PAEConfig, mean, std):
   step = manager.latest_step()
   where = manager.directory / str(step)
-  saved_config = manager.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]
-  _check_same_config(saved_config, config, where)
+  def restore(item: str, args):
+    try:
+      return manager.restore(step, args=ocp.args.Composite(**{item: args}))[item]
+    except Exception as e:  # pylint: disable=broad-except  # orbax raises many types for a damaged checkpoint.
+      raise readers.fail(where, item, f"an unreadable checkpoint ({type(e).__name__}: {e})",
+                         f"a checkpoint written by training (delete {where} to resume from the one before)") from None
+  _check_same_config(restore("config", ocp.args.JsonRestore()), config, where)
   tree = {"state": template, "state_mean": np.asarray(mean), "state_std": np.asarray(std)}
   abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, tree)
-  restored = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
+  restored = restore("state", ocp.args.StandardRestore(abstract))
   if not np.allclose(restored["state_mean"], mean, atol=1e-5) or not np.allclose(restored["state_std"], std,
                                                                                   atol=1e-5):
     raise ValueError(f"{where}: normalisation statistics differ from those of the clips given now; "
@@ -313,11 +318,11 @@ def _check_finite(first_bad: jax.Array, config: PAEConfig, manager: ocp.Checkpoi
   kept = manager.latest_step() if manager is not None else None
   keep = (f"the last good checkpoint (step {kept}) is kept in {manager.directory}" if kept is not None else
           "no checkpoint was written before it" if manager is not None else "no workdir, so nothing was saved")
+  cause = (f"learning_rate {config.learning_rate:g} is far above Table I's 1e-4" if config.learning_rate > 1e-2 else
+           f"extreme or non-finite motion data, or learning_rate {config.learning_rate:g} too high for this data")
   raise TrainingDivergedError(
-      f"{desc} training diverged: non-finite {' and '.join(what)} at step {step}; likely cause: learning_rate "
-      f"{config.learning_rate:g} too high for this data (Table I: 1e-4), or non-finite motion data; {keep}, and "
-      "no model was saved. Lower the learning rate and use a new --out (or delete the checkpoints after "
-      f"step {kept or 0}) to continue")
+      f"{desc} training diverged: non-finite {' and '.join(what)} at step {step}; likely cause: {cause}; {keep}, "
+      "and no model was saved. Lower the learning rate and use a new --out (a resume needs the same settings)")
 
 
 def _timing(config: PAEConfig, timer_start, timed_from, final_step: int) -> dict | None:
