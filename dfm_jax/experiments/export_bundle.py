@@ -10,10 +10,12 @@ from typing import Optional
 
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
+from dfm_jax import readers
 from dfm_jax import representation as rep
 from dfm_jax.inference.bundle import COMMITTED_BUNDLE, NumpyPolicy, dance_tracks, make_bundle, save_bundle
 from dfm_jax.inference.numpy_pae import NumpyPAE
 from dfm_jax.learning import policy as policy_lib
+
 
 def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
                      policy_dir: Optional[pathlib.Path] = None) -> pathlib.Path:
@@ -42,7 +44,7 @@ def main(argv=None) -> int:
   args = parser.parse_args(argv)
   try:
     path = export_committed(args.out, args.pae, args.policy)
-  except FileNotFoundError as e:
+  except (FileNotFoundError, readers.FileFormatError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   print(f"wrote {path}")

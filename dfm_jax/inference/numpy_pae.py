@@ -80,7 +80,7 @@ def wrap_phase(phase: np.ndarray) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class NumpyPAE:
-  """Eval-mode encoder and last-frame decoder. Arrays are float32; `arrays()` / `from_arrays()` serialise it."""
+  """Eval-mode encoder and last-frame decoder. Arrays are float32; `arrays()` serialises it (bundle.load_bundle reads it back, checking every shape)."""
   window: int
   channels: int
   dt: float
@@ -150,23 +150,6 @@ class NumpyPAE:
       for i, a in enumerate(getattr(self, name)):
         out[f"{prefix}{name}/{i}"] = a
     return out
-
-  @classmethod
-  def from_arrays(cls, arrays: Mapping[str, np.ndarray], header: Mapping[str, Any], prefix: str = "pae/",
-                  source: str = "<arrays>") -> "NumpyPAE":
-    def stack(name):
-      n = int(header[f"num_{name}"])
-      return tuple(np.asarray(arrays[f"{prefix}{name}/{i}"], np.float32) for i in range(n))
-    try:
-      return cls(window=int(header["window"]), channels=int(header["channels"]), dt=float(header["dt"]),
-                 state_mean=arrays[f"{prefix}state_mean"], state_std=arrays[f"{prefix}state_std"],
-                 enc_kernels=stack("enc_kernels"), enc_biases=stack("enc_biases"),
-                 phase_kernel=arrays[f"{prefix}phase_kernel"], phase_bias=arrays[f"{prefix}phase_bias"],
-                 phase_scale=arrays[f"{prefix}phase_scale"], dec_kernels=stack("dec_kernels"),
-                 dec_biases=stack("dec_biases"))
-    except KeyError as e:
-      raise ValueError(f"{source}: missing PAE field {e.args[0]!r}; expected a file written by "
-                       "dfm_jax.inference.export") from None
 
   def header(self) -> dict[str, Any]:
     return {"window": self.window, "channels": self.channels, "dt": self.dt,
