@@ -1,6 +1,6 @@
 """Shared test setup: JAX on CPU with a persistent compilation cache, so repeated runs compile once; and the tiny
 DFM env that several test files share (each compiled env program costs ~15 s cold on 2 cores, so every file uses it
-and `dfm_jax.learning.testing`'s sizes rather than building its own). The tiny brax training run lives in
+and `dfm_jax.learning.tiny`'s sizes rather than building its own). The tiny brax training run lives in
 test_train_dance.py, next to every test that uses it."""
 
 import os
@@ -36,9 +36,9 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 @pytest.fixture(scope="session")
 def tiny_dfm_env():
-  """The tiny DFM env (`testing.tiny_env("dfm")`)."""
-  from dfm_jax.learning import testing  # pylint: disable=import-outside-toplevel
-  return testing.tiny_env("dfm")
+  """The tiny DFM env (`tiny.tiny_env("dfm")`)."""
+  from dfm_jax.learning import tiny  # pylint: disable=import-outside-toplevel
+  return tiny.tiny_env("dfm")
 
 
 # The files that train the tiny lean task (the chains, the lean fixture, notebook 04) in fresh processes, so that

@@ -12,7 +12,7 @@ import pytest
 from dfm_jax.experiments import bench_physics
 from dfm_jax.learning import config as cfg_lib
 from dfm_jax.learning import env as env_lib
-from dfm_jax.learning import testing
+from dfm_jax.learning import tiny
 
 
 def _model(variant: str) -> mujoco.MjModel:
@@ -55,8 +55,8 @@ def test_drift_counts_only_steps_before_either_fall():
 
 @pytest.mark.slow
 def test_playback_tracks_the_reference_and_measures_drift_from_the_paper_physics():
-  paper = testing.tiny_env("deepmimic")
-  fast = testing.tiny_env("deepmimic", **bench_physics.VARIANTS["all_three"])
+  paper = tiny.tiny_env("deepmimic")
+  fast = tiny.tiny_env("deepmimic", **bench_physics.VARIANTS["all_three"])
   q, q_ref, ended = bench_physics.playback(paper, 5)
   clips = paper.table.q_ref.shape[0]
   assert q.shape == q_ref.shape == (clips, 5, 14) and ended.shape == (clips, 5)

@@ -19,11 +19,11 @@ from dfm_jax.experiments import curriculum
 from dfm_jax.learning import config as cfg_lib
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import policy as policy_lib
-from dfm_jax.learning import testing
+from dfm_jax.learning import tiny
 
 
 def test_curriculum_configs_use_table_iii_scales():
-  base = testing.tiny_env_config("dfm")
+  base = tiny.tiny_env_config("dfm")
   loco = cfg_lib.curriculum_env_config(base, "locomotion")
   gaze = cfg_lib.curriculum_env_config(base, "gaze")
   assert loco.task == "locomotion" and loco.command_size == 1
@@ -47,7 +47,7 @@ def test_curriculum_configs_use_table_iii_scales():
 def mjx_kinematics():
   model = mujoco.MjModel.from_xml_path(str(robot.SCENE_XML))
   mx = mjx.put_model(model)
-  env = testing.tiny_env("deepmimic")
+  env = tiny.tiny_env("deepmimic")
 
   @jax.jit
   def head(qpos):

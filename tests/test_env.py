@@ -2,7 +2,7 @@
 table, the full-reset wrapper and the evaluation envs' hold-when-done wrapper.
 
 Compile budget: one jitted program per conditioning mode (DFM: reset, flip, 3 steps; FLD: reset + step;
-DeepMimic: the training wrappers' reset + 2 steps), all on `testing.tiny_env` so other files' programs hit the
+DeepMimic: the training wrappers' reset + 2 steps), all on `tiny.tiny_env` so other files' programs hit the
 persistent cache."""
 
 import jax
@@ -15,7 +15,7 @@ from dfm_jax import representation as rep
 from dfm_jax import robot
 from dfm_jax.learning import config as cfg_lib
 from dfm_jax.learning import env as env_lib
-from dfm_jax.learning import reference, testing
+from dfm_jax.learning import reference, tiny
 
 UPSIDE_DOWN = jnp.array([0.0, 1.0, 0.0, 0.0])  # Quaternion: 180 deg about x.
 
@@ -80,7 +80,7 @@ def test_fall_terminates(dfm_rollout):
 
 
 def test_fld_reset_and_step():
-  env = testing.tiny_env("fld")
+  env = tiny.tiny_env("fld")
   state = jax.jit(lambda key: env.step(env.reset(key), jnp.zeros(14)))(jax.random.key(4))
   assert state.obs.shape == (89,) and np.all(np.isfinite(state.obs)) and float(state.done) == 0.0
   info = state.info["dance"]
@@ -95,7 +95,7 @@ def test_fld_reset_and_step():
 def test_deepmimic_observation_and_target():
   """DeepMimic: q* = q_ref, and the observation carries q_ref and the clip phase of the next frame (no compile:
   the mode's physics is the same program as the others'; its reset/step run in the wrapper and training tests)."""
-  env = testing.tiny_env("deepmimic")
+  env = tiny.tiny_env("deepmimic")
   np.testing.assert_array_equal(env.table.q_star, env.table.q_ref)
   info = env_lib.DanceInfo(rng=jax.random.key(0), clip=jnp.int32(1), start=jnp.int32(118), fld_start=jnp.int32(0),
                            step=jnp.int32(0), last_action=jnp.zeros(14), last_qvel=jnp.zeros(14),
@@ -108,7 +108,7 @@ def test_deepmimic_observation_and_target():
 
 
 def test_fld_table_matches_propagation():
-  clips, model = testing.tiny_clips(), testing.tiny_pae_model()
+  clips, model = tiny.tiny_clips(), tiny.tiny_pae_model()
   config = cfg_lib.DanceEnvConfig(conditioning="fld", episode_length=10, fld_start_stride=60)
   table = reference.build_reference_table(clips, config, model=model)
   assert table.fld_q_star.shape == (2, 2, 11, 14)
@@ -121,8 +121,8 @@ def test_fld_table_matches_propagation():
 
 
 def test_frame_index_loops_or_holds():
-  clip = testing.synthetic_clips(1, 120)[0]
-  table = reference.build_reference_table([clip, testing.SyntheticClip("hold", clip.qpos, clip.qvel, loop=False)],
+  clip = tiny.synthetic_clips(1, 120)[0]
+  table = reference.build_reference_table([clip, tiny.SyntheticClip("hold", clip.qpos, clip.qvel, loop=False)],
                                           cfg_lib.DanceEnvConfig(conditioning="deepmimic"))
   assert int(reference.frame_index(table, 0, 125)) == 5
   assert int(reference.frame_index(table, 1, 125)) == 119
@@ -167,7 +167,7 @@ def test_saved_config_from_another_checkout_finds_this_robot(tmp_path):
 
 
 def test_full_reset_wrapper_restarts_on_done():
-  env = testing.tiny_env("deepmimic")
+  env = tiny.tiny_env("deepmimic")
   wrapped = env_lib.wrap_for_training(env, episode_length=2)
 
   @jax.jit
@@ -189,7 +189,7 @@ def test_full_reset_wrapper_restarts_on_done():
 def test_evaluation_envs_hold_their_final_state_and_give_the_auto_reset_metrics():
   """auto_reset False (train.py's evaluator env): an ended env keeps its last state, and brax's EvalWrapper, which
   counts each env's first episode only, reports what it reports over FullResetWrapper."""
-  env = testing.tiny_env("deepmimic")
+  env = tiny.tiny_env("deepmimic")
   held_env = env_lib.DanceEnv(env.config.replace(auto_reset=False), env.table)
   actions = 0.5 * jax.random.normal(jax.random.key(2), (3, 2, 14))  # The time limit ends both episodes at step 2.
 
@@ -220,7 +220,7 @@ def test_evaluation_envs_hold_their_final_state_and_give_the_auto_reset_metrics(
 def test_reset_pool_staggers_time_limits_and_restarts_ended_envs_from_the_pool():
   """reset_pool_size P: time limits spread over the steps, and the envs that end on a step share P fresh resets,
   each on its reference pose, with a random stream of its own."""
-  env = testing.tiny_env("deepmimic")
+  env = tiny.tiny_env("deepmimic")
   env = env_lib.DanceEnv(env.config.replace(reset_pool_size=2), env.table)
   num_envs, length = 8, 3
   wrapped = env_lib.wrap_for_training(env, episode_length=length)
@@ -249,7 +249,7 @@ def test_reset_pool_staggers_time_limits_and_restarts_ended_envs_from_the_pool()
 def test_reset_pool_drawn_once_per_iteration_serves_the_ends_in_turn():
   """reset_pool_refill 'iteration': the P fresh resets are drawn at reset and by refill_reset_pool only; the k-th
   env to end since then takes reset k mod P, with a random stream of its own; a refill draws P new ones."""
-  base = testing.tiny_env("deepmimic")
+  base = tiny.tiny_env("deepmimic")
   env = env_lib.DanceEnv(base.config.replace(reset_pool_size=3, reset_pool_refill="iteration"), base.table)
   num_envs, length, pool_size = 8, 3, 3
   wrapped = env_lib.wrap_for_training(env, episode_length=length)

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from dfm_jax import representation as rep
-from dfm_jax.learning import testing
+from dfm_jax.learning import tiny
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TIMEOUT_S = 900
 # The tiny PAE's sizes; a few steps (batch 50, Table I's, splits over 2 devices), the loss recorded at each.
-TINY_PAE = rep.PAEConfig(window=testing.TINY_PAE_WINDOW, hidden=testing.TINY_PAE_HIDDEN, iterations=5, val_every=1,
+TINY_PAE = rep.PAEConfig(window=tiny.TINY_PAE_WINDOW, hidden=tiny.TINY_PAE_HIDDEN, iterations=5, val_every=1,
                          checkpoint_every=5)
 
 
@@ -41,10 +41,10 @@ _TWO_DEVICE_PAE_SCRIPT = """
 import json, sys
 import jax, jax.numpy as jnp, numpy as np
 from dfm_jax import representation as rep
-from dfm_jax.learning import testing
+from dfm_jax.learning import tiny
 from dfm_jax.representation import data, training
 assert jax.local_device_count() == 2, jax.devices()
-cfg, clips = rep.PAEConfig.from_json(json.loads(sys.argv[2])), testing.tiny_clips()
+cfg, clips = rep.PAEConfig.from_json(json.loads(sys.argv[2])), tiny.tiny_clips()
 result = rep.train(cfg, clips, progress=False)
 leaves = jax.tree.leaves(result.model.variables)
 assert all(len(x.sharding.device_set) == 2 for x in leaves), [x.sharding for x in leaves]
@@ -72,7 +72,7 @@ def test_pae_training_on_two_devices_matches_one_device(tmp_path, run_on_host_de
   out = tmp_path / "two_devices.npz"
   run_on_host_devices(["-c", _TWO_DEVICE_PAE_SCRIPT, str(out), json.dumps(TINY_PAE.to_json())], num_devices=2)
   sharded = np.load(out)
-  reference = rep.train(TINY_PAE, testing.tiny_clips(), progress=False)
+  reference = rep.train(TINY_PAE, tiny.tiny_clips(), progress=False)
   losses = np.array([h["loss"] for h in reference.history])
   assert np.all(np.isfinite(sharded["losses"]))
   np.testing.assert_allclose(sharded["losses"], losses, rtol=1e-4)

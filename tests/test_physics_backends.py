@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
+import robot_poses
 from dfm_jax.learning import env as env_lib
-from dfm_jax.learning import testing, train
+from dfm_jax.learning import tiny, train
 from dfm_jax.learning.config import PPOConfig
 
 pytestmark = pytest.mark.slow
@@ -21,34 +22,34 @@ pytestmark = pytest.mark.slow
 def test_self_collisions_and_falls_read_the_contact_sensors_as_mujoco_sees_the_contacts():
   """Each selfcol_* / fall_* sensor is named like its contact pair (tests/test_robot.py); the env's reading of the
   sensors in MJX equals MuJoCo's own contact list, standing and with crossed legs and the trunk on the floor."""
-  env = testing.tiny_env("deepmimic")
+  env = tiny.tiny_env("deepmimic")
   model = env.mj_model
   selfcol = [model.sensor(i).name for i in range(model.nsensor) if model.sensor(i).name.startswith("selfcol_")]
   assert len(selfcol) == 12  # the env's order
   forward = jax.jit(mjx.forward)
-  standing = testing.home_data(model)
-  crossed = testing.held_at(model, testing.crossed_left_legs(), height=0.04)
+  standing = robot_poses.home_data(model)
+  crossed = robot_poses.held_at(model, robot_poses.crossed_left_legs(), height=0.04)
   for data in (standing, crossed):
     d = forward(env.mjx_model, mjx.put_data(model, data))
-    touching = testing.touching_pairs(model, data)
+    touching = robot_poses.touching_pairs(model, data)
     np.testing.assert_array_equal(np.asarray(env.self_collisions(d)), [name in touching for name in selfcol])
     assert bool(env.fall_contact(d)) == any(name.startswith("fall_") for name in touching)
-  assert not testing.touching_pairs(model, standing) & {"selfcol_FL_RL_shank_shank", "fall_trunk"}  # Both cases
-  assert {"selfcol_FL_RL_shank_shank", "fall_trunk"} <= testing.touching_pairs(model, crossed)  # are there.
+  assert not robot_poses.touching_pairs(model, standing) & {"selfcol_FL_RL_shank_shank", "fall_trunk"}  # Both cases
+  assert {"selfcol_FL_RL_shank_shank", "fall_trunk"} <= robot_poses.touching_pairs(model, crossed)  # are there.
 
 
 def test_bad_physics_impl_and_missing_warp_name_the_field(monkeypatch):
   with pytest.raises(ValueError, match="physics_impl"):
-    testing.tiny_env_config(physics_impl="bullet")
+    tiny.tiny_env_config(physics_impl="bullet")
   with pytest.raises(ValueError, match="warp_graph_mode"):
-    testing.tiny_env_config(warp_graph_mode="FAST")
+    tiny.tiny_env_config(warp_graph_mode="FAST")
   monkeypatch.setitem(sys.modules, "warp", None)  # import warp raises ImportError
   with pytest.raises(ValueError, match="pip install warp-lang"):
-    env_lib.put_model(testing.tiny_env("deepmimic").mj_model, "warp")
+    env_lib.put_model(tiny.tiny_env("deepmimic").mj_model, "warp")
 
 
 def test_training_refuses_more_envs_than_the_warp_contact_buffer_holds(tmp_path):
-  cfg = testing.tiny_env_config("deepmimic", physics_impl="warp", warp_max_envs=8)
+  cfg = tiny.tiny_env_config("deepmimic", physics_impl="warp", warp_max_envs=8)
   ppo = PPOConfig(num_envs=16, batch_size=16, episode_length=cfg.episode_length)
   with pytest.raises(ValueError, match="warp_max_envs=16"):
     train.train(tmp_path / "run", cfg, ppo, table=None, clip_names=[])
@@ -61,7 +62,7 @@ requires_warp = pytest.mark.skipif(importlib.util.find_spec("warp") is None,
 def _rollout(impl: str, steps: int, pool: int, refill: str = "step", num_envs: int = 4, length: int = 3):
   """`steps` wrapped training steps of `num_envs` tiny DeepMimic envs (time limit `length`) on backend `impl`; with
   the pool drawn per iteration, each step is an iteration (refill, then step)."""
-  base = testing.tiny_env("deepmimic")
+  base = tiny.tiny_env("deepmimic")
   env = env_lib.DanceEnv(base.config.replace(physics_impl=impl, warp_max_envs=num_envs, reset_pool_size=pool,
                                              reset_pool_refill=refill), base.table)
   wrapped = env_lib.wrap_for_training(env, episode_length=length)

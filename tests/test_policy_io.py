@@ -15,7 +15,7 @@ from dfm_jax.inference import bundle as bundle_lib
 from dfm_jax.inference import imu, runtime
 from dfm_jax.inference.numpy_pae import NumpyPAE
 from dfm_jax.learning import env as env_lib
-from dfm_jax.learning import testing
+from dfm_jax.learning import tiny
 
 
 def test_layout_sizes_per_conditioning_and_task():
@@ -68,9 +68,9 @@ def test_env_and_runtime_agree_on_observation_and_targets(tiny_dfm_env):
   simulated sensors and playing the same clip, builds the env's observation and sets the env's joint targets (to the
   NumPy PAE's float32 agreement with the jax one)."""
   env = env_lib.DanceEnv(tiny_dfm_env.config.replace(noise_level=0.0), tiny_dfm_env.table)
-  clip = testing.tiny_clips()[0]
+  clip = tiny.tiny_clips()[0]
   params, _ = untrained.random_policy(env.observation_size)
-  b = bundle_lib.make_bundle(NumpyPAE.from_model(testing.tiny_pae_model()), bundle_lib.NumpyPolicy.from_brax_params(
+  b = bundle_lib.make_bundle(NumpyPAE.from_model(tiny.tiny_pae_model()), bundle_lib.NumpyPolicy.from_brax_params(
       params), env.config, [bundle_lib.DanceTrack(clip.name, clip.qpos.astype(np.float32),
                                                   clip.qvel.astype(np.float32), clip.loop)])
   # An accelerometer-only gravity estimate (time constant 0): the simulated state carries no IMU history.

@@ -7,8 +7,8 @@ from mujoco import mjx
 import numpy as np
 import pytest
 
+import robot_poses
 from dfm_jax import robot
-from dfm_jax.learning import testing
 
 _STAND_SECONDS = 2.0
 
@@ -59,9 +59,9 @@ def test_total_mass_is_ers1000(model):
 def _geom_pos_after(model: mujoco.MjModel, geom: str, joint: str, angle: float) -> np.ndarray:
   """World position of `geom` with every joint at 0 except `joint` at `angle`, minus its position at all zeros."""
   q = np.zeros(robot.NUM_JOINTS)
-  base = testing.held_at(model, q).geom(geom).xpos.copy()
+  base = robot_poses.held_at(model, q).geom(geom).xpos.copy()
   q[robot.JOINT_NAMES.index(joint)] = angle
-  return testing.held_at(model, q).geom(geom).xpos - base
+  return robot_poses.held_at(model, q).geom(geom).xpos - base
 
 
 @pytest.mark.parametrize("leg", robot.LEGS)
@@ -76,12 +76,12 @@ def test_leg_joint_signs(model, leg):
 def test_head_joint_signs(model):
   camera = model.site("head_camera").id
   q = np.zeros(robot.NUM_JOINTS)
-  base = testing.held_at(model, q).site_xpos[camera].copy()
+  base = robot_poses.held_at(model, q).site_xpos[camera].copy()
   q[robot.JOINT_NAMES.index("head_pitch")] = 0.3
-  assert testing.held_at(model, q).site_xpos[camera][2] - base[2] > 0.01  # nose up.
+  assert robot_poses.held_at(model, q).site_xpos[camera][2] - base[2] > 0.01  # nose up.
   q[:] = 0.0
   q[robot.JOINT_NAMES.index("head_yaw")] = 0.3
-  assert testing.held_at(model, q).site_xpos[camera][1] - base[1] > 0.01  # nose to the robot's left.
+  assert robot_poses.held_at(model, q).site_xpos[camera][1] - base[1] > 0.01  # nose to the robot's left.
 
 
 def _mirror_name(name: str) -> str:
@@ -94,7 +94,7 @@ def test_mirror_symmetry_matches_robot_py(model):
   rng = np.random.default_rng(0)
   q = rng.uniform(robot.JOINT_LOWER, robot.JOINT_UPPER)
   q_mirror = robot.MIRROR_SIGN * q[robot.MIRROR_PERMUTATION]
-  data, data_mirror = testing.held_at(model, q), testing.held_at(model, q_mirror)
+  data, data_mirror = robot_poses.held_at(model, q), robot_poses.held_at(model, q_mirror)
   flip_y = np.array([1.0, -1.0, 1.0])
   for g in range(model.ngeom):
     name = model.geom(g).name
@@ -113,14 +113,14 @@ def test_home_keyframe_is_home_qpos(model):
 
 
 def test_stands_in_home_pose(model):
-  data = testing.home_data(model)
+  data = robot_poses.home_data(model)
   start_height = data.qpos[2]
   assert np.all(_foot_contacts(data) == 1.0)
   for step in range(int(_STAND_SECONDS / robot.SIM_DT)):
     mujoco.mj_step(model, data)
     if step * robot.SIM_DT > 0.5:  # after settling, every paw stays down and nothing else touches.
       assert np.all(_foot_contacts(data) == 1.0), step
-      assert testing.touching_pairs(model, data) == {f"{foot}_floor" for foot in robot.FEET}, step
+      assert robot_poses.touching_pairs(model, data) == {f"{foot}_floor" for foot in robot.FEET}, step
       assert not any(_sensor_counts(model, data, "selfcol_").values()), step
       assert not any(_sensor_counts(model, data, "fall_").values()), step
   assert abs(data.qpos[2] - start_height) < 0.02
@@ -130,14 +130,14 @@ def test_stands_in_home_pose(model):
 
 
 def test_paw_sensors_read_zero_when_lifted(model):
-  data = testing.held_at(model, robot.HOME_QPOS, height=0.3)
+  data = robot_poses.held_at(model, robot.HOME_QPOS, height=0.3)
   assert np.all(_foot_contacts(data) == 0.0)
-  assert not testing.touching_pairs(model, data)
+  assert not robot_poses.touching_pairs(model, data)
 
 
 def test_crossed_legs_touch_in_a_selfcol_pair(model):
-  data = testing.held_at(model, testing.crossed_left_legs())
-  touching = testing.touching_pairs(model, data)
+  data = robot_poses.held_at(model, robot_poses.crossed_left_legs())
+  touching = robot_poses.touching_pairs(model, data)
   assert touching and all(name.startswith("selfcol_FL_RL") for name in touching), touching
   counts = _sensor_counts(model, data, "selfcol_")
   assert {name for name, n in counts.items() if n > 0} == touching  # each pair's sensor counts its contacts.
@@ -149,16 +149,16 @@ def test_head_touches_front_leg_in_a_selfcol_pair(model):
   q[robot.JOINT_NAMES.index("FL_knee")] = 0.5
   q[robot.JOINT_NAMES.index("head_pitch")] = -1.2  # ...head lowered and turned left into it.
   q[robot.JOINT_NAMES.index("head_yaw")] = 1.5
-  data = testing.held_at(model, q)
-  touching = testing.touching_pairs(model, data)
+  data = robot_poses.held_at(model, q)
+  touching = robot_poses.touching_pairs(model, data)
   assert touching and all(name.startswith("selfcol_head_FL") for name in touching), touching
   assert {name for name, n in _sensor_counts(model, data, "selfcol_").items() if n > 0} == touching
 
 
 def test_trunk_on_floor_is_a_fall_contact(model):
   # Legs stretched through the floor, trunk down.
-  data = testing.held_at(model, np.zeros(robot.NUM_JOINTS), height=0.03)
-  assert "fall_trunk" in testing.touching_pairs(model, data)
+  data = robot_poses.held_at(model, np.zeros(robot.NUM_JOINTS), height=0.03)
+  assert "fall_trunk" in robot_poses.touching_pairs(model, data)
   assert _sensor_counts(model, data, "fall_")["fall_trunk"] >= 1
 
 
@@ -170,7 +170,7 @@ def mjx_step(model):
 
 def test_mjx_home_steps_stay_finite_and_standing(model, mjx_step):
   mjx_model, step = mjx_step
-  state = mjx.put_data(model, testing.home_data(model))
+  state = mjx.put_data(model, robot_poses.home_data(model))
   for _ in range(100):
     state = step(mjx_model, state)
   assert np.all(np.isfinite(state.qpos)) and np.all(np.isfinite(state.qvel))
@@ -182,7 +182,7 @@ def test_mjx_home_steps_stay_finite_and_standing(model, mjx_step):
 def test_mjx_contact_sensors_match_mujoco(model, mjx_step):
   """Crossed legs, trunk on the floor: one step in MJX and in MuJoCo gives the same contact-sensor counts."""
   mjx_model, step = mjx_step
-  data = testing.held_at(model, testing.crossed_left_legs(), height=0.04)
+  data = robot_poses.held_at(model, robot_poses.crossed_left_legs(), height=0.04)
   state = step(mjx_model, mjx.put_data(model, data))
   mujoco.mj_step(model, data)
   contact_sensors = [i for i in range(model.nsensor) if model.sensor_type[i] == mujoco.mjtSensor.mjSENS_CONTACT]

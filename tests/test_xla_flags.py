@@ -26,8 +26,8 @@ def test_defaults_add_the_gpu_flag_only_without_user_flags_and_always_turn_the_c
 _ROLLOUT_128_ENVS = """
 from dfm_jax.experiments import bench_env  # sets the entry points' flags before jax starts
 import jax
-from dfm_jax.learning import env as env_lib, testing
-env = testing.tiny_env("deepmimic")
+from dfm_jax.learning import env as env_lib, tiny
+env = tiny.tiny_env("deepmimic")
 state = jax.jit(env_lib.wrap_for_training(env, env.config.episode_length).reset)(
     jax.random.split(jax.random.key(0), 128))
 qpos = bench_env.physics_rollout(env, 1)(state.pipeline_state, jax.random.key(1))

@@ -31,7 +31,7 @@ from dfm_jax import atomic, overrides  # noqa: E402
 from dfm_jax.experiments import timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
-from dfm_jax.learning import reference, testing  # noqa: E402
+from dfm_jax.learning import reference, tiny  # noqa: E402
 
 
 def physics_rollout(env: env_lib.DanceEnv, steps: int):
@@ -114,8 +114,8 @@ def main(argv=None) -> int:
   except ValueError as e:
     parser.error(str(e))
   # Lookup cost does not depend on the table's contents: 170 synthetic 600-frame clips, stand-in latents.
-  table = reference.build_reference_table(testing.synthetic_clips(170, 600), config, model="standin",
-                                          rep=testing.standin_representation())
+  table = reference.build_reference_table(tiny.synthetic_clips(170, 600), config, model="standin",
+                                          rep=tiny.standin_representation())
   env = env_lib.DanceEnv(config, table)
   results = {"device": str(jax.devices()[0]), "conditioning": config.conditioning, "env_config": config.to_json(),
              "overrides": args.set, "runs": []}

@@ -41,7 +41,7 @@ from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import lean_ppo  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
-from dfm_jax.learning import reference, testing  # noqa: E402
+from dfm_jax.learning import reference, tiny  # noqa: E402
 
 
 def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.NetworkConfig, repeats: int) -> dict:
@@ -119,8 +119,8 @@ def main(argv=None) -> int:
   except ValueError as e:
     parser.error(str(e))
   # The lookup's cost does not depend on the table's contents: synthetic clips, stand-in latents (as bench_env).
-  table = reference.build_reference_table(testing.synthetic_clips(args.clips, 600), cfgs["env"], model="standin",
-                                          rep=testing.standin_representation())
+  table = reference.build_reference_table(tiny.synthetic_clips(args.clips, 600), cfgs["env"], model="standin",
+                                          rep=tiny.standin_representation())
   env = env_lib.DanceEnv(cfgs["env"], table)
   print(f"PPO iteration parts on {jax.devices()[0]}: {cfgs['ppo'].num_envs} envs, "
         f"{cfgs['env'].conditioning} conditioning, reset pool {cfgs['env'].reset_pool_size}", flush=True)

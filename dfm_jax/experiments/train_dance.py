@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from dfm_jax import overrides  # noqa: E402
 from dfm_jax.experiments import compile_cache  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
-from dfm_jax.learning import reference, testing, train  # noqa: E402
+from dfm_jax.learning import reference, tiny, train  # noqa: E402
 
 
 # --tiny task: hold an offset pose (knees +0.2 rad, head +0.3 rad) with small sines on top, from the home-pose
@@ -43,7 +43,7 @@ def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cf
     ppo = ppo.replace(num_timesteps=1_500_000, num_envs=32, batch_size=8, unroll_length=24, episode_length=200,
                       num_evals=11)
   elif mode == "tiny":
-    env = testing.tiny_env_config(conditioning, action_mode="home", action_scale=0.5)  # FLD's scale for "home".
+    env = tiny.tiny_env_config(conditioning, action_mode="home", action_scale=0.5)  # FLD's scale for "home".
     ppo = ppo.replace(num_timesteps=12_800, num_envs=16, batch_size=4, num_minibatches=4, unroll_length=10,
                       num_updates_per_batch=8, learning_rate=3e-3, learning_rate_schedule="NONE",
                       episode_length=env.episode_length, num_evals=3, run_evals=True, num_eval_envs=16)
@@ -72,12 +72,12 @@ def apply_overrides(env: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network
 def load_inputs(conditioning: str, mode: str):
   """(clips, PAE model or None, representation API or None, representation name)."""
   if mode == "tiny":
-    clips = testing.synthetic_clips(testing.TINY_NUM_CLIPS, testing.TINY_NUM_FRAMES, TINY_TASK_AMPLITUDE,
+    clips = tiny.synthetic_clips(tiny.TINY_NUM_CLIPS, tiny.TINY_NUM_FRAMES, TINY_TASK_AMPLITUDE,
                                     TINY_TASK_OFFSET)
     if conditioning == "deepmimic":
       return clips, None, None, ""
     from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-    return clips, testing.tiny_pae_model(), rep, "tiny-untrained"
+    return clips, tiny.tiny_pae_model(), rep, "tiny-untrained"
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   clips = library.all_clips()
   if mode == "cpu":

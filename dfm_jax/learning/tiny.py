@@ -1,7 +1,7 @@
-"""Small synthetic inputs for tests and `--tiny` runs: sinusoidal clips around the home pose, the ONE tiny PAE and
-tiny env every test builds (same sizes and values everywhere, so the persistent compilation cache serves all test
-files: a jitted env embeds its reference table, so any other clip count, length or PAE is a fresh ~20 s compile),
-and a shape-compatible stand-in representation for benchmarks (never used for real training)."""
+"""The tiny task of `--tiny` runs, benchmarks and tests: sinusoidal clips around the home pose, the ONE tiny PAE and
+tiny env (same sizes and values everywhere, so the persistent compilation cache serves the tests and the `--tiny`
+runs alike: a jitted env embeds its reference table, so any other clip count, length or PAE is a fresh ~20 s
+compile), and a shape-compatible stand-in representation for benchmarks (never used for real training)."""
 
 import dataclasses
 import functools
@@ -10,7 +10,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
 from dfm_jax import robot
@@ -25,41 +24,6 @@ class SyntheticClip:
   loop: bool = True
   speed: float = 1.0
   fps: float = robot.MOTION_FPS
-
-
-# --- Robot poses in plain MuJoCo (the robot's and the env's contact tests).
-def home_data(model: mujoco.MjModel) -> mujoco.MjData:
-  """The home keyframe, standing on its paws, after mj_forward."""
-  data = mujoco.MjData(model)
-  mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-  mujoco.mj_forward(model, data)
-  return data
-
-
-def held_at(model: mujoco.MjModel, joint_qpos: np.ndarray, height: float = 1.0) -> mujoco.MjData:
-  """Kinematics of the robot held upright with its trunk at `height` and the given 14 joint angles (at 1 m nothing
-  touches the floor)."""
-  data = mujoco.MjData(model)
-  data.qpos[:7] = [0.0, 0.0, height, 1.0, 0.0, 0.0, 0.0]
-  data.qpos[7:] = joint_qpos
-  mujoco.mj_forward(model, data)
-  return data
-
-
-def crossed_left_legs() -> np.ndarray:
-  """[14] the home pose with the left front leg swung back and the left hind leg forward, knees straight: they cross
-  (thigh into thigh, shank into shank)."""
-  q = robot.HOME_QPOS.copy()
-  q[robot.JOINT_NAMES.index("FL_hip_pitch")], q[robot.JOINT_NAMES.index("RL_hip_pitch")] = -1.2, 1.2
-  q[robot.JOINT_NAMES.index("FL_knee")] = q[robot.JOINT_NAMES.index("RL_knee")] = 0.0
-  return q
-
-
-def touching_pairs(model: mujoco.MjModel, data: mujoco.MjData) -> set[str]:
-  """Names of the explicit contact pairs whose geoms currently touch (dist < 0), from MuJoCo's contact list."""
-  pair_of_geoms = {frozenset((int(model.pair_geom1[i]), int(model.pair_geom2[i]))): model.pair(i).name
-                   for i in range(model.npair)}
-  return {pair_of_geoms[frozenset(map(int, c.geom))] for c in data.contact[:data.ncon] if c.dist < 0}
 
 
 # The tiny sizes shared by all tests and `--tiny` runs (see the module docstring for why they must agree).
