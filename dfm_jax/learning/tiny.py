@@ -13,18 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dfm_jax import robot
-
-
-@dataclasses.dataclass(frozen=True)
-class SyntheticClip:
-  """Duck-typed MotionClip: name, qpos [T, 14], qvel [T, 14], loop, speed."""
-  name: str
-  qpos: np.ndarray
-  qvel: np.ndarray
-  loop: bool = True
-  speed: float = 1.0
-  fps: float = robot.MOTION_FPS
-
+from dfm_jax.representation.synthetic import SyntheticClip  # Duck-typed MotionClip.
 
 # The tiny sizes shared by all tests and `--tiny` runs (see the module docstring for why they must agree).
 TINY_NUM_CLIPS = 2

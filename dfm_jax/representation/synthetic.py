@@ -15,13 +15,15 @@ SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5)  # DFM, Motion Design (same as dfm_jax.moti
 
 @dataclasses.dataclass(frozen=True)
 class SyntheticClip:
+  """Duck-typed MotionClip for synthetic data (the synthetic dances here, the tiny task's sines in learning.tiny),
+  without MotionClip's limit and speed checks."""
   name: str
-  joint_names: tuple[str, ...]
-  fps: float
   qpos: np.ndarray  # [T, 14] rad
   qvel: np.ndarray  # [T, 14] rad/s
-  loop: bool
-  speed: float
+  loop: bool = True
+  speed: float = 1.0
+  fps: float = robot.MOTION_FPS
+  joint_names: tuple[str, ...] = robot.JOINT_NAMES
 
 
 def synthetic_clip(index: int, speed: float = 1.0, num_frames: int = 600, fps: float = robot.MOTION_FPS,
