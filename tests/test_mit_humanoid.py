@@ -3,9 +3,9 @@
 import mujoco
 import numpy as np
 import pytest
+import robot_poses
 
 from dfm_jax import robots
-from dfm_jax.learning import testing
 
 _STAND_SECONDS = 2.0
 # Sum of the link masses of the public MIT Humanoid URDF (humanoid_R_sf.urdf): 24.25 kg; the paper's robot is
@@ -68,7 +68,7 @@ def test_total_mass_is_the_urdfs(model):
 
 def test_leg_length_is_about_0_7_m(spec, model):
   """Straight legs: trunk origin to sole 0.71 m (FLD starts the robot at 0.7 m; thigh 0.249 + shank 0.2785)."""
-  data = testing.held_at(model, np.zeros(spec.num_joints))
+  data = robot_poses.held_at(model, np.zeros(spec.num_joints))
   sole = data.site("left_sole").xpos[2]
   assert data.qpos[2] - sole == pytest.approx(0.7125, abs=1e-6)
 
@@ -77,7 +77,7 @@ def _moved(model, spec, point: str, joint: str, angle: float, base=None) -> np.n
   """World displacement of site or geom `point` when `joint` goes from 0 to `angle` (others at `base` or home)."""
   q = spec.home_qpos.copy() if base is None else base.copy()
   def where(q):
-    data = testing.held_at(model, q)
+    data = robot_poses.held_at(model, q)
     return (data.site(point).xpos if point.endswith(("sole", "hand")) else data.geom(point).xpos).copy()
   start = where(q)
   q[spec.joint_index(joint)] += angle
@@ -121,7 +121,7 @@ def _mirror_name(name: str) -> str:
 def test_mirror_symmetry(spec, model):
   """A pose and its spec mirror give left/right mirrored geoms, so motion mirroring is physical."""
   q = np.random.default_rng(0).uniform(spec.joint_lower, spec.joint_upper)
-  data, data_mirror = testing.held_at(model, q), testing.held_at(model, spec.mirror(q))
+  data, data_mirror = robot_poses.held_at(model, q), robot_poses.held_at(model, spec.mirror(q))
   flip_y = np.array([1.0, -1.0, 1.0])
   for g in range(model.ngeom):
     name = model.geom(g).name
@@ -133,7 +133,7 @@ def test_mirror_symmetry(spec, model):
 
 
 def test_stands_under_pd_in_home_pose(spec, model):
-  data = testing.home_data(model)
+  data = robot_poses.home_data(model)
   start_height = data.qpos[2]
   assert all(data.sensor(f"{foot}_contact").data[0] > 0 for foot in spec.feet)
   for step in range(int(_STAND_SECONDS / spec.sim_dt)):
@@ -148,6 +148,6 @@ def test_stands_under_pd_in_home_pose(spec, model):
 
 
 def test_lifted_feet_read_zero(spec, model):
-  data = testing.held_at(model, spec.home_qpos, height=1.5)
+  data = robot_poses.held_at(model, spec.home_qpos, height=1.5)
   assert all(data.sensor(f"{foot}_contact").data[0] == 0 for foot in spec.feet)
-  assert not testing.touching_pairs(model, data)
+  assert not robot_poses.touching_pairs(model, data)

@@ -33,7 +33,7 @@ from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import lean_ppo  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
-from dfm_jax.learning import reference, testing, train  # noqa: E402
+from dfm_jax.learning import reference, tiny, train  # noqa: E402
 
 
 def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.NetworkConfig, repeats: int) -> dict:
@@ -101,8 +101,8 @@ def main(argv=None) -> int:
     parser.error(str(e))
   print(physics)
   # The lookup's cost does not depend on the table's contents: synthetic clips, stand-in latents (as bench_env).
-  table = reference.build_reference_table(testing.synthetic_clips(args.clips, 600), env_cfg, model="standin",
-                                          rep=testing.standin_representation())
+  table = reference.build_reference_table(tiny.synthetic_clips(args.clips, 600), env_cfg, model="standin",
+                                          rep=tiny.standin_representation())
   env = env_lib.DanceEnv(env_cfg, table)
   print(f"PPO iteration parts on {jax.devices()[0]}: {cfgs['ppo'].num_envs} envs, "
         f"{env_cfg.conditioning} conditioning, reset pool {env_cfg.reset_pool_size}", flush=True)
