@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import pathlib
+import sys
 import time
 
 from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
@@ -163,8 +164,12 @@ def main(task: str, argv=None) -> int:
       parser.error(f"--eval-only: no policy at {policy}; train one with python -m dfm_jax.experiments.{task} "
                    "--out DIR and pass --policy DIR/2_<task>/policy")
   else:
-    policy = run_chain(task, args.out, mode, args.conditioning, args.from_policy, args.imitation_steps,
-                       args.curriculum_steps, tuple(args.set), args.time_limit)
+    try:
+      policy = run_chain(task, args.out, mode, args.conditioning, args.from_policy, args.imitation_steps,
+                         args.curriculum_steps, tuple(args.set), args.time_limit)
+    except (cfg_lib.ConfigError, train.TrainingError) as e:
+      print(f"error: {e}", file=sys.stderr)
+      return 2
     baseline = args.baseline or args.from_policy or args.out / "1_imitation" / "policy"
     if args.no_eval:
       print(f"trained: {policy}; evaluate with --eval-only --policy {policy} --baseline {baseline}")

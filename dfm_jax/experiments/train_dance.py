@@ -1,6 +1,6 @@
 """Train a dance-imitation policy (DFM, or the FLD / DeepMimic baselines) on all 170 clips.
 
-    python -m dfm_jax.experiments.train_dance --out runs/dfm                 # GPU: full run (one 10-minute call)
+    python -m dfm_jax.experiments.train_dance --out runs/dfm                 # GPU: 8192 envs, MJX-Warp if installed
     python -m dfm_jax.experiments.train_dance --out runs/fld --conditioning fld
     python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: a tiny learnable task
 
@@ -15,7 +15,7 @@ import sys
 
 from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
 xla_flags.set_defaults()
-os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # TF32 hurts RL stability (mjx_performance.md 4a).
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # Physics in float32 (mjx_performance.md 4a).
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -34,8 +34,9 @@ TINY_TASK_AMPLITUDE = 0.1
 
 def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cfg_lib.DanceEnvConfig,
                                                                               cfg_lib.PPOConfig]:
-  """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task in seconds for tests
-  (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the lr)."""
+  """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task
+  in seconds for tests (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the
+  lr)."""
   env = cfg_lib.DanceEnvConfig(conditioning=conditioning)
   ppo = cfg_lib.PPOConfig()
   if mode == "gpu":  # The fastest configuration measured to learn as well as FLD's 4096 envs (RESULTS.md, Stage 3).

@@ -90,10 +90,11 @@ def fresh_normalizer(observation_size: int) -> running_statistics.RunningStatist
 
 
 def init_state(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
-               key: jax.Array, params: Optional[list[Any]] = None) -> TrainingState:
-  """Fresh envs and, without `params` (brax's [normaliser, policy, value]), fresh networks and normaliser."""
+               key: jax.Array, params: Optional[list[Any]] = None, reset: Optional[Callable] = None) -> TrainingState:
+  """Fresh envs (through `reset`, default jit(env.reset)) and, without `params` (brax's [normaliser, policy,
+  value]), fresh networks and normaliser."""
   key_env, key_policy, key_value, key = jax.random.split(key, 4)
-  env_state = jax.jit(env.reset)(jax.random.split(key_env, ppo.num_envs))
+  env_state = (reset or jax.jit(env.reset))(jax.random.split(key_env, ppo.num_envs))
   if params is None:
     normalizer = fresh_normalizer(env_state.obs.shape[-1])
     net_params = ppo_losses.PPONetworkParams(policy=nets.policy_network.init(key_policy),
@@ -267,12 +268,24 @@ def spread_over_devices(epoch: Callable, state: TrainingState) -> tuple[Callable
                         key=replicated)
   mesh = local_mesh()
   state = TrainingState(*(jax.device_put(part, NamedSharding(mesh, spec)) for part, spec in zip(state, specs)))
-  return per_device(epoch, in_specs=(specs,), out_specs=(specs, replicated, replicated)), state
+  spread = None if epoch is None else per_device(epoch, in_specs=(specs,), out_specs=(specs, replicated, replicated))
+  return spread, state
+
+
+# Programs of this process, by what they depend on (train's program_key): a second run of the same env and PPO (a
+# resume, a curriculum stage, a test) reuses them instead of tracing and compiling them again.
+_PROGRAMS: dict[Any, tuple[Callable, Callable, Any]] = {}
+
+
+def _program_key(program_key: Any, ppo: PPOConfig, iterations: int) -> Any:
+  """program_key with what of `ppo` the programs depend on: not the step budget, seed or learning rate (state)."""
+  shape = ppo.replace(num_timesteps=1, num_evals=2, seed=0, learning_rate=1.0)
+  return program_key, shape, iterations, jax.local_device_count()
 
 
 def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo_networks.PPONetworks],
           ppo: PPOConfig, on_epoch: Callable[[int, list, dict], None], restore_params: Optional[list[Any]] = None,
-          eval_env=None, log: Callable[[str], None] = print) -> list[Any]:
+          eval_env=None, log: Callable[[str], None] = print, program_key: Any = None) -> list[Any]:
   """Trains for `config.plan_epochs(ppo)`'s epochs (brax's arithmetic) and returns the final params.
 
   on_epoch(step, params, metrics) after each epoch, with brax's params [normaliser, policy, value] on the host and
@@ -280,6 +293,8 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   ppo.run_evals, brax's evaluator's `eval/*`; with run_evals also once before training, at step 0, with the
   evaluation of the starting params. An epoch with a non-finite loss, gradient norm or parameter raises
   NonFiniteError instead of its on_epoch. `log` gets a line when compilation starts and one when it ends.
+  `program_key` (hashable) names the env, network factory and wrapper: a later call with the same key and the same
+  PPO shape reuses this call's compiled programs (None: compile afresh).
   """
   check_devices(ppo)
   env = wrap_env_fn(environment, episode_length=ppo.episode_length, action_repeat=ppo.action_repeat)
@@ -288,25 +303,38 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   nets = make_networks(environment.observation_size, environment.action_size, ppo, network_factory)
   optimizer = make_optimizer(ppo)
   plan = plan_epochs(ppo)
-  t_compile = time.perf_counter()
-  log(f"compiling the training epoch ({ppo.num_envs} envs, {plan.epoch_steps // plan.steps_per_update} iterations "
-      "per epoch)...")
-  state = init_state(env, nets, optimizer, ppo, key_train, restore_params)
+  iterations = plan.epoch_steps // plan.steps_per_update
+  memo = None if program_key is None else _program_key(program_key, ppo, iterations)
   several_devices = jax.local_device_count() > 1  # One device: the plain epoch, with no collectives.
-  epoch_fn = make_epoch_fn(env, nets, optimizer, ppo, plan.epoch_steps // plan.steps_per_update,
-                           DEVICE_AXIS if several_devices else None)
-  if several_devices:
-    epoch_fn, state = spread_over_devices(epoch_fn, state)
-  epoch_fn = jax.jit(epoch_fn, donate_argnums=0).lower(state).compile()
-  log(f"compiled in {time.perf_counter() - t_compile:.1f} s")
   make_policy = ppo_networks.make_inference_fn(nets)
-  evaluator = None
-  if ppo.run_evals:
-    eval_wrapped = wrap_env_fn(eval_env or environment, episode_length=ppo.episode_length,
-                               action_repeat=ppo.action_repeat)
-    evaluator = acting.Evaluator(eval_wrapped, functools.partial(make_policy, deterministic=ppo.deterministic_eval),
-                                 num_eval_envs=ppo.num_eval_envs, episode_length=ppo.episode_length,
-                                 action_repeat=ppo.action_repeat, key=key_eval)
+  if memo in _PROGRAMS:
+    reset, epoch_fn, evaluator = _PROGRAMS[memo]
+    log("training epoch compiled earlier in this process: reusing it")
+    state = init_state(env, nets, optimizer, ppo, key_train, restore_params, reset)
+    if several_devices:
+      state = spread_over_devices(None, state)[1]
+  else:
+    t_compile = time.perf_counter()
+    log(f"compiling the training epoch ({ppo.num_envs} envs, {iterations} iterations per epoch)...")
+    reset = jax.jit(env.reset)
+    state = init_state(env, nets, optimizer, ppo, key_train, restore_params, reset)
+    epoch_fn = make_epoch_fn(env, nets, optimizer, ppo, iterations, DEVICE_AXIS if several_devices else None)
+    if several_devices:
+      epoch_fn, state = spread_over_devices(epoch_fn, state)
+    epoch_fn = jax.jit(epoch_fn, donate_argnums=0)
+    epoch_fn.lower(state).compile()  # Here, to time it; the calls below reuse it.
+    log(f"compiled in {time.perf_counter() - t_compile:.1f} s")
+    evaluator = None
+    if ppo.run_evals:
+      eval_wrapped = wrap_env_fn(eval_env or environment, episode_length=ppo.episode_length,
+                                 action_repeat=ppo.action_repeat)
+      evaluator = acting.Evaluator(eval_wrapped, functools.partial(make_policy, deterministic=ppo.deterministic_eval),
+                                   num_eval_envs=ppo.num_eval_envs, episode_length=ppo.episode_length,
+                                   action_repeat=ppo.action_repeat, key=key_eval)
+    if memo is not None:
+      _PROGRAMS[memo] = (reset, epoch_fn, evaluator)
+  if evaluator is not None:
+    evaluator._key = key_eval  # pylint: disable=protected-access  (each run evaluates as a fresh evaluator would)
     params = brax_params(state)
     metrics = evaluator.run_evaluation(params, training_metrics={})
     on_epoch(0, params, {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0})

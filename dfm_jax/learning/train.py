@@ -15,6 +15,8 @@ is not written, so the last checkpoint and `policy/` stay the last good ones.
 """
 
 import csv
+import dataclasses
+import hashlib
 import json
 import pathlib
 import time
@@ -213,6 +215,16 @@ def check_config(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> tuple[DanceEnvConfi
   return env_cfg, physics
 
 
+def _program_key(env_cfg: DanceEnvConfig, table: ReferenceTable, network: NetworkConfig) -> tuple[str, str, str]:
+  """What the training programs depend on besides the PPO config: env, reference table contents, networks."""
+  digest = hashlib.sha256()
+  for field in dataclasses.fields(table):
+    value = np.asarray(getattr(table, field.name))
+    digest.update(f"{field.name}{value.shape}{value.dtype}".encode())
+    digest.update(np.ascontiguousarray(value).tobytes())
+  return json.dumps(env_cfg.to_json(), sort_keys=True), digest.hexdigest(), json.dumps(network.to_json())
+
+
 def _divergence_message(error: lean_ppo.NonFiniteError, offset: int, ppo: PPOConfig, run_dir: pathlib.Path) -> str:
   latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
   kept = (f"the last good checkpoint, step {latest[0]:,d}, is kept in {latest[1]}" if latest else
@@ -284,7 +296,8 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
     try:
       lean_ppo.train(env, wrap_for_training, factory, remaining, on_epoch, eval_env=eval_env, log=print_fn,
-                     restore_params=policy_lib.load_params(restore[1]) if restore else init_params)
+                     restore_params=policy_lib.load_params(restore[1]) if restore else init_params,
+                     program_key=_program_key(env_cfg, table, network))
     except _StopTraining as stop:
       stopped = str(stop)
       print_fn(f"{stopped}; run the same command again to train the rest")
