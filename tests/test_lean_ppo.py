@@ -5,6 +5,7 @@ and writes loadable policies is tested on the tiny task in test_train_dance.py (
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from brax.envs import base as brax_base
 from brax.training.acme import running_statistics, specs
 
@@ -80,3 +81,61 @@ def test_lean_unroll_refills_the_reset_pool_once_before_its_steps():
   np.testing.assert_array_equal(np.asarray(data.next_observation)[..., 0], [[1, 2, 3]] * num_envs)
   again, _ = unroll(after, normalizer, params, jax.random.PRNGKey(2))
   np.testing.assert_array_equal(np.asarray(again.info["refills"]), 2)
+
+
+class _PointEnv(brax_base.Env):
+  """A 1-D point that must move to the origin: reward -x^2 (episodes of brax's EpisodeWrapper)."""
+
+  @property
+  def observation_size(self):
+    return 1
+
+  @property
+  def action_size(self):
+    return 1
+
+  @property
+  def backend(self):
+    return "none"
+
+  def reset(self, rng):
+    x = jax.random.uniform(rng, (1,), minval=-1.0, maxval=1.0)
+    return brax_base.State(pipeline_state=None, obs=x, reward=jnp.zeros(()), done=jnp.zeros(()), metrics={},
+                           info={})
+
+  def step(self, state, action):
+    x = jnp.clip(state.obs + 0.1 * action, -2.0, 2.0)
+    return state.replace(obs=x, reward=-jnp.sum(x**2), done=jnp.zeros(()))
+
+
+def test_trainer_learns_a_point_task_reuses_its_programs_and_stops_on_non_finite_values():
+  """lean_ppo.train end to end on a stand-in env (seconds to compile): the evaluation reward rises, a second run
+  with the same program key compiles nothing and learns alike, and a learning rate of 1e6 stops with NonFiniteError
+  before the diverged params reach on_epoch."""
+  from brax.envs.wrappers import training as brax_wrappers  # pylint: disable=import-outside-toplevel
+  ppo = cfg_lib.PPOConfig(num_timesteps=40_000, episode_length=20, num_envs=32, batch_size=32, num_minibatches=4,
+                          unroll_length=8, num_updates_per_batch=2, learning_rate=3e-3, entropy_cost=1e-3,
+                          discounting=0.9, learning_rate_schedule="NONE", num_evals=3, num_eval_envs=32,
+                          run_evals=True)
+  factory = policy_lib.network_factory((16,), 1.0)
+  wrap = lambda env, episode_length, action_repeat: brax_wrappers.wrap(env, episode_length, action_repeat)
+
+  def run(config, key="point"):
+    seen, lines = [], []
+    lean_ppo.train(_PointEnv(), wrap, factory, config, lambda step, params, m: seen.append((step, m)),
+                   log=lines.append, program_key=key)
+    return seen, lines
+  seen, lines = run(ppo)
+  step = cfg_lib.plan_epochs(ppo).epoch_steps
+  assert [s for s, _ in seen] == [0, step, 2 * step] and lines[0].startswith("compiling the training epoch")
+  rewards = [m["eval/episode_reward"] for _, m in seen]
+  assert rewards[-1] > rewards[0] + 0.5, rewards
+  assert all(np.isfinite(m["training/grad_norm"]) for _, m in seen[1:])
+  again, lines = run(ppo)
+  assert lines == ["training epoch compiled earlier in this process: reusing it"]
+  np.testing.assert_allclose([m["eval/episode_reward"] for _, m in again], rewards, rtol=1e-4)
+  seen = []
+  with pytest.raises(lean_ppo.NonFiniteError, match=f"in the epoch ending at env step {step:,d}") as error:
+    lean_ppo.train(_PointEnv(), wrap, factory, ppo.replace(learning_rate=1e6, max_grad_norm=1e9),
+                   lambda step, params, m: seen.append(step), log=lambda _: None, program_key="point")
+  assert seen == [0] and error.value.step == step  # The evaluation before training only.
