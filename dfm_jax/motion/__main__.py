@@ -4,7 +4,10 @@ import argparse
 import pathlib
 import sys
 
+import numpy as np
 import tqdm
+
+from dfm_jax import robot
 
 from dfm_jax.motion import io, library, processing
 from dfm_jax.motion.clip import SPEEDS, WINDOW, MotionError, check_clip, speed_report
@@ -33,38 +36,115 @@ def _cmd_plot(args) -> int:
   if args.name in library.dance_names():
     clip = library.build_clip(args.name, speed=args.speed, duration_s=args.duration)
   else:
-    clip = io.load(args.name, fps=args.fps, target_fps=None, min_frames=2)
+    clip = io.read(args.name, fps=args.fps)
     if args.speed != 1.0:
       clip = processing.change_speed(clip, args.speed)
   print(f"wrote {plot_clip(clip, args.out)}")
   return 0
 
 
-def _cmd_check(args) -> int:
-  path = pathlib.Path(args.file)
+def _check_flags(args) -> None:
+  """Flags are refused where they do not apply, before any file is read (a usage error, exit 2)."""
+  files = [pathlib.Path(f) for f in args.files]
+  npz = [str(f) for f in files if f.suffix.lower() == ".npz"]
+  csvs = [str(f) for f in files if f.suffix.lower() == ".csv"]
+  if args.fps is not None and npz:
+    raise MotionError(f"{npz[0]}: option '--fps': given, but a .npz carries its own frame rate; expected --fps only "
+                      "with .csv files (check .npz and .csv files in separate commands)")
+  if args.degrees and npz:
+    raise MotionError(f"{npz[0]}: option '--degrees': given, but a .npz stores radians; expected --degrees only "
+                      "with .csv files")
+  if csvs and args.fps is None:
+    raise MotionError(f"{csvs[0]}: option '--fps': not given; expected --fps HZ, the frame rate of the recording "
+                      "(CSV files carry none)")
+  if args.out and len(files) > 1:
+    raise MotionError(f"option '--out': one output file for {len(files)} inputs; expected --out-dir DIR for several "
+                      "files (each is written as DIR/<name>.npz)")
+  if args.out and pathlib.Path(args.out).is_dir():
+    raise MotionError(f"{args.out}: option '--out': an existing directory; expected a file path such as "
+                      f"{pathlib.Path(args.out) / (files[0].stem + '.npz')} (or --out-dir {args.out})")
+  if args.out_dir and pathlib.Path(args.out_dir).exists() and not pathlib.Path(args.out_dir).is_dir():
+    raise MotionError(f"{args.out_dir}: option '--out-dir': an existing file; expected a directory")
+
+
+def _changes(raw, fixed) -> str:
+  """What prepare did, with the speed factor actually applied (fixed.speed / raw.speed)."""
+  parts = []
+  if not np.isclose(raw.fps, fixed.fps):
+    parts.append(f"resampled {raw.fps:g} -> {fixed.fps:g} fps")
+  factor = fixed.speed / raw.speed
+  if not np.isclose(factor, 1.0):
+    parts.append(f"slowed by speed factor {factor:.3f} ({1 / factor:.3f}x slower; speed field {raw.speed:g} -> "
+                 f"{fixed.speed:.3f})")
+  if fixed.loop != raw.loop:
+    parts.append(f"loop {raw.loop} -> {fixed.loop}")
+  parts.append(f"{fixed.num_frames} frames ({fixed.duration_s:.2f} s), qvel derived from qpos")
+  return "; ".join(parts)
+
+
+def _hints(raw, problems) -> list[str]:
+  out = []
+  if not speed_report(raw).ok:
+    out.append("--fix-speed slows the clip to fit the servos")
+  if raw.num_frames * robot.MOTION_FPS / raw.fps < WINDOW:
+    out.append("--extend hold|mirror (or --loop, if it loops) makes a short clip one window long")
+  if not np.isclose(raw.fps, robot.MOTION_FPS) or out:
+    out.append("--out FILE.npz (one file) or --out-dir DIR writes the prepared 100 Hz clip")
+  return out
+
+
+def _check_one(path: pathlib.Path, args) -> bool:
+  """Checks (and with --fix-speed/--extend/--out, prepares and re-checks) one file; True if it passed."""
+  notes = []
   try:
-    clip = io.load(path, fps=args.fps, loop=args.loop, target_fps=None, min_frames=2)
+    raw = io.read(path, fps=args.fps, loop=args.loop, degrees=args.degrees, notes=notes)
   except MotionError as e:
-    print(f"INVALID: {e}")
-    return 1
-  problems = check_clip(clip, min_frames=WINDOW)
-  if args.fix_speed or args.out:
-    fixed = processing.prepare(clip, fix_speed=args.fix_speed)
-    remaining = check_clip(fixed)
-    if args.out:
-      io.save_npz(fixed, args.out)
-      print(f"wrote the prepared clip ({fixed.num_frames} frames at {fixed.fps:g} fps, speed factor "
-            f"{fixed.speed:.3f}) to {args.out}")
-    problems = remaining
-  print(f"{path}: {clip.num_frames} frames at {clip.fps:g} fps, loop={clip.loop}; {speed_report(clip).describe()}")
-  if problems:
+    print(f"{path}: INVALID: {e}")
+    return False
+  summary = f"{raw.num_frames} frames at {raw.fps:g} fps, loop={raw.loop}; {speed_report(raw).describe()}"
+  for note in notes:
+    print(f"  note: {note}")
+  problems = check_clip(raw, min_frames=WINDOW)
+  out = pathlib.Path(args.out) if args.out else (pathlib.Path(args.out_dir) / f"{path.stem}.npz" if args.out_dir
+                                                 else None)
+  if not (args.fix_speed or args.extend or out):
+    print(f"{path}: {'FAIL' if problems else 'OK'}: {summary}")
     for p in problems:
-      print(f"PROBLEM: {p}")
-    if not args.fix_speed and not speed_report(clip).ok:
-      print("hint: --fix-speed slows the clip to fit (add --out FILE.npz to save it)")
-    return 1
-  print("OK")
-  return 0
+      print(f"  problem: {p}")
+    for h in _hints(raw, problems) if problems else []:
+      print(f"  hint: {h}")
+    return not problems
+  try:
+    fixed = processing.prepare(raw, fix_speed=args.fix_speed, extend_mode=args.extend)
+  except MotionError as e:
+    print(f"{path}: FAIL: {summary}\n  problem: {e}\n  (nothing written)")
+    return False
+  remaining = check_clip(fixed)
+  if remaining:
+    print(f"{path}: FAIL after preparing ({_changes(raw, fixed)}): {summary}")
+    for p in remaining:
+      print(f"  problem: {p}")
+    print("  (nothing written)")
+    return False
+  if out is None:
+    status = "FAIL" if problems else "OK"
+    print(f"{path}: {status}: {summary}")
+    for p in problems:
+      print(f"  problem: {p}")
+    if problems:
+      print(f"  fixable: {_changes(raw, fixed)}; add --out FILE.npz (or --out-dir DIR) to write it")
+    return not problems
+  io.save_npz(fixed, out)
+  print(f"{path}: {'FIXED' if problems else 'OK'}: wrote {out} ({_changes(raw, fixed)}); source: {summary}")
+  return True
+
+
+def _cmd_check(args) -> int:
+  _check_flags(args)
+  results = [_check_one(pathlib.Path(f), args) for f in args.files]
+  if len(results) > 1:
+    print(f"{sum(results)} of {len(results)} files passed")
+  return 0 if all(results) else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,12 +164,20 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--duration", type=float, default=6.0)
   p.add_argument("--fps", type=float, help="frame rate of a .csv file")
   p.set_defaults(fn=_cmd_plot)
-  p = sub.add_parser("check", help="validate a .npz/.csv clip against the robot; exit code 0 (ok) or 1")
-  p.add_argument("file")
-  p.add_argument("--fps", type=float, help="frame rate of a .csv file (required for .csv)")
-  p.add_argument("--loop", action="store_true", help="a .csv clip loops (allows tiling a short clip)")
+  p = sub.add_parser("check", help="validate .npz/.csv clips against the robot, a line per file; exit code 0 if "
+                     "all pass (or were fixed and written), 1 if any fails, 2 for a usage error")
+  p.add_argument("files", nargs="+", metavar="FILE")
+  p.add_argument("--fps", type=float, help="frame rate of .csv files (required for .csv; refused for .npz)")
+  p.add_argument("--loop", action=argparse.BooleanOptionalAction, default=None,
+                 help="the clip loops (--loop) or not (--no-loop), overriding a .npz's loop field; CSV default: no")
+  p.add_argument("--degrees", action="store_true", help=".csv angles are in degrees (refused for .npz)")
   p.add_argument("--fix-speed", action="store_true", help="slow the clip to fit the servo speed limits")
-  p.add_argument("--out", help="save the resampled (and with --fix-speed, slowed) clip as .npz")
+  p.add_argument("--extend", choices=sorted(processing.EXTEND_MODES),
+                 help=f"make a clip shorter than one window ({WINDOW} frames) long enough: tile a loop, hold the "
+                 "first and last frames, or mirror (forward then backward)")
+  group = p.add_mutually_exclusive_group()
+  group.add_argument("--out", help="save the prepared clip (100 Hz, qvel from qpos, fixes applied) as this .npz")
+  group.add_argument("--out-dir", help="save each prepared clip as DIR/<file stem>.npz")
   p.set_defaults(fn=_cmd_check)
   return parser
 
@@ -100,7 +188,7 @@ def main(argv=None) -> int:
     return args.fn(args)
   except MotionError as e:
     print(f"error: {e}", file=sys.stderr)
-    return 1
+    return 2
 
 
 if __name__ == "__main__":

@@ -133,9 +133,9 @@ def position_violations(qpos: np.ndarray) -> list[str]:
 
 @dataclasses.dataclass(frozen=True)
 class SpeedReport:
-  """Peak joint speed relative to the servo limits. `fit_factor` < 1 is the slow-down that makes the clip fit."""
+  """Peak joint speed (as a servo sees it) relative to the servo limits. `fit_factor` < 1 is the slow-down that makes the clip fit."""
 
-  peak_speed: np.ndarray  # [J] rad/s, max |qvel| per joint.
+  peak_speed: np.ndarray  # [J] rad/s, max of |qvel| and the frame-to-frame speed per joint.
   ratio: np.ndarray  # [J] peak_speed / robot.JOINT_SPEED_LIMIT.
   worst_joint: str
   max_ratio: float
@@ -156,8 +156,16 @@ class SpeedReport:
             f"{self.fit_factor:.3f} (i.e. {1 / self.fit_factor:.3f}x slower) would fit")
 
 
+def step_speed(qpos: np.ndarray, fps: float, loop: bool) -> np.ndarray:
+  """|q[t+1] - q[t]| * fps [T-1 or T, J]: the speed a servo needs to reach each frame from the one before, at the
+  clip's own rate. Unlike central differences, it sees a frame-to-frame zigzag (whose central difference is 0)."""
+  q = np.concatenate([qpos, qpos[:1]]) if loop else qpos
+  return np.abs(np.diff(q, axis=0)) * fps
+
+
 def speed_report(clip: MotionClip) -> SpeedReport:
-  peak = np.abs(clip.qvel).max(axis=0)
+  """Peak speed per joint: the larger of |qvel| and the frame-to-frame speed (`step_speed`) a servo would need."""
+  peak = np.maximum(np.abs(clip.qvel).max(axis=0), step_speed(clip.qpos, clip.fps, clip.loop).max(axis=0))
   ratio = peak / robot.JOINT_SPEED_LIMIT
   worst = int(np.argmax(ratio))
   max_ratio = float(ratio[worst])
@@ -178,6 +186,39 @@ def velocity_mismatch(clip: MotionClip) -> float:
   return float(np.abs(clip.qvel[inner] - fd[inner]).max())
 
 
+# A zigzag counts when a joint reverses direction on 2 frames in a row (3 alternating steps), each step moving at
+# least this fraction of the joint's servo limit: smooth motion needs many frames to reverse once.
+ZIGZAG_MIN_SPEED_FRACTION = 0.1
+
+
+def oscillation_report(clip: MotionClip) -> str | None:
+  """Frame-rate oscillation (the second difference flips sign every frame), or None if there is none.
+
+  Such jitter is not a speed problem that slowing fixes; it comes from noise or a broken export.
+  """
+  q = np.concatenate([clip.qpos, clip.qpos[:1]]) if clip.loop else clip.qpos
+  d = np.diff(q, axis=0)  # [S, J] per-frame steps.
+  if d.shape[0] < 3:
+    return None
+  moving = np.abs(d) * clip.fps > ZIGZAG_MIN_SPEED_FRACTION * robot.JOINT_SPEED_LIMIT
+  flips = (d[1:] * d[:-1] < 0) & moving[1:] & moving[:-1]  # [S-1, J] reversal at frame i+1.
+  zigzag = flips[1:] & flips[:-1]  # two reversals in a row: a reversal at frame i+1 and i+2.
+  if not zigzag.any():
+    return None
+  frames, joints = np.nonzero(zigzag)
+  names = sorted({robot.JOINT_NAMES[j] for j in joints}, key=robot.JOINT_NAMES.index)
+  first, last = int(frames.min()) + 1, int(frames.max()) + 2
+  return (f"frame-rate oscillation: {', '.join(names)} reverse direction every frame at {len(set(frames))} frames "
+          f"between frames {first} and {last} (the second difference flips sign each frame); slowing does not fix "
+          "it: smooth the clip (e.g. a low-pass filter) or check the export")
+
+
+def velocity_consistent(clip: MotionClip) -> bool:
+  """qvel agrees with central differences of qpos to 5% of their peak plus 0.05 rad/s (the check's tolerance)."""
+  fd_peak = float(np.abs(finite_difference_velocity(clip.qpos, clip.fps, clip.loop)).max())
+  return velocity_mismatch(clip) <= 0.05 * fd_peak + 0.05
+
+
 def check_clip(clip: MotionClip, min_frames: int = WINDOW) -> list[str]:
   """Everything the robot pipeline would object to; an empty list means the clip is usable as is."""
   problems = []
@@ -188,10 +229,11 @@ def check_clip(clip: MotionClip, min_frames: int = WINDOW) -> list[str]:
   report = speed_report(clip)
   if not report.ok:
     problems.append(report.describe())
-  fd_peak = float(np.abs(finite_difference_velocity(clip.qpos, clip.fps, clip.loop)).max())
-  mismatch = velocity_mismatch(clip)
-  if mismatch > 0.05 * fd_peak + 0.05:
-    problems.append(f"qvel disagrees with finite differences of qpos by up to {mismatch:.3f} rad/s")
+  oscillation = oscillation_report(clip)
+  if oscillation:
+    problems.append(oscillation)
+  if not velocity_consistent(clip):
+    problems.append(f"qvel disagrees with finite differences of qpos by up to {velocity_mismatch(clip):.3f} rad/s")
   if clip.loop:
     jump = np.abs(clip.qpos[0] - clip.qpos[-1]).max()
     step = np.abs(np.diff(clip.qpos, axis=0)).max()
