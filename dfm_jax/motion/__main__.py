@@ -82,7 +82,11 @@ def _changes(raw, fixed) -> str:
   return "; ".join(parts)
 
 
-def _hints(raw, problems) -> list[str]:
+def _without_factor(problem: str) -> str:
+  return problem.split("; playing it at speed factor")[0]
+
+
+def _hints(raw) -> list[str]:
   out = []
   if not speed_report(raw).ok:
     out.append("--fix-speed slows the clip to fit the servos")
@@ -101,7 +105,10 @@ def _check_one(path: pathlib.Path, args) -> bool:
   except MotionError as e:
     print(f"{path}: INVALID: {e}")
     return False
-  summary = f"{raw.num_frames} frames at {raw.fps:g} fps, loop={raw.loop}; {speed_report(raw).describe()}"
+  rep = speed_report(raw)
+  # The only speed factor printed is one actually applied (the report's 1 / peak ratio differs slightly from it).
+  summary = (f"{raw.num_frames} frames at {raw.fps:g} fps, loop={raw.loop}; peak joint speed {rep.max_ratio:.0%} of "
+             f"the servo limit ({rep.worst_joint})")
   for note in notes:
     print(f"  note: {note}")
   problems = check_clip(raw, min_frames=WINDOW)
@@ -110,8 +117,8 @@ def _check_one(path: pathlib.Path, args) -> bool:
   if not (args.fix_speed or args.extend or out):
     print(f"{path}: {'FAIL' if problems else 'OK'}: {summary}")
     for p in problems:
-      print(f"  problem: {p}")
-    for h in _hints(raw, problems) if problems else []:
+      print(f"  problem: {_without_factor(p)}")
+    for h in _hints(raw) if problems else []:
       print(f"  hint: {h}")
     return not problems
   try:
@@ -123,14 +130,14 @@ def _check_one(path: pathlib.Path, args) -> bool:
   if remaining:
     print(f"{path}: FAIL after preparing ({_changes(raw, fixed)}): {summary}")
     for p in remaining:
-      print(f"  problem: {p}")
+      print(f"  problem: {_without_factor(p)}")
     print("  (nothing written)")
     return False
   if out is None:
     status = "FAIL" if problems else "OK"
     print(f"{path}: {status}: {summary}")
     for p in problems:
-      print(f"  problem: {p}")
+      print(f"  problem: {_without_factor(p)}")
     if problems:
       print(f"  fixable: {_changes(raw, fixed)}; add --out FILE.npz (or --out-dir DIR) to write it")
     return not problems
