@@ -44,7 +44,7 @@ from mujoco import mjx
 from dfm_jax import robot
 from dfm_jax.learning import rewards
 from dfm_jax.learning.config import COMMAND_SIZE, DanceEnvConfig
-from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_index
+from dfm_jax.learning.reference import ReferenceTable, clip_length, fld_latents_at, frame_index
 
 REWARD_TERMS = ("joint_pos_imitation", "yaw_rate_tracking", "head_orientation_tracking", "torque",
                 "joint_acceleration", "action_rate", "self_collision", "foot_slip", "feet_air_time")
@@ -194,7 +194,7 @@ class DanceEnv(brax_base.Env):
       start = self.table.fld_starts[fld_start]
     else:
       fld_start = jnp.int32(0)
-      start = jax.random.randint(key_start, (), 0, self.table.num_frames)
+      start = jax.random.randint(key_start, (), 0, clip_length(self.table, clip))  # a clip's own frames, no padding.
     return self.reset_to(rng, clip, start, fld_start)
 
   def reset_to(self, rng: jax.Array, clip: jax.Array, start: jax.Array, fld_start: jax.Array) -> brax_base.State:

@@ -9,6 +9,10 @@ control step at 8192 envs on an H100, far more than the physics).
   step of an episode: `fld_q_star` [N, S, L, 14], `fld_latents0` [N, S, c] (decoding in the step instead costs one
   decoder pass per env and step, ~the encoder's cost; the table costs N*S*L*14 floats, 143 MB for 170 clips,
   stride 20, L = 501).
+- Clips may differ in length: each is encoded at its own length T_i, then padded to the longest T as the clip says
+  (a loop continues, a non-looping clip holds its last frame), so every padded frame equals what `frame_index` reads
+  for it. `length` [N] carries each T_i; `frame_index` wraps and holds at T_i, so the env never leaves a clip's own
+  frames, and `valid_mask` [N, T] masks the padding out of metrics.
 """
 
 import types
@@ -36,6 +40,7 @@ class ReferenceTable:
   fld_starts: jax.Array  # [S] int32 start frames (S = 0 unless conditioning == "fld")
   fld_q_star: jax.Array  # [N, S, L, 14]
   fld_latents0: jax.Array  # [N, S, 4, c]: phase, frequency, amplitude, offset at the start frame
+  length: Optional[jax.Array] = None  # [N] int32 frames of each clip before padding (None: all num_frames)
 
   @property
   def num_clips(self) -> int:
@@ -50,10 +55,28 @@ class ReferenceTable:
     return int(self.phase.shape[-1])
 
 
+def clip_length(table: ReferenceTable, clip: jax.Array) -> jax.Array:
+  """Frames of clip `clip` before padding."""
+  return jnp.int32(table.num_frames) if table.length is None else table.length[clip]
+
+
 def frame_index(table: ReferenceTable, clip: jax.Array, t: jax.Array) -> jax.Array:
-  """Frame of clip `clip` at time index t: wraps for looping clips, holds the last frame otherwise."""
-  n = table.num_frames
+  """Frame of clip `clip` at time index t: wraps for looping clips, holds the last frame otherwise (at the clip's
+  own length, so padding is never read)."""
+  n = clip_length(table, clip)
   return jnp.where(table.loop[clip], jnp.mod(t, n), jnp.minimum(t, n - 1))
+
+
+def valid_mask(table: ReferenceTable) -> jax.Array:
+  """[N, T] bool: True on a clip's own frames, False on padding."""
+  length = jnp.full((table.num_clips,), table.num_frames) if table.length is None else table.length
+  return jnp.arange(table.num_frames)[None, :] < length[:, None]
+
+
+def pad_index(length: int, num_frames: int, loop: bool) -> np.ndarray:
+  """Source frame of each of num_frames padded frames: a loop continues, a non-looping clip holds its last frame."""
+  t = np.arange(num_frames)
+  return np.mod(t, length) if loop else np.minimum(t, length - 1)
 
 
 def _default_representation() -> Any:
@@ -64,14 +87,10 @@ def _default_representation() -> Any:
 def _check_clips(clips: Sequence[Any]) -> int:
   if not clips:
     raise ValueError("build_reference_table: found 0 clips; expected at least one MotionClip")
-  lengths = {int(c.qpos.shape[0]) for c in clips}
-  if len(lengths) != 1:
-    raise ValueError(f"build_reference_table: clips have frame counts {sorted(lengths)}; expected one length "
-                     "(the table stacks clips)")
   for c in clips:
-    if c.qpos.shape[1:] != (14,) or c.qvel.shape != c.qpos.shape:
+    if c.qpos.ndim != 2 or c.qpos.shape[1:] != (14,) or c.qvel.shape != c.qpos.shape or c.qpos.shape[0] < 1:
       raise ValueError(f"clip '{c.name}': qpos {c.qpos.shape}, qvel {c.qvel.shape}; expected [T, 14] each")
-  return lengths.pop()
+  return max(int(c.qpos.shape[0]) for c in clips)
 
 
 def build_reference_table(clips: Sequence[Any], config: DanceEnvConfig, model: Optional[Any] = None,
@@ -79,24 +98,29 @@ def build_reference_table(clips: Sequence[Any], config: DanceEnvConfig, model: O
   """Stacks clips and precomputes q* and latents for `config.conditioning`.
 
   Args:
-    clips: MotionClips (name, qpos [T,14], qvel [T,14], loop) of equal length T.
+    clips: MotionClips (name, qpos [T_i,14], qvel [T_i,14], loop), padded to the longest (module docstring).
     config: the env config (conditioning, episode length, FLD start stride, ctrl_dt).
     model: a `rep.PAEModel`; required for "dfm" and "fld".
     rep: the representation API (`encode_clip`, `reconstruct`, `propagate`); defaults to `dfm_jax.representation`.
   """
   num_frames = _check_clips(clips)
-  q_ref = jnp.asarray(np.stack([c.qpos for c in clips]), jnp.float32)
-  qvel_ref = jnp.asarray(np.stack([c.qvel for c in clips]), jnp.float32)
+  index = [pad_index(int(c.qpos.shape[0]), num_frames, bool(c.loop)) for c in clips]
+  pad = lambda arrays: np.stack([np.asarray(a)[i] for a, i in zip(arrays, index)])
+  q_ref = jnp.asarray(pad([c.qpos for c in clips]), jnp.float32)
+  # A held end frame is at rest; a loop's padding continues with its own velocities.
+  qvel_ref = jnp.asarray(np.stack([np.where((np.arange(num_frames) < c.qpos.shape[0])[:, None] | bool(c.loop),
+                                            np.asarray(c.qvel)[i], 0.0) for c, i in zip(clips, index)]), jnp.float32)
   loop = jnp.asarray([bool(c.loop) for c in clips])
+  length = jnp.asarray([int(c.qpos.shape[0]) for c in clips], jnp.int32)
   n = len(clips)
   if config.conditioning == "deepmimic":
     empty = jnp.zeros((n, num_frames, 0), jnp.float32)
     return ReferenceTable(q_ref, qvel_ref, q_ref, empty, empty, empty, empty, loop,
-                          jnp.zeros((0,), jnp.int32), jnp.zeros((n, 0, 1, 14)), jnp.zeros((n, 0, 4, 0)))
+                          jnp.zeros((0,), jnp.int32), jnp.zeros((n, 0, 1, 14)), jnp.zeros((n, 0, 4, 0)), length)
   if model is None:
     raise ValueError(f"build_reference_table: conditioning '{config.conditioning}' needs a PAE model; found None")
   rep = rep or _default_representation()
-  lat, q_star = _encode_all(clips, model, rep)
+  lat, q_star = _encode_all(clips, model, rep, index)
   fld_starts = jnp.zeros((0,), jnp.int32)
   fld_q_star = jnp.zeros((n, 0, 1, 14))
   c = lat.phase.shape[-1]
@@ -105,16 +129,17 @@ def build_reference_table(clips: Sequence[Any], config: DanceEnvConfig, model: O
     fld_starts = jnp.arange(0, num_frames, config.fld_start_stride, dtype=jnp.int32)
     fld_q_star, fld_latents0 = _fld_tables(lat, fld_starts, config.episode_length + 1, config.ctrl_dt, model, rep)
   return ReferenceTable(q_ref, qvel_ref, q_star, lat.phase, lat.frequency, lat.amplitude, lat.offset, loop,
-                        fld_starts, fld_q_star, fld_latents0)
+                        fld_starts, fld_q_star, fld_latents0, length)
 
 
-def _encode_all(clips, model, rep):
-  """DFM: fresh encoding of the window ending at each frame, and q* = its reconstruction (last decoded frame)."""
+def _encode_all(clips, model, rep, index):
+  """DFM: fresh encoding of the window ending at each frame, and q* = its reconstruction (last decoded frame); each
+  clip at its own length, then padded by `index` (see `pad_index`)."""
   lats, q_stars = [], []
-  for c in clips:
+  for c, i in zip(clips, index):
     lat = rep.encode_clip(model, jnp.asarray(c.qpos, jnp.float32), bool(c.loop))
-    lats.append(lat)
-    q_stars.append(rep.reconstruct(model, lat))
+    lats.append(jax.tree.map(lambda x: jnp.asarray(x)[i], lat))
+    q_stars.append(jnp.asarray(rep.reconstruct(model, lat))[i])
   lat = jax.tree.map(lambda *x: jnp.stack(x).astype(jnp.float32), *lats)
   return lat, jnp.stack(q_stars).astype(jnp.float32)
 
