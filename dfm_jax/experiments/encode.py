@@ -4,6 +4,11 @@
     python -m dfm_jax.experiments.encode --out runs/encode --save-models dfm_jax/representation/models
     python -m dfm_jax.experiments.encode --out runs/eval --eval-only --clips 10  # the committed models
     python -m dfm_jax.experiments.encode --out runs/encode --set pae.noise=0.05 fld.forecast_steps=50
+    python -m dfm_jax.experiments.encode --out runs/mine --motions my_clips/ --finetune --save-models models/mine
+
+With --motions (a folder or .npz/.csv files, see dfm_jax.motion.motion_set) the PAEs train on that set (plus the
+library with --include-library), or fine-tune from the committed models with --finetune; every clip of the set is
+evaluated, and a warning names the clips reconstructed more than 2x worse than the library (the model's own clips).
 
 DFM reconstructs each frame from a fresh encoding of the latest H frames; FLD encodes the first window once and
 propagates φ with θ held (Eq. 1-2). Outputs: per_clip.csv/.md (MAE in rad against the designed reference, the
@@ -30,7 +35,8 @@ from dfm_jax import representation as rep  # noqa: E402
 from dfm_jax.representation import synthetic  # noqa: E402
 
 MODELS = ("dfm", "fld")
-UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)  # Fig. 6: speeds not in the training library.
+UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)
+BASELINE_CLIPS = 10  # library clips spread over the dances whose reconstruction MAE is the quality gate's baseline.  # Fig. 6: speeds not in the training library.
 FIG4_JOINTS = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")  # The rear-right leg whose lift the paper measures.
 
 
@@ -48,6 +54,13 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--dance", default=None, help="dance for Fig. 4/5 (default: rear_leg_alternate)")
   p.add_argument("--speed-dance", default=None, help="dance for Fig. 6 (default: head_bob)")
   p.add_argument("--no-progress", action="store_true")
+  m = p.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
+  m.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
+  m.add_argument("--include-library", action="store_true", help="with --motions: train on the library as well")
+  m.add_argument("--finetune", action="store_true",
+                 help="with --motions: start from the committed models (or --models-dir) and train --iterations more")
+  m.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
+  m.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
   g = p.add_argument_group("PAEConfig overrides (defaults: DFM Table I)")
   g.add_argument("--iterations", type=int)
   g.add_argument("--window", type=int)
@@ -68,6 +81,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                       "forecast_steps/forecast_sample_steps), dfm.FIELD or fld.FIELD (one model), e.g. pae.noise=0.05 "
                       "fld.forecast_steps=50 (sections: pae, dfm, fld)")
   args = p.parse_args(argv)
+  if not args.motions:
+    given = [f for f, v in (("--include-library", args.include_library), ("--finetune", args.finetune),
+                            ("--csv-fps", args.csv_fps), ("--extend", args.extend)) if v]
+    if given:
+      p.error(f"{', '.join(given)}: only with --motions PATH...")
+  if args.finetune and args.eval_only:
+    p.error("--finetune trains; --eval-only loads without training: expected one of them")
   try:
     model_configs(args)  # A typo in --set fails here, before the run folder exists.
   except ValueError as e:
@@ -116,19 +136,30 @@ def _pick_dance(names, wanted: str | None, default: str) -> str:
   return next((n for n in names if default.split("_")[0] in n), names[0])
 
 
+FINETUNE_FIELDS = ("iterations", "batch_size", "learning_rate", "weight_decay", "noise", "seed", "val_every",
+                   "checkpoint_every")  # What --finetune may change; the architecture is the loaded model's.
+
+
 def obtain_models(args, configs, clips, out: pathlib.Path) -> tuple[dict, dict]:
-  """Trains (resuming from OUT/train/<name>) or loads each model. Returns (models, training info)."""
+  """Trains (resuming from OUT/train/<name>; with --finetune from the loaded model) or loads each model. Returns
+  (models, training info)."""
   models, info = {}, {}
   for name in MODELS:
-    if args.eval_only:
+    if args.eval_only or getattr(args, "finetune", False):
       models[name] = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(name)
       info[name] = {"source": str(args.models_dir / name) if args.models_dir else f"committed:{name}"}
-      continue
+      if args.eval_only:
+        continue
+    init = models.get(name)
+    config = configs[name]
+    if init is not None:
+      config = init.config.replace(**{f: getattr(config, f) for f in FINETUNE_FIELDS})
+      info[name]["finetuned_from"] = info[name].pop("source")
     start = time.perf_counter()
-    result = rep.train(configs[name], clips, out / "train" / name, progress=not args.no_progress,
-                       desc=f"{name.upper()} N={configs[name].forecast_steps}")
+    result = rep.train(config, clips, out / "train" / name, progress=not args.no_progress,
+                       desc=f"{name.upper()} N={config.forecast_steps}", init=init)
     last = result.history[-1] if result.history else {}
-    info[name] = {"source": str(out / "train" / name), "final_step": result.final_step,
+    info[name] = {**info.get(name, {}), "source": str(out / "train" / name), "final_step": result.final_step,
                   "resumed_from": result.resumed_from, "wall_s": time.perf_counter() - start,
                   "timing": result.timing, "val_mae_rad": last.get("val_mae_rad"),
                   "val_last_frame_mae_rad": last.get("val_last_frame_mae_rad")}
@@ -154,6 +185,16 @@ def evaluate(models: dict, clips) -> list[dict]:
                  "dfm_mae_rad": mae(q_dfm), "fld_mae_rad": mae(q_fld), "fld_model_fresh_mae_rad": mae(q_fld_fresh),
                  "dfm_model_propagated_mae_rad": mae(q_dfm_prop)})
   return rows
+
+
+def motion_set_gate(models: dict, rows: list[dict], baseline: list) -> dict:
+  """The quality gate on a user's set: each clip's DFM reconstruction MAE against the model's on library clips."""
+  from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
+  base = float(np.mean(motion_set.reconstruction_mae(models["dfm"], baseline)))
+  names, maes = [r["clip"] for r in rows], [r["dfm_mae_rad"] for r in rows]
+  return {"baseline_dfm_mae_rad": base, "factor": motion_set.GATE_FACTOR,
+          "flagged": [n for n, m in zip(names, maes) if m > motion_set.GATE_FACTOR * base],
+          "warning": motion_set.quality_warning(names, maes, base)}
 
 
 def pick_clips(clips: list, count: int | None) -> list:
@@ -260,8 +301,23 @@ def plot_frequency_vs_speed(data: dict, out: pathlib.Path) -> pathlib.Path:
   return path
 
 
+def load_motions(args) -> list | None:
+  """The user's motion set (before the run folder exists), or None without --motions; bad files exit 2."""
+  if not args.motions:
+    return None
+  from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel
+  try:
+    clips = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
+  except MotionError as e:
+    print(f"error: {e}", file=sys.stderr)
+    raise SystemExit(2) from None
+  print(f"[encode] motion set: {motion_set.describe(clips)}", flush=True)
+  return clips
+
+
 def main(argv=None) -> dict:
   args = parse_args(argv)
+  user_clips = load_motions(args)
   out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
   print(f"[encode] run folder: {out}", flush=True)
@@ -270,15 +326,19 @@ def main(argv=None) -> dict:
     atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
   library = clip_library(args)
   clips = library.all_clips()
+  if user_clips is not None:
+    baseline = pick_clips(clips, BASELINE_CLIPS)
+    clips = user_clips + (list(clips) if args.include_library else [])
   models, info = obtain_models(args, configs, clips, out)
   if args.save_models is not None:
     for name, model in models.items():
       info[name]["saved_to"] = str(rep.save_model(model, args.save_models / name, format="npz"))
   start = time.perf_counter()
-  eval_clips = pick_clips(clips, args.clips)
+  eval_clips = pick_clips(clips, args.clips) if user_clips is None else user_clips
   rows = evaluate(models, eval_clips)
   eval_s = time.perf_counter() - start
   write_tables(rows, out)
+  gate = None if user_clips is None else motion_set_gate(models, rows, baseline)
   names = library.dance_names()
   dance = _pick_dance(names, args.dance, "rear_leg_alternate")
   speed_dance = _pick_dance(names, args.speed_dance, "head_bob")
@@ -293,7 +353,7 @@ def main(argv=None) -> dict:
       "dfm_model_propagated_mae_rad": mean("dfm_model_propagated_mae_rad"),
       "num_clips_evaluated": len(rows), "num_training_clips": len(clips), "eval_s": eval_s,
       "training_speed": {n: info[n].get("timing") for n in MODELS}, "models": info,
-      "frequency_vs_speed": speed_data, "figure_dance": dance,
+      "frequency_vs_speed": speed_data, "figure_dance": dance, "motion_set_gate": gate,
       "files": {"per_clip_csv": str(out / "per_clip.csv"), "per_clip_md": str(out / "per_clip.md"),
                 "figures": [str(f) for f in figures]},
       "command": " ".join(sys.argv) if argv is None else " ".join(["encode", *argv]),
@@ -308,6 +368,12 @@ def main(argv=None) -> dict:
     if timing:
       print(f"[encode] {name} training: {timing['iterations_per_s']:.1f} it/s, {timing['windows_per_s']:.0f} "
             f"windows/s on {timing['device']}")
+  if gate is not None:
+    for r in rows:
+      print(f"[encode]   {r['clip']}: DFM {r['dfm_mae_rad']:.4f} rad, FLD {r['fld_mae_rad']:.4f} rad")
+    print(f"[encode] library baseline ({len(baseline)} clips): DFM {gate['baseline_dfm_mae_rad']:.4f} rad")
+    if gate["warning"]:
+      print(f"[encode] {gate['warning']}")
   print(f"[encode] results: {out / 'summary.json'}, {out / 'per_clip.md'}, "
         f"figures {', '.join(f.name for f in figures)}")
   if args.save_models is not None:

@@ -223,17 +223,24 @@ def _restore(manager: ocp.CheckpointManager, template: TrainState, config: PAECo
 
 
 def train(config: PAEConfig, clips: Sequence[data.ClipLike], workdir: str | pathlib.Path | None = None, *,
-          max_steps: int | None = None, progress: bool = True, desc: str = "PAE") -> TrainResult:
+          max_steps: int | None = None, progress: bool = True, desc: str = "PAE",
+          init: PAEModel | None = None) -> TrainResult:
   """Trains a PAE on windows of `clips`; with `workdir`, checkpoints every `checkpoint_every` steps and resumes.
 
   Args:
     max_steps: stop before this step without a final checkpoint, as a kill would (for tests of resumption).
+    init: fine-tune from this model's weights (same architecture as config); its state normalisation is kept,
+      since its weights were trained for it.
   """
   sharding = batch_sharding(config)  # Checked first: a batch size that does not split fails before any work.
   mean, std = data.state_statistics(clips, config)
+  if init is not None:
+    mean, std = np.asarray(init.state_mean, np.float32), np.asarray(init.state_std, np.float32)
   bank = data.build_bank(clips, config, mean, std)
   val_windows = data.validation_windows(clips, config)
   state = init_train_state(config)
+  if init is not None:
+    state = state.replace(params=init.variables["params"], batch_stats=init.variables["batch_stats"])
   manager, resumed_from, history = None, None, []
   if workdir is not None:
     workdir = pathlib.Path(workdir)

@@ -1,0 +1,63 @@
+"""encode --motions at a tiny size: train on a user's folder of mixed clips, fine-tune from a saved model, the
+per-clip report and the quality gate, and refusals before the run folder exists."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from dfm_jax.experiments import encode
+from dfm_jax.motion import io, library, motion_set
+
+# The tiny step settings of tests/test_encode_experiment.py, so compiled steps are shared (minus --clips: every
+# clip of a motion set is evaluated).
+TINY_FLAGS = ["--synthetic-dances", "2", "--window", "16", "--channels", "4", "--hidden", "8,8", "--batch-size", "16",
+              "--learning-rate", "1e-3", "--fld-forecast-steps", "4", "--val-every", "10", "--checkpoint-every", "10",
+              "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+  root = tmp_path_factory.mktemp("motions")
+  q, v = library.get("side_sway").evaluate(np.arange(148) / 100.0 * (3.0 / 1.48))
+  io.save_npz(library.build_clip("side_sway").replace(qpos=q, qvel=v * 3.0 / 1.48, loop=True), root / "gait.npz")
+  q, v = library.get("bounce").evaluate(np.arange(73) / 100.0)
+  io.save_npz(library.build_clip("bounce").replace(qpos=q, qvel=v, loop=False), root / "hop.npz")
+  return root
+
+
+def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_path, capsys):
+  summary = encode.main(["--out", str(tmp_path / "run"), "--motions", str(folder), "--extend", "hold",
+                         "--iterations", "20", "--save-models", str(tmp_path / "models"), *TINY_FLAGS])
+  with open(tmp_path / "run" / "per_clip.csv") as f:
+    rows = list(csv.DictReader(f))
+  assert [r["clip"] for r in rows] == ["gait", "hop"] and summary["num_training_clips"] == 2
+  gate = json.loads((tmp_path / "run" / "summary.json").read_text())["motion_set_gate"]
+  assert gate["baseline_dfm_mae_rad"] > 0 and gate["factor"] == 2.0
+  assert set(gate["flagged"]) <= {"gait", "hop"} and bool(gate["flagged"]) == bool(gate["warning"])
+  out = capsys.readouterr().out
+  assert "gait: DFM" in out and "hop: DFM" in out and "library baseline" in out
+  tuned = encode.main(["--out", str(tmp_path / "tuned"), "--motions", str(folder / "gait.npz"), "--finetune",
+                       "--models-dir", str(tmp_path / "models"), "--include-library", "--iterations", "10",
+                       *TINY_FLAGS])
+  assert tuned["models"]["dfm"]["finetuned_from"] == str(tmp_path / "models" / "dfm")
+  assert tuned["models"]["dfm"]["final_step"] == 10 and tuned["num_training_clips"] == 1 + 10
+  assert tuned["num_clips_evaluated"] == 1
+
+
+def test_quality_warning_names_the_clips_far_worse_than_the_baseline():
+  warning = motion_set.quality_warning(["a", "b", "c"], [0.03, 0.19, 0.07], baseline_mae=0.032)
+  assert "2 of 3 clips" in warning and "b 0.190 rad (5.9x)" in warning and "c 0.070" in warning and " a " not in warning
+  assert "--finetune" in warning
+  assert motion_set.quality_warning(["a"], [0.05], baseline_mae=0.032) is None
+
+
+def test_bad_motion_flags_and_files_exit_2_before_the_run_folder(folder, tmp_path, capsys):
+  with pytest.raises(SystemExit) as e:
+    encode.main(["--out", str(tmp_path / "a"), "--finetune", *TINY_FLAGS])
+  assert e.value.code == 2 and "only with --motions" in capsys.readouterr().err
+  with pytest.raises(SystemExit) as e:
+    encode.main(["--out", str(tmp_path / "b"), "--motions", str(folder), *TINY_FLAGS])  # hop is 73 frames.
+  assert e.value.code == 2 and "hop.npz: field 'qpos'" in capsys.readouterr().err
+  assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
