@@ -10,7 +10,8 @@ OUT ?= runs
 TEST_WORKERS ?= 2
 PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
-.PHONY: install test test-fast train-dance train-locomotion train-gaze bench motion demo clean
+.PHONY: install test test-fast train-dance train-locomotion train-gaze bench motion demo clean check-motions \
+	encode-motions train-dance-motions
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +32,23 @@ motion: $(STAMP)  ## stage 1 only: export the 170 designed clips
 
 train-dance: $(STAMP)  ## the main job: train the DFM dance policy (small CPU config when no GPU is present)
 	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(OUT)/train-dance
+
+# Your own motion set: MOTIONS is a folder (or files) of .npz/.csv clips; MOTION_FLAGS e.g. "--extend hold --csv-fps 60".
+MOTIONS ?=
+MOTION_FLAGS ?=
+CHECK_FLAGS ?=
+MOTIONS_OUT = $(OUT)/motions
+
+check-motions: $(STAMP)  ## check every clip of MOTIONS=DIR (CHECK_FLAGS e.g. "--fix-speed --out-dir fixed/")
+	$(BIN)/python -m dfm_jax.motion check $(MOTIONS) $(CHECK_FLAGS)
+
+encode-motions: $(STAMP)  ## fine-tune the PAEs on MOTIONS=DIR plus the library; models in $(OUT)/motions/models
+	$(BIN)/python -m dfm_jax.experiments.encode --out $(MOTIONS_OUT)/encode --motions $(MOTIONS) --include-library \
+		--finetune --save-models $(MOTIONS_OUT)/models $(MOTION_FLAGS)
+
+train-dance-motions: $(STAMP)  ## imitate MOTIONS=DIR plus the library with the PAE from encode-motions
+	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(MOTIONS_OUT)/train-dance --motions $(MOTIONS) \
+		--include-library --models-dir $(MOTIONS_OUT)/models $(MOTION_FLAGS)
 
 train-locomotion: $(STAMP)  ## imitate -> locomotion curriculum -> evaluation (small CPU config when no GPU)
 	$(BIN)/python -m dfm_jax.experiments.locomotion --out $(OUT)/locomotion

@@ -164,6 +164,17 @@ def test_check_many_files_one_line_each_and_exit_code(tmp_path, capsys):
   assert [s.split(": ")[1] for s in status[-4:-1]] == ["OK", "OK", "FAIL"] and status[-1] == "2 of 3 files passed"
 
 
+def test_check_takes_folders_and_never_overwrites_its_input(tmp_path, capsys):
+  for n in ("bounce", "greeting"):
+    io.save_npz(library.build_clip(n), tmp_path / f"{n}.npz")
+  assert main(["check", str(tmp_path)]) == 0
+  assert capsys.readouterr().out.splitlines()[-1] == "2 of 2 files passed"
+  assert main(["check", str(tmp_path), "--out-dir", str(tmp_path)]) == 2
+  assert "would overwrite the input" in capsys.readouterr().err
+  assert main(["check", str(tmp_path), "--out-dir", str(tmp_path / "fixed")]) == 0
+  assert sorted(p.name for p in (tmp_path / "fixed").iterdir()) == ["bounce.npz", "greeting.npz"]
+
+
 def test_fix_speed_prints_the_factor_it_applies_and_the_output_passes_its_own_recheck(tmp_path, capsys):
   fast = library.build_clip("victory", speed=4.0)
   # A user's 60 Hz export whose qvel came from another differencing scheme: replaced, with a note.

@@ -86,3 +86,20 @@ def test_reference_table_encodes_each_clip_at_its_own_length():
   np.testing.assert_allclose(table.phase[0, :148], own.phase, atol=1e-6)
   np.testing.assert_allclose(table.phase[0, 148:], own.phase[:47], atol=1e-6)
   np.testing.assert_allclose(table.q_star[0, :148], rep.reconstruct(None, own), atol=1e-6)
+
+
+def test_train_dance_motions_loads_the_set_and_warns_before_compute(tmp_path, capsys):
+  import argparse
+  from dfm_jax import representation as rep
+  from dfm_jax.experiments import train_dance
+  folder = _user_folder(tmp_path)
+  args = argparse.Namespace(motions=[folder], csv_fps=60.0, extend="hold", include_library=True, models_dir=None)
+  lib = library.all_clips(speeds=(1.0,))[:3]
+  clips, model, name = train_dance.motion_inputs(args, lib, rep.load_committed("dfm"), "committed:dfm", "dfm")
+  assert [c.name for c in clips] == ["gait", "hop", "turn"] + [c.name for c in lib] and name == "committed:dfm"
+  out = capsys.readouterr().out
+  assert "motion set: 3 clips" in out and ("warning: the representation reconstructs" in out or "fine" in out)
+  args.motions = [tmp_path / "nope"]
+  with pytest.raises(SystemExit) as e:
+    train_dance.motion_inputs(args, lib, model, name, "dfm")
+  assert e.value.code == 2 and "nope: field 'file'" in capsys.readouterr().err

@@ -3,6 +3,12 @@
     python -m dfm_jax.experiments.train_dance --out runs/dfm                 # GPU: full run (one 10-minute call)
     python -m dfm_jax.experiments.train_dance --out runs/fld --conditioning fld
     python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: a tiny learnable task
+    python -m dfm_jax.experiments.train_dance --out runs/mine --motions my_clips/ --include-library \
+        --models-dir models/mine                                              # your own motion set
+
+With --motions the policy imitates that set (plus the library with --include-library), encoded by the PAE of
+--models-dir (from `encode --motions ... --save-models DIR`) or the committed one; the set's reconstruction error is
+checked against the library's before any compute, and a warning names the clips the PAE encodes badly.
 
 With no GPU it runs a CPU-sized configuration (10 clips at speed 1.0, 32 envs) and says so. Re-running with the
 same --out resumes from the last checkpoint. Writes DIR/summary.json.
@@ -88,6 +94,29 @@ def load_inputs(conditioning: str, mode: str):
   return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
 
 
+def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
+  """(clips, model, representation name) for --motions: the user's set (plus `clips` with --include-library), the
+  PAE of --models-dir if given, and the quality-gate warning printed before anything compiles."""
+  from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel
+  try:
+    user = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
+  except MotionError as e:
+    print(f"error: {e}", file=sys.stderr)
+    raise SystemExit(2) from None
+  print(f"motion set: {motion_set.describe(user)}", flush=True)
+  baseline = clips[::max(1, len(clips) // 10)][:10]
+  if args.models_dir is not None and conditioning != "deepmimic":
+    from dfm_jax import representation as rep_lib  # pylint: disable=import-outside-toplevel
+    model = rep_lib.load_model(args.models_dir / conditioning)
+    rep_name = str(args.models_dir / conditioning)
+  if model is not None:
+    base = float(np.mean(motion_set.reconstruction_mae(model, baseline)))
+    maes = motion_set.reconstruction_mae(model, user)
+    warning = motion_set.quality_warning([c.name for c in user], maes, base)
+    print(warning or f"motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f}): fine", flush=True)
+  return user + (list(clips) if args.include_library else []), model, rep_name
+
+
 def init_distributed() -> None:
   """jax.distributed.initialize() before any other JAX call, so brax's ppo.train spans every process's devices.
   jax reads JAX_COORDINATOR_ADDRESS itself; JAX_NUM_PROCESSES and JAX_PROCESS_ID are read here (on SLURM and other
@@ -116,7 +145,16 @@ def main(argv=None) -> int:
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
+  m = parser.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
+  m.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
+  m.add_argument("--include-library", action="store_true", help="with --motions: imitate the library as well")
+  m.add_argument("--models-dir", type=pathlib.Path, help="with --motions: the PAE of DIR/<conditioning> (encode "
+                 "--save-models DIR) instead of the committed one")
+  m.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
+  m.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
   args = parser.parse_args(argv)
+  if not args.motions and (args.include_library or args.models_dir or args.csv_fps or args.extend):
+    parser.error("--include-library, --models-dir, --csv-fps, --extend: only with --motions PATH...")
   if args.distributed:
     init_distributed()
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
@@ -129,6 +167,8 @@ def main(argv=None) -> int:
   except ValueError as e:
     parser.error(str(e))
   clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
+  if args.motions:
+    clips, model, rep_name = motion_inputs(args, clips, model, rep_name, env_cfg.conditioning)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,

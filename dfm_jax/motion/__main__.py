@@ -65,6 +65,11 @@ def _check_flags(args) -> None:
                       f"{pathlib.Path(args.out) / (files[0].stem + '.npz')} (or --out-dir {args.out})")
   if args.out_dir and pathlib.Path(args.out_dir).exists() and not pathlib.Path(args.out_dir).is_dir():
     raise MotionError(f"{args.out_dir}: option '--out-dir': an existing file; expected a directory")
+  targets = [pathlib.Path(args.out)] if args.out else [pathlib.Path(args.out_dir) / f"{f.stem}.npz" for f in files
+                                                       ] if args.out_dir else []
+  clash = [str(f) for f in files for t in targets if t.resolve() == f.resolve()]
+  if clash:
+    raise MotionError(f"{clash[0]}: option '--out'/'--out-dir': would overwrite the input; expected another path")
 
 
 def _changes(raw, fixed) -> str:
@@ -147,6 +152,8 @@ def _check_one(path: pathlib.Path, args) -> bool:
 
 
 def _cmd_check(args) -> int:
+  from dfm_jax.motion.motion_set import motion_files  # pylint: disable=import-outside-toplevel
+  args.files = [f for p in args.files for f in (motion_files(p) if pathlib.Path(p).is_dir() else [p])]
   _check_flags(args)
   results = [_check_one(pathlib.Path(f), args) for f in args.files]
   if len(results) > 1:
@@ -173,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
   p.set_defaults(fn=_cmd_plot)
   p = sub.add_parser("check", help="validate .npz/.csv clips against the robot, a line per file; exit code 0 if "
                      "all pass (or were fixed and written), 1 if any fails, 2 for a usage error")
-  p.add_argument("files", nargs="+", metavar="FILE")
+  p.add_argument("files", nargs="+", metavar="FILE", help=".npz/.csv files, or folders of them")
   p.add_argument("--fps", type=float, help="frame rate of .csv files (required for .csv; refused for .npz)")
   p.add_argument("--loop", action=argparse.BooleanOptionalAction, default=None,
                  help="the clip loops (--loop) or not (--no-loop), overriding a .npz's loop field; CSV default: no")
