@@ -161,6 +161,26 @@ def _cmd_check(args) -> int:
   return 0 if all(results) else 1
 
 
+def _cmd_retarget(args) -> int:
+  from dfm_jax.motion import retarget  # pylint: disable=import-outside-toplevel  (scipy only when retargeting)
+  notes = []
+  clip = retarget.retarget(args.source, retarget.load_mapping(args.map), args.map, notes=notes)
+  for note in notes:
+    print(f"note: {note}")
+  io.save_npz(clip, args.out)
+  print(f"wrote {args.out}: {clip.num_frames} frames at {clip.fps:g} fps, loop={clip.loop}; next: python -m "
+        f"dfm_jax.motion check {args.out} (--fix-speed, --extend, --out to prepare it)")
+  return 0
+
+
+def _cmd_retarget_example(args) -> int:
+  from dfm_jax.motion import retarget  # pylint: disable=import-outside-toplevel
+  source, mapping = retarget.write_example(args.out, args.dance)
+  print(f"wrote {source} and {mapping}; retarget with: python -m dfm_jax.motion retarget {source} --map {mapping} "
+        f"--out {pathlib.Path(args.out) / (args.dance + '.npz')}")
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="python -m dfm_jax.motion", description=__doc__)
   sub = parser.add_subparsers(dest="command", required=True)
@@ -193,6 +213,16 @@ def build_parser() -> argparse.ArgumentParser:
   group.add_argument("--out", help="save the prepared clip (100 Hz, qvel from qpos, fixes applied) as this .npz")
   group.add_argument("--out-dir", help="save each prepared clip as DIR/<file stem>.npz")
   p.set_defaults(fn=_cmd_check)
+  p = sub.add_parser("retarget", help="map a motion of another skeleton onto the robot joints (see "
+                     "dfm_jax/motion/retarget.py for the mapping file)")
+  p.add_argument("source", help=".npz of named channels: [T] angles, [T, 4] quaternions, fps")
+  p.add_argument("--map", required=True, help="JSON mapping: robot joint -> source channel, sign, offset, limits")
+  p.add_argument("--out", required=True, help="the robot clip (.npz, at the source rate)")
+  p.set_defaults(fn=_cmd_retarget)
+  p = sub.add_parser("retarget-example", help="write the worked example: a library dance as a skeleton + mapping")
+  p.add_argument("--out", required=True)
+  p.add_argument("--dance", default="side_sway")
+  p.set_defaults(fn=_cmd_retarget_example)
   return parser
 
 
