@@ -96,7 +96,8 @@ def _hints(raw) -> list[str]:
   if not speed_report(raw).ok:
     out.append("--fix-speed slows the clip to fit the servos")
   if raw.num_frames * robot.MOTION_FPS / raw.fps < WINDOW:
-    out.append("--extend hold|mirror (or --loop, if it loops) makes a short clip one window long")
+    out.append("a looping clip is tiled to one window when prepared (--out)" if raw.loop else
+               "--extend hold|mirror (or --loop, if it loops) makes a short clip one window long")
   if not np.isclose(raw.fps, robot.MOTION_FPS) or out:
     out.append("--out FILE.npz (one file) or --out-dir DIR writes the prepared 100 Hz clip")
   return out
