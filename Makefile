@@ -33,7 +33,8 @@ motion: $(STAMP)  ## stage 1 only: export the 170 designed clips
 train-dance: $(STAMP)  ## the main job: train the DFM dance policy (small CPU config when no GPU is present)
 	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(OUT)/train-dance
 
-# Your own motion set: MOTIONS is a folder (or files) of .npz/.csv clips; MOTION_FLAGS e.g. "--extend hold --csv-fps 60".
+# Your own motion set: MOTIONS is a folder (or files) of .npz/.csv clips; MOTION_FLAGS e.g. "--extend hold
+# --csv-fps 60" for encode and train_dance, CHECK_FLAGS for check.
 MOTIONS ?=
 MOTION_FLAGS ?=
 CHECK_FLAGS ?=

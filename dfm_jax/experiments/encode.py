@@ -36,7 +36,8 @@ from dfm_jax.representation import synthetic  # noqa: E402
 
 MODELS = ("dfm", "fld")
 UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)
-BASELINE_CLIPS = 10  # library clips spread over the dances whose reconstruction MAE is the quality gate's baseline.  # Fig. 6: speeds not in the training library.
+# Library clips spread over the dances whose reconstruction MAE is the quality gate's baseline.
+BASELINE_CLIPS = 10  # Fig. 6: speeds not in the training library.
 FIG4_JOINTS = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")  # The rear-right leg whose lift the paper measures.
 
 

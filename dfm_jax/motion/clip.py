@@ -133,7 +133,8 @@ def position_violations(qpos: np.ndarray) -> list[str]:
 
 @dataclasses.dataclass(frozen=True)
 class SpeedReport:
-  """Peak joint speed (as a servo sees it) relative to the servo limits. `fit_factor` < 1 is the slow-down that makes the clip fit."""
+  """Peak joint speed (as a servo sees it) relative to the servo limits. `fit_factor` < 1 is the slow-down that
+  makes the clip fit."""
 
   peak_speed: np.ndarray  # [J] rad/s, max of |qvel| and the frame-to-frame speed per joint.
   ratio: np.ndarray  # [J] peak_speed / robot.JOINT_SPEED_LIMIT.

@@ -1,6 +1,7 @@
 """Operations on sampled clips: resampling to another frame rate or playback speed, extending short clips (tile a
-loop, hold the ends, mirror), and slowing a clip until its joint speeds fit the servo limits. These are the import path for motion made elsewhere (mocap,
-another tool), so they work from frames alone, with C1 cubic Hermite interpolation through (qpos, qvel).
+loop, hold the ends, mirror), and slowing a clip until its joint speeds fit the servo limits. These are the import
+path for motion made elsewhere (mocap, another tool), so they work from frames alone, with C1 cubic Hermite
+interpolation through (qpos, qvel).
 """
 
 import numpy as np
@@ -8,6 +9,11 @@ import numpy as np
 from dfm_jax import robot
 from dfm_jax.motion.clip import (WINDOW, MotionClip, fail, finite_difference_velocity, oscillation_report,
                                  speed_report)
+
+
+# Bounds on what an import may produce, checked before anything is allocated.
+MIN_SPEED_FACTOR = 0.05  # slowing by more than 20x points to wrong units or a wrong fps, not to fast motion.
+MAX_DURATION_S = 600.0  # 60,000 frames at 100 Hz; longer recordings should be cut into clips.
 
 
 def sample(clip: MotionClip, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,11 +148,6 @@ def fit_speed(clip: MotionClip, margin: float = 1.0) -> MotionClip:
                  "read as radians?) and the frame rate given")
     out = with_derived_velocity(change_speed(out, factor * (1.0 - 1e-3)))
   return out
-
-
-# Bounds on what an import may produce, checked before anything is allocated.
-MIN_SPEED_FACTOR = 0.05  # slowing by more than 20x points to wrong units or a wrong fps, not to fast motion.
-MAX_DURATION_S = 600.0  # 60,000 frames at 100 Hz; longer recordings should be cut into clips.
 
 
 def prepare(clip: MotionClip, fps: float = robot.MOTION_FPS, min_frames: int = WINDOW, fix_speed: bool = False,
