@@ -11,7 +11,7 @@ TEST_WORKERS ?= 2
 PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 .PHONY: install test test-fast train-dance train-locomotion train-gaze bench motion demo clean check-motions \
-	encode-motions train-dance-motions
+	encode-motions train-dance-motions evaluate-motions
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -50,6 +50,10 @@ encode-motions: $(STAMP)  ## fine-tune the PAEs on MOTIONS=DIR plus the library;
 train-dance-motions: $(STAMP)  ## imitate MOTIONS=DIR plus the library with the PAE from encode-motions
 	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(MOTIONS_OUT)/train-dance --motions $(MOTIONS) \
 		--include-library --models-dir $(MOTIONS_OUT)/models $(MOTION_FLAGS)
+
+evaluate-motions: $(STAMP)  ## tracking MAE of the train-dance-motions policy on MOTIONS=DIR
+	$(BIN)/python -m dfm_jax.experiments.evaluate --policy $(MOTIONS_OUT)/train-dance/policy --motions $(MOTIONS) \
+		--out $(MOTIONS_OUT)/evaluate $(MOTION_FLAGS)
 
 train-locomotion: $(STAMP)  ## imitate -> locomotion curriculum -> evaluation (small CPU config when no GPU)
 	$(BIN)/python -m dfm_jax.experiments.locomotion --out $(OUT)/locomotion
