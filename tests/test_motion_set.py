@@ -7,7 +7,7 @@ import pytest
 
 from dfm_jax import robot
 from dfm_jax.learning import config as cfg_lib
-from dfm_jax.learning import reference, testing
+from dfm_jax.learning import reference, tiny
 from dfm_jax.motion import MotionError, check_clip, io, library, motion_set
 
 
@@ -56,9 +56,9 @@ def test_bad_sets_are_refused_with_the_path(tmp_path):
 
 
 def test_reference_table_pads_variable_lengths_and_masks_padding():
-  loop, hold = testing.synthetic_clips(2, 195)
-  short_loop = testing.SyntheticClip("short_loop", loop.qpos[:148], loop.qvel[:148], loop=True)
-  short_hold = testing.SyntheticClip("short_hold", hold.qpos[:120], hold.qvel[:120], loop=False)
+  loop, hold = tiny.synthetic_clips(2, 195)
+  short_loop = tiny.SyntheticClip("short_loop", loop.qpos[:148], loop.qvel[:148], loop=True)
+  short_hold = tiny.SyntheticClip("short_hold", hold.qpos[:120], hold.qvel[:120], loop=False)
   clips = [short_loop, short_hold, loop]
   table = reference.build_reference_table(clips, cfg_lib.DanceEnvConfig(conditioning="deepmimic"))
   assert table.q_ref.shape == (3, 195, 14) and list(np.asarray(table.length)) == [148, 120, 195]
@@ -77,9 +77,9 @@ def test_reference_table_pads_variable_lengths_and_masks_padding():
 
 
 def test_reference_table_encodes_each_clip_at_its_own_length():
-  rep = testing.standin_representation()
-  loop = testing.synthetic_clips(1, 195)[0]
-  short = testing.SyntheticClip("short", loop.qpos[:148], loop.qvel[:148], loop=True)
+  rep = tiny.standin_representation()
+  loop = tiny.synthetic_clips(1, 195)[0]
+  short = tiny.SyntheticClip("short", loop.qpos[:148], loop.qvel[:148], loop=True)
   table = reference.build_reference_table([short, loop], cfg_lib.DanceEnvConfig(conditioning="dfm"), model="standin",
                                           rep=rep)
   own = rep.encode_clip(None, short.qpos, True)

@@ -73,8 +73,10 @@ def test_env_and_runtime_agree_on_observation_and_targets(tiny_dfm_env):
   b = bundle_lib.make_bundle(NumpyPAE.from_model(tiny.tiny_pae_model()), bundle_lib.NumpyPolicy.from_brax_params(
       params), env.config, [bundle_lib.DanceTrack(clip.name, clip.qpos.astype(np.float32),
                                                   clip.qvel.astype(np.float32), clip.loop)])
-  # An accelerometer-only gravity estimate (time constant 0): the simulated state carries no IMU history.
-  config = runtime.RuntimeConfig(gravity_filter=imu.GravityFilterConfig(time_constant_s=0.0))
+  # An accelerometer-only gravity estimate (time constant 0): the simulated state carries no IMU history. The
+  # untrained policy jerks the joints faster than the runtime's plausibility bound (3x the servo speed), which this
+  # test of the observation contract does not study: the bound is widened.
+  config = runtime.RuntimeConfig(gravity_filter=imu.GravityFilterConfig(time_constant_s=0.0), joint_speed_factor=1e3)
   controller = runtime.DanceController(b, config)
   assert controller.play(clip.name).accepted
   state = jax.jit(env.reset_to)(jax.random.key(0), 0, 0, 0)
