@@ -72,8 +72,9 @@ def test_first_epoch_beats_untrained_policy(tiny_train_run):
   # exp(-||q* - q||^2) per step: the untrained policy sits near exp(-0.34) = 0.71 (the offset's squared norm).
   assert after["imitation_per_step"] > before["imitation_per_step"] + 0.08, first
   assert after["episode_reward"] > 1.1 * before["episode_reward"], first
-  # Episode metrics are averaged on the device over the episodes that ended in the epoch: every one ran 20 steps.
-  assert first["episode_length"] == 20.0 and 0.0 < first["imitation_reward"] <= 1.0, first
+  # Training episodes, averaged on the device over those that ended in the epoch: no falls, but the reset pool
+  # staggers the first episodes' time limits, so some of them end before 20 steps.
+  assert 15.0 < first["episode_length"] <= 20.0 and 0.0 < first["imitation_reward"] <= 1.0, first
 
 
 @pytest.mark.slow
