@@ -10,15 +10,37 @@ OUT ?= runs
 TEST_WORKERS ?= 2
 PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
-.PHONY: install test test-fast train-dance train-locomotion train-gaze bench motion demo clean
+.PHONY: install system-deps notebooks test test-fast train-dance train-locomotion train-gaze bench motion demo clean
+
+# Headless rendering (demo, notebooks, end-of-training GIFs) on CPU needs the OSMesa library: installed here when
+# missing and we are root with apt-get (a fresh container), else the one line with the command to run.
+OSMESA_FIX := apt-get install -y libosmesa6
+define SYSTEM_DEPS
+if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
+  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+    echo "installing libosmesa6 (headless rendering)"; \
+    (apt-get update -qq && $(OSMESA_FIX) -qq) >/dev/null 2>&1 || echo "could not install libosmesa6; fix: $(OSMESA_FIX)"; \
+  else \
+    echo "rendering needs the OSMesa library, which is not installed; fix: sudo $(OSMESA_FIX)"; \
+  fi; \
+fi
+endef
 
 $(STAMP): pyproject.toml
+	@$(SYSTEM_DEPS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
-install: $(STAMP)  ## create .venv/ and install dfm_jax with its test extras
+install: $(STAMP) system-deps  ## create .venv/ and install dfm_jax with its test extras (and libosmesa6, see above)
+
+system-deps:  ## install libosmesa6 for headless rendering when missing (root with apt-get), else print the command
+	@$(SYSTEM_DEPS)
+
+notebooks: $(STAMP)  ## install Jupyter into .venv/ (the notebooks extra) and open experiments/notebooks/
+	$(BIN)/pip install -q -e '.[test,notebooks]'
+	$(BIN)/jupyter notebook experiments/notebooks
 
 test: $(STAMP)  ## the whole CPU test suite (slow-marked tests included)
 	$(PYTEST) --durations=15

@@ -1,10 +1,11 @@
 """The demo (`make demo`): videos of aibo dancing and the paper-style figures, from the committed artefacts, on CPU.
 
     python -m dfm_jax.experiments.demo --out runs/demo
+    python -m dfm_jax.experiments.demo --policy runs/train_dance-<stamp>/policy   # your own policy
 
 Always: the designer's reference dances played kinematically (GIF). With the committed representation models
 (dfm_jax/representation/models/): Figs. 4-6 of the representation (reconstruction, latents, frequency vs speed).
-With the committed DFM dance policy (dfm_jax/learning/policies/dfm/) as well: the policy dancing each clip beside its
+With the committed DFM dance policy (dfm_jax/learning/policies/dfm/, or `--policy DIR`) as well: the policy dancing each clip beside its
 reference (GIF), a latent transition between two dances (GIF), Fig. 4 with the policy's joint angles and Fig. 7
 (head joint velocities through a transition). Anything missing is listed under `skipped` in summary.json with the
 command that produces it. The policy runs in its own env config with noise off; `--set env.FIELD=VALUE` changes it
@@ -27,6 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.motion import library  # noqa: E402
 
 DEFAULT_DANCES = ("rear_leg_alternate", "paw_wave_left", "head_bob")
@@ -37,7 +39,9 @@ ENCODE_COMMAND = ("python -m dfm_jax.experiments.encode --out runs/encode --save
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--out", required=True, type=pathlib.Path, help="output folder")
+  cli.add_out(p, "demo")
+  p.add_argument("--policy", type=pathlib.Path, default=None,
+                 help="a DFM policy folder, e.g. a train_dance run's DIR/policy (default: the committed one)")
   p.add_argument("--dances", nargs="+", default=list(DEFAULT_DANCES), help="library dances to show")
   p.add_argument("--seconds", type=float, default=4.0, help="length of each video")
   p.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of one video panel")
@@ -60,6 +64,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     assert len(args.size) == 2 and min(args.size) > 0
   except (ValueError, AssertionError):
     p.error(f"--size: found {args.size!r}; expected WIDTHxHEIGHT, e.g. 320x240")
+  if args.policy is not None and not (args.policy / "policy_meta.json").exists():
+    p.error(f"--policy: no policy folder at {args.policy} (no policy_meta.json); pass a train_dance run's DIR/policy")
   if args.tiny:
     args.dances, args.seconds, args.size, args.fps = args.dances[:1], 0.4, (64, 48), 10.0
   return args
@@ -135,11 +141,18 @@ def plot_transition(result, switch_s: float, out: pathlib.Path) -> pathlib.Path:
 
 
 def policy_outputs(args, models, out: pathlib.Path) -> dict[str, list[str]]:
-  """The committed DFM policy dancing each clip and a transition (videos), Figs. 4 and 7."""
+  """The DFM policy (committed, or --policy) dancing each clip and a transition (videos), Figs. 4 and 7."""
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
   from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
-  policy, env_config, _ = ro.load_committed_policy("dfm")
+  if args.policy is None:
+    policy, env_config, _ = ro.load_committed_policy("dfm")
+  else:
+    from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+    policy, env_config, _ = policy_lib.load_policy(args.policy)
+    if env_config.conditioning != "dfm":  # The latent transition below is DFM's; evaluate takes any policy.
+      cli.fail(f"--policy: {args.policy} is a {env_config.conditioning} policy; the demo shows DFM policies "
+               f"(python -m dfm_jax.experiments.evaluate --policy {args.policy} evaluates any)")
   env_config = overrides.apply_all({"env": env_config.replace(noise_level=0.0)}, args.set)["env"]
   atomic.write_json(out / "config.json", {"env": env_config.to_json(), "overrides": args.set})
   steps = int(round(args.seconds * robot.MOTION_FPS))
@@ -169,10 +182,14 @@ def policy_outputs(args, models, out: pathlib.Path) -> dict[str, list[str]]:
 
 def main(argv=None) -> dict:
   args = parse_args(argv)
-  out = args.out.absolute()
+  try:
+    backend = viz.gl.ensure_headless()
+  except viz.gl.RenderUnavailable as e:
+    cli.fail(str(e))
+  out = cli.out_of(args).absolute()
   out.mkdir(parents=True, exist_ok=True)
   start = time.perf_counter()
-  print(f"[demo] output folder {out}; renderer {viz.gl.ensure_headless()}", flush=True)
+  print(f"[demo] output folder {out}; renderer {backend}", flush=True)
   summary = {"videos": render_references(args, out), "figures": [], "skipped": []}
   try:
     models = load_representation()

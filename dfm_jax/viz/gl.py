@@ -11,6 +11,19 @@ import pathlib
 import sys
 
 HEADLESS = ("egl", "osmesa")
+# The shared library each headless backend loads through PyOpenGL, and the Debian/Ubuntu package that provides it.
+LIBRARIES = {"osmesa": ("OSMesa", "libosmesa6"), "egl": ("EGL", "libegl1")}
+
+
+class RenderUnavailable(RuntimeError):
+  """The GL library of the headless backend is missing; the message is one line that ends with the fix."""
+
+
+def missing_library_message(backend: str) -> str:
+  """The one line a user sees when `backend`'s GL library is missing (entry points print it and exit 2)."""
+  lib, package = LIBRARIES[backend]
+  return (f"rendering needs the {lib} library (MUJOCO_GL={backend}), which is not installed; fix: "
+          f"apt-get install -y {package}")
 
 
 def _has_nvidia_gpu() -> bool:
@@ -39,21 +52,35 @@ def active_backend() -> str:
   return name if name in HEADLESS else ("glfw" if name in ("", "glfw") else name)
 
 
+def library_available(backend: str) -> bool:
+  """True if `backend`'s GL library can be found (OSMesa: apt-get install libosmesa6; EGL: libegl1)."""
+  return backend not in LIBRARIES or ctypes.util.find_library(LIBRARIES[backend][0]) is not None
+
+
 def osmesa_available() -> bool:
   """True if the OSMesa library is installed (Debian/Ubuntu: apt-get install libosmesa6)."""
-  return ctypes.util.find_library("OSMesa") is not None
+  return library_available("osmesa")
+
+
+def check_available() -> None:
+  """Raises RenderUnavailable (one line with the fix) if the backend mujoco will use lacks its GL library; without
+  this check PyOpenGL fails later with a NullFunctionError traceback on the first context."""
+  backend = active_backend()
+  if backend not in HEADLESS and not os.environ.get("DISPLAY"):
+    backend = default_backend()
+  if not library_available(backend):
+    raise RenderUnavailable(missing_library_message(backend))
 
 
 def ensure_headless() -> str:
-  """Makes mujoco.Renderer usable without a display; returns the backend. Raises with the fix if it cannot."""
+  """Makes mujoco.Renderer usable without a display; returns the backend. Raises RenderUnavailable with the fix
+  if the backend's GL library is missing."""
+  check_available()
   backend = active_backend()
   if backend in HEADLESS or os.environ.get("DISPLAY"):
     return backend
   from mujoco.rendering.classic import gl_context  # pylint: disable=import-outside-toplevel
   wanted = default_backend()
-  if wanted == "osmesa" and not osmesa_available():
-    raise RuntimeError("dfm_jax.viz: no display and no OSMesa library; install it (apt-get install -y libosmesa6) "
-                       "or run on a GPU machine with EGL (MUJOCO_GL=egl)")
   try:
     if wanted == "egl":
       from mujoco.egl import GLContext  # pylint: disable=import-outside-toplevel
