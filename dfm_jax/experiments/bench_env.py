@@ -28,7 +28,7 @@ import jax  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from dfm_jax import atomic, overrides  # noqa: E402
-from dfm_jax.experiments import timing  # noqa: E402
+from dfm_jax.experiments import cli, timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import reference, testing  # noqa: E402
@@ -96,7 +96,7 @@ def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int, ite
 
 def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--out", type=pathlib.Path, required=True)
+  cli.add_out(parser, "bench_env", "results file (JSON)", ".json")
   parser.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
   parser.add_argument("--steps", type=int, default=200)
   parser.add_argument("--reset-pool", type=int, default=256, help="fresh resets per step for the pool figure")

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from dfm_jax import atomic, robot  # noqa: E402
-from dfm_jax.experiments import bench_env, timing  # noqa: E402
+from dfm_jax.experiments import bench_env, cli, timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
@@ -107,7 +107,7 @@ def drift(q: np.ndarray, ended: np.ndarray, q_paper: np.ndarray, ended_paper: np
 
 def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--out", type=pathlib.Path, required=True, help="results file (JSON)")
+  cli.add_out(parser, "bench_physics", "results file (JSON)", ".json")
   parser.add_argument("--envs", type=int, default=8192, help="envs of the speed rollout")
   parser.add_argument("--steps", type=int, default=100, help="env steps of the speed rollout")
   parser.add_argument("--repeats", type=int, default=3)

@@ -36,7 +36,7 @@ import jax  # noqa: E402
 from brax.training import logger as brax_logger  # noqa: E402
 
 from dfm_jax import atomic, overrides  # noqa: E402
-from dfm_jax.experiments import timing  # noqa: E402
+from dfm_jax.experiments import cli, timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import lean_ppo  # noqa: E402
@@ -105,7 +105,7 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
 
 def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--out", type=pathlib.Path, required=True, help="results file (JSON)")
+  cli.add_out(parser, "bench_ppo", "results file (JSON)", ".json")
   parser.add_argument("--repeats", type=int, default=5, help="timed runs of each part after the compiling one")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--clips", type=int, default=170, help="synthetic 600-frame clips in the reference table")

@@ -1,4 +1,4 @@
-"""What every entry point shares: the default run folder and the one-line error exit."""
+"""What every entry point shares: the default output folder and the one-line error exit."""
 
 import datetime
 import pathlib
@@ -7,24 +7,16 @@ import sys
 RUNS_DIR = pathlib.Path("runs")
 
 
-def default_out(experiment: str) -> pathlib.Path:
-  """`runs/<experiment>-<UTC timestamp>`: a fresh folder per run, so no run overwrites another's results."""
+def default_out(experiment: str, suffix: str = "") -> pathlib.Path:
+  """`runs/<experiment>-<UTC timestamp><suffix>`: a fresh path per run, so no run overwrites another's results."""
   stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-  return RUNS_DIR / f"{experiment}-{stamp}"
+  return RUNS_DIR / f"{experiment}-{stamp}{suffix}"
 
 
-def add_out(parser, experiment: str, help_text: str = "output folder") -> None:
-  """`--out`, defaulting to `default_out(experiment)` (resolved once, after parsing, by `out_of`)."""
-  parser.add_argument("--out", type=pathlib.Path, default=None,
-                      help=f"{help_text} (default: {RUNS_DIR}/{experiment}-<UTC timestamp>)")
-  parser.set_defaults(_experiment=experiment)
-
-
-def out_of(args) -> pathlib.Path:
-  """The `--out` folder of parsed `args`, or a fresh default one; stored back into args.out."""
-  if args.out is None:
-    args.out = default_out(args._experiment)  # pylint: disable=protected-access
-  return args.out
+def add_out(parser, experiment: str, help_text: str = "output folder", suffix: str = "") -> None:
+  """`--out`, defaulting to `default_out(experiment, suffix)` (`suffix` '.json' for entry points that write a file)."""
+  parser.add_argument("--out", type=pathlib.Path, default=default_out(experiment, suffix),
+                      help=f"{help_text} (default: {RUNS_DIR}/{experiment}-<UTC timestamp>{suffix})")
 
 
 def fail(message: str, code: int = 2):

@@ -25,13 +25,14 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 import jax  # noqa: E402
 
 from dfm_jax import atomic, overrides  # noqa: E402
-from dfm_jax.experiments import compile_cache, task_eval, train_dance  # noqa: E402
+from dfm_jax.experiments import cli, compile_cache, task_eval, train_dance  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference, train  # noqa: E402
 
 IMITATION_GATE = train.IMITATION_GOAL  # DFM: task rewards are introduced once imitation passes 0.9.
 SUMMARY_KEY = {"locomotion": "yaw_rate_rmse", "gaze": "head_angle_rmse_rad"}
+UNITS = {"locomotion": "rad/s", "gaze": "rad"}  # Of SUMMARY_KEY's figure.
 CURRICULUM_STEPS = {"gpu": 60_000_000, "cpu": 1_000_000, "tiny": 12_800}
 
 
@@ -43,6 +44,14 @@ def _stage_done(folder: pathlib.Path) -> dict | None:
   summary = json.loads(path.read_text())
   passed = summary.get("imitation_reward", float("nan")) >= IMITATION_GATE
   return summary if (passed or summary.get("complete")) else None
+
+
+def _finished(out: pathlib.Path, task: str) -> dict | None:
+  """The run's summary.json if it was written after its curriculum stage completed (the whole chain is done)."""
+  final, stage2 = out / "summary.json", out / f"2_{task}" / "summary.json"
+  if train.finished_summary(stage2.parent) is None or not final.exists():
+    return None
+  return json.loads(final.read_text()) if final.stat().st_mtime >= stage2.stat().st_mtime else None
 
 
 def inputs_for(meta: dict, conditioning: str, mode: str = ""):
@@ -127,7 +136,7 @@ def main(task: str, argv=None) -> int:
       prog=f"python -m dfm_jax.experiments.{task}",
       description=f"DFM {task} curriculum: imitate until imitation reward 0.9, then {task} while dancing, then "
                   "evaluate (see dfm_jax/experiments/curriculum.py).")
-  parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder (re-run it to resume)")
+  cli.add_out(parser, task, "run folder (re-run it to resume)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--tiny", action="store_true", help="synthetic clips and tiny nets (tests, seconds)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
@@ -162,6 +171,12 @@ def main(task: str, argv=None) -> int:
     if not (policy / policy_lib.META_FILE).exists():
       parser.error(f"--eval-only: no policy at {policy}; train one with python -m dfm_jax.experiments.{task} "
                    "--out DIR and pass --policy DIR/2_<task>/policy")
+  elif _finished(args.out, task) is not None:
+    result = _finished(args.out, task)
+    print(f"run folder {args.out.resolve()} already finished (summary.json): {SUMMARY_KEY[task]} "
+          f"{result[SUMMARY_KEY[task]]:.3f} {UNITS[task]}, imitation MAE {result['imitation_mae_rad']:.4f} rad; "
+          "nothing trained, nothing written. A new --out starts another run")
+    return 0
   else:
     policy = run_chain(task, args.out, mode, args.conditioning, args.from_policy, args.imitation_steps,
                        args.curriculum_steps, tuple(args.set), args.time_limit)
@@ -177,5 +192,7 @@ def main(task: str, argv=None) -> int:
     if path.exists():
       summary[stage] = json.loads(path.read_text())
   atomic.write_json(args.out / "summary.json", summary)
-  print(f"results: {args.out.resolve()}/summary.json, figures in {(args.out / 'eval').resolve()}")
+  print(f"{SUMMARY_KEY[task]} {summary[SUMMARY_KEY[task]]:.3f} {UNITS[task]}, imitation MAE "
+        f"{summary['imitation_mae_rad']:.4f} rad; results: {args.out.resolve()}/summary.json, figures in "
+        f"{(args.out / 'eval').resolve()}")
   return 0

@@ -1,7 +1,7 @@
 """The demo (`make demo`): videos of aibo dancing and the paper-style figures, from the committed artefacts, on CPU.
 
     python -m dfm_jax.experiments.demo --out runs/demo
-    python -m dfm_jax.experiments.demo --policy runs/train_dance-<stamp>/policy   # your own policy
+    python -m dfm_jax.experiments.demo --policy runs/train_dance-<stamp>/policy  # your own policy
 
 Always: the designer's reference dances played kinematically (GIF). With the committed representation models
 (dfm_jax/representation/models/): Figs. 4-6 of the representation (reconstruction, latents, frequency vs speed).
@@ -186,7 +186,7 @@ def main(argv=None) -> dict:
     backend = viz.gl.ensure_headless()
   except viz.gl.RenderUnavailable as e:
     cli.fail(str(e))
-  out = cli.out_of(args).absolute()
+  out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
   start = time.perf_counter()
   print(f"[demo] output folder {out}; renderer {backend}", flush=True)

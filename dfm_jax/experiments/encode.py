@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, overrides, robot  # noqa: E402
 from dfm_jax import representation as rep  # noqa: E402
+from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.representation import synthetic  # noqa: E402
 
 MODELS = ("dfm", "fld")
@@ -36,7 +37,7 @@ FIG4_JOINTS = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")  # The rear-right leg w
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--out", required=True, type=pathlib.Path, help="run folder (rerun with the same one to resume)")
+  cli.add_out(p, "encode", "run folder (rerun with the same one to resume)")
   p.add_argument("--eval-only", action="store_true", help="load models instead of training them")
   p.add_argument("--models-dir", type=pathlib.Path, default=None,
                  help="with --eval-only: load DIR/dfm and DIR/fld (default: the committed models)")
@@ -185,6 +186,15 @@ def _save_figure(fig, path: pathlib.Path) -> None:
   atomic.write(path, buf.getvalue())
 
 
+def _legend_on_top(ax, ncol: int, extend: bool = True, room: float = 0.4, **kwargs) -> None:
+  """A legend in a band (`room` times the data's height) added above the curves, so that it hides none of them;
+  `extend` once per shared y axis."""
+  if extend:
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi + room * (hi - lo))
+  ax.legend(loc="upper center", ncol=ncol, fontsize=7, title_fontsize=7, **kwargs)
+
+
 def plot_reconstruction(models, clip, out: pathlib.Path) -> pathlib.Path:
   """Fig. 4's orange curves: designed reference vs DFM and FLD reconstructions of the rear-right leg."""
   ref = np.asarray(clip.qpos, np.float32)
@@ -195,7 +205,7 @@ def plot_reconstruction(models, clip, out: pathlib.Path) -> pathlib.Path:
   for ax, joint in zip(axes, FIG4_JOINTS):
     j = robot.JOINT_NAMES.index(joint)
     ax.plot(t, ref[:, j], color="tab:blue", label="reference")
-    ax.plot(t, q_fld[:, j], color="tab:orange", ls="--", label="FLD (encode once, N=%d)" %
+    ax.plot(t, q_fld[:, j], color="tab:purple", ls="--", label="FLD (encode once, N=%d)" %
             models["fld"].config.forecast_steps)
     ax.plot(t, q_dfm[:, j], color="tab:orange", label="DFM (fresh encoding, N=0)")
     ax.set_ylabel(f"{joint} [rad]")
@@ -208,7 +218,8 @@ def plot_reconstruction(models, clip, out: pathlib.Path) -> pathlib.Path:
 
 
 def plot_latents(models, clip, out: pathlib.Path) -> pathlib.Path:
-  """Fig. 5: sin(2πφ) and f of every channel over one dance, FLD (left) and DFM (right)."""
+  """Fig. 5: sin(2πφ) and f of every channel over one dance, FLD (left) and DFM (right); one colour per latent
+  channel, the same in all four panels, each with its legend."""
   ref = np.asarray(clip.qpos, np.float32)
   _, z_dfm = rep.dfm_reconstruct_clip(models["dfm"], ref, clip.loop)
   _, z_fld = rep.fld_reconstruct_clip(models["fld"], ref)
@@ -218,12 +229,13 @@ def plot_latents(models, clip, out: pathlib.Path) -> pathlib.Path:
     phase, freq = np.asarray(z.phase), np.asarray(z.frequency)
     for ch in range(phase.shape[1]):
       axes[0, col].plot(t, np.sin(2 * np.pi * phase[:, ch]), lw=0.9, label=f"ch {ch}")
-      axes[1, col].plot(t, freq[:, ch], lw=0.9)
+      axes[1, col].plot(t, freq[:, ch], lw=0.9, label=f"ch {ch}")
     axes[0, col].set_title(f"{label}: {clip.name}")
     axes[0, col].set_ylabel("sin(2π φ)")
     axes[1, col].set_ylabel("f [Hz]")
     axes[1, col].set_xlabel("time [s]")
-  axes[0, 1].legend(loc="upper right", fontsize=7, ncol=4)
+  for ax in axes.flat:
+    _legend_on_top(ax, 4, room=0.6, title="latent channel")
   path = out / "fig5_latents.png"
   _save_figure(fig, path)
   return path
@@ -243,17 +255,24 @@ def frequency_vs_speed(models, library, dance: str) -> dict:
 
 
 def plot_frequency_vs_speed(data: dict, out: pathlib.Path) -> pathlib.Path:
+  """Fig. 6: one colour per latent channel (legend), filled markers at training speeds, open ones at unseen speeds."""
+  from matplotlib.lines import Line2D  # pylint: disable=import-outside-toplevel
   speeds = np.array(data["speeds"])
   unseen = np.isin(speeds, data["unseen"])
   fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
   for ax, name in zip(axes, MODELS):
     freq = np.array(data[name])
     for ch in range(freq.shape[1]):
-      line, = ax.plot(speeds, freq[:, ch], lw=1)
+      line, = ax.plot(speeds, freq[:, ch], lw=1, label=f"ch {ch}")
       ax.plot(speeds[~unseen], freq[~unseen, ch], "o", color=line.get_color())
       ax.plot(speeds[unseen], freq[unseen, ch], "o", mfc="white", color=line.get_color())
     ax.set_title(f"{name.upper()}: {data['dance']} (open markers: unseen speeds)")
     ax.set_xlabel("speed factor")
+  markers = [Line2D([], [], ls="", marker="o", color="gray", label="training speed"),
+             Line2D([], [], ls="", marker="o", mfc="white", color="gray", label="unseen speed")]
+  for k, ax in enumerate(axes):  # The y axis is shared: its band above the curves is added once.
+    _legend_on_top(ax, 5, extend=k == 0, handles=ax.get_legend_handles_labels()[0] + markers,
+                   title="colour: latent channel")
   axes[0].set_ylabel("mean latent frequency f [Hz]")
   path = out / "fig6_frequency_vs_speed.png"
   _save_figure(fig, path)
@@ -301,8 +320,8 @@ def main(argv=None) -> dict:
   atomic.write(out / "summary.json", json.dumps(summary, indent=2))
   print(f"[encode] {len(rows)} clips: reconstruction MAE DFM {summary['dfm_recon_mae_rad']:.4f} rad, "
         f"FLD {summary['fld_recon_mae_rad']:.4f} rad "
-        f"(FLD model, fresh encoding {summary['fld_model_fresh_encoding_mae_rad']:.4f}; "
-        f"DFM model, propagated {summary['dfm_model_propagated_mae_rad']:.4f})")
+        f"(FLD model, fresh encoding {summary['fld_model_fresh_encoding_mae_rad']:.4f} rad; "
+        f"DFM model, propagated {summary['dfm_model_propagated_mae_rad']:.4f} rad)")
   for name in MODELS:
     timing = info[name].get("timing")
     if timing:

@@ -2,7 +2,8 @@
 for the whole clip, MAE between the designer's joint positions and the simulated ones over all 14 joints.
 
     python -m dfm_jax.experiments.evaluate --out runs/eval                  # committed policies (dfm, fld, deepmimic)
-    python -m dfm_jax.experiments.evaluate --policy runs/dfm/policy --clips 5 --out /tmp/eval
+    python -m dfm_jax.experiments.evaluate --policy runs/dfm/policy --clips 5 --out /tmp/eval   # first 5 dances
+    python -m dfm_jax.experiments.evaluate --policy runs/dfm/policy --clips head_bob side_sway --speeds 1.0
 
 Writes mae.md (per speed and overall; per clip in mae.csv), summary.json ({"mae_rad": {policy: value}}) and
 fig4_joint_tracking.png (reference, reconstruction and simulated angle for a rear-leg-lift dance, paper Fig. 4).
@@ -23,7 +24,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, robot  # noqa: E402
-from dfm_jax.experiments import compile_cache  # noqa: E402
+from dfm_jax.experiments import cli, compile_cache  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
@@ -33,9 +34,26 @@ PLOT_JOINTS = ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")
 ROLLOUT_BATCH = 24  # clips per compiled rollout (envs in one vmap)
 
 
-def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
+def select_clips(clips: list, dances=None, speeds=None) -> list:
+  """The clips of `dances` (names, or an int N: the first N dances, the Fig. 4 dance first) at `speeds` (None: all)."""
+  names = list(dict.fromkeys(c.name for c in clips))
+  if isinstance(dances, int):
+    dances = sorted(names, key=lambda n: n != PLOT_DANCE)[:dances]
+  elif dances is not None:
+    unknown = sorted(set(dances) - set(names))
+    if unknown:
+      raise ValueError(f"--clips: unknown dances {unknown}; known: {', '.join(names)}")
+  if speeds is not None:
+    known = sorted({c.speed for c in clips})
+    if set(speeds) - set(known):
+      raise ValueError(f"--speeds: found {sorted(set(speeds) - set(known))}; the clips have speeds {known}")
+  return [c for c in clips if (dances is None or c.name in dances) and (speeds is None or c.speed in speeds)]
+
+
+def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False, dances=None, speeds=None):
   """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE); all 170
-  library clips, or with `trained_clips` the ones the policy was trained on."""
+  library clips, or with `trained_clips` the ones the policy was trained on; then `select_clips(dances, speeds)` and
+  the first `num_clips` clips."""
   representation = meta.get("representation", "")
   if representation == "tiny-untrained" or all(n.startswith("synthetic_") for n in meta.get("clips", [])):
     from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
@@ -48,6 +66,8 @@ def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
     if representation.startswith("committed:"):
       from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
       model = rep.load_committed(representation.split(":", 1)[1])
+  if dances is not None or speeds is not None:
+    clips = select_clips(clips, dances, speeds)
   if num_clips:
     plot = [c for c in clips if getattr(c, "name", "") == PLOT_DANCE and c.speed == 1.0]
     clips = (plot + [c for c in clips if not any(c is p for p in plot)])[:num_clips]  # identity: clips hold arrays
@@ -55,13 +75,14 @@ def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
 
 
 def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False,
-            batch: int = ROLLOUT_BATCH) -> dict:
-  """Simulated joints [N, T, 14] with reference and reconstruction, for every clip, noise off, no resets.
+            batch: int = ROLLOUT_BATCH, dances=None, speeds=None) -> dict:
+  """Simulated joints [N, T, 14] (and full qpos [N, T, 21]) with reference and reconstruction, for every clip, noise
+  off, no resets.
 
   Clips run `batch` at a time through one compiled rollout (the last batch padded): on the 2-core CPU machine one
   rollout of all 170 clips at once never returned (XLA's CPU runtime sat idle waiting on it, 2026-12-13)."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
-  clips, model, rep = _inputs(meta, num_clips, trained_clips)
+  clips, model, rep = _inputs(meta, num_clips, trained_clips, dances, speeds)
   num_frames = clips[0].qpos.shape[0]
   # Every rollout starts at frame 0, so FLD's held-latent reference is needed for that start only (the training
   # grid of starts would decode a whole clip per start and clip: over an hour for 170 clips on CPU).
@@ -81,24 +102,25 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
     def body(state, key):
       action, _ = jax.vmap(policy)(state.obs, jax.random.split(key, batch))
       state = jax.vmap(env.step)(state, action)
-      return state, (state.pipeline_state.qpos[:, 7:], state.done)
+      return state, (state.pipeline_state.qpos, state.done)
 
     _, (q, done) = jax.lax.scan(body, state, jax.random.split(keys[0], num_frames - 1))
-    return state.pipeline_state.qpos[:, 7:], q, done
+    return state.pipeline_state.qpos, q, done
 
   keys = jax.random.split(jax.random.key(0), n)
-  q_sim, fell = [], []
+  qpos, fell = [], []
   for start in range(0, n, batch):
     ids = np.minimum(np.arange(start, start + batch), n - 1)  # Pad the last batch with the last clip.
     keep = min(batch, n - start)
     q0, q, done = run(keys[ids], jnp.asarray(ids, jnp.int32))
-    q_sim.append(np.concatenate([np.asarray(q0)[:, None], np.swapaxes(np.asarray(q), 0, 1)], axis=1)[:keep])
+    qpos.append(np.concatenate([np.asarray(q0)[:, None], np.swapaxes(np.asarray(q), 0, 1)], axis=1)[:keep])
     fell.append(np.asarray(done).any(axis=0)[:keep])
     if n > batch:
       print(f"      clips {start + keep}/{n}", flush=True)
   fld = env_cfg.conditioning == "fld"  # FLD's reference from frame 0 is the held-theta one of start 0.
   q_star = np.asarray(table.fld_q_star[:, 0, :num_frames] if fld else table.q_star)
-  return {"clips": clips, "q_sim": np.concatenate(q_sim), "q_ref": np.asarray(table.q_ref), "q_star": q_star,
+  qpos = np.concatenate(qpos)
+  return {"clips": clips, "qpos": qpos, "q_sim": qpos[..., 7:], "q_ref": np.asarray(table.q_ref), "q_star": q_star,
           "fell": np.concatenate(fell), "conditioning": env_cfg.conditioning}
 
 
@@ -160,16 +182,62 @@ def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
   plt.close(fig)
 
 
+def render_beside_reference(result: dict, out: pathlib.Path, num_clips: int = 2, seconds: float = 3.0,
+                            size: tuple[int, int] = (160, 120), fps: float = 25.0) -> list[str]:
+  """GIFs of the first `num_clips` rollouts of `rollout` (simulated, left) beside their reference (right), the first
+  `seconds` of each, in `out`. Raises viz.gl.RenderUnavailable (one line with the fix) without a GL library."""
+  from dfm_jax import viz  # pylint: disable=import-outside-toplevel
+  viz.gl.ensure_headless()
+  steps = max(2, int(round(seconds * robot.MOTION_FPS)))
+  paths = []
+  for i, clip in enumerate(result["clips"][:num_clips]):
+    frames = viz.render_rollout(result["qpos"][i, :steps], result["q_ref"][i, :steps], fps=fps, size=size,
+                                labels=("policy", f"reference {clip.name}"))
+    paths.append(str(viz.write_gif(frames, out / f"policy_{clip.name}_{clip.speed:g}x.gif", fps=fps)))
+  return paths
+
+
+def end_of_run(run_dir: pathlib.Path, num_clips: int | None = None, gif_clips: int = 2, gif_seconds: float = 3.0,
+               gif_size: tuple[int, int] = (160, 120), gif_fps: float = 25.0, print_fn=print) -> dict:
+  """A finished run's policy (RUN/policy) on the clips it was trained on (the first `num_clips`; None: all): Table IV
+  MAE (rad) and falls in RUN/eval (see `write_report`) and GIFs of the policy beside the reference there; the GIFs
+  are skipped, with the fix printed, where no GL library is installed. Returns RUN/eval/summary.json's contents."""
+  out = pathlib.Path(run_dir) / "eval"
+  t0 = time.time()
+  result = rollout(pathlib.Path(run_dir) / "policy", num_clips, trained_clips=True)
+  summary = write_report(out, {result["conditioning"]: result})
+  from dfm_jax.viz.gl import RenderUnavailable  # pylint: disable=import-outside-toplevel
+  try:
+    summary["gifs"] = render_beside_reference(result, out, gif_clips, gif_seconds, gif_size, gif_fps)
+  except RenderUnavailable as err:  # The numbers stand without the pictures.
+    summary["gifs"], summary["gifs_skipped"] = [], str(err)
+  summary["wall_s"] = time.time() - t0
+  atomic.write_json(out / "summary.json", summary)
+  name = result["conditioning"]
+  print_fn(f"evaluation of {pathlib.Path(run_dir) / 'policy'} on {summary['num_clips'][name]} of its clips "
+           f"({summary['wall_s']:.0f} s): tracking MAE {summary['mae_rad'][name]:.4f} rad, falls "
+           f"{summary['falls'][name]} of {summary['num_clips'][name]} clips; table {out / 'mae.md'}")
+  for path in summary["gifs"]:
+    print_fn(f"  video: {path}")
+  if summary.get("gifs_skipped"):
+    print_fn(f"  videos skipped: {summary['gifs_skipped']}")
+  return summary
+
+
 def main(argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--policy", type=pathlib.Path, action="append",
                       help="policy folder (repeatable); default: committed dfm, fld, deepmimic")
-  parser.add_argument("--clips", type=int, default=None, help="evaluate only the first N clips")
+  parser.add_argument("--clips", nargs="+", default=None, metavar="DANCE",
+                      help="dances to evaluate (at every speed of --speeds), or a count N: the first N dances")
+  parser.add_argument("--speeds", nargs="+", type=float, default=None, help="playback speeds (default: all)")
   parser.add_argument("--trained-clips", action="store_true",
                       help="evaluate each policy on the clips it was trained on (default: all 170 clips)")
-  parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/evaluate"))
+  cli.add_out(parser, "evaluate")
   args = parser.parse_args(argv)
+  if args.clips and len(args.clips) == 1 and args.clips[0].isdigit():
+    args.clips = int(args.clips[0])
   folders = args.policy or [policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic")
                             if (policy_lib.POLICIES_DIR / n).exists()]
   if not folders:
@@ -179,7 +247,10 @@ def main(argv=None) -> int:
   for i, folder in enumerate(folders):
     print(f"[{i + 1}/{len(folders)}] rolling out {folder} ...", flush=True)
     t0 = time.time()
-    r = rollout(folder, args.clips, args.trained_clips)
+    try:
+      r = rollout(folder, None, args.trained_clips, dances=args.clips, speeds=args.speeds)
+    except ValueError as e:
+      cli.fail(str(e))
     name = folder.name if folder.name != "policy" else f"{r['conditioning']}:{folder.parent.name}"
     print(f"      {name}: {len(r['clips'])} clips x {r['q_sim'].shape[1]} frames in {time.time() - t0:.0f} s",
           flush=True)

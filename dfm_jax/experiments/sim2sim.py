@@ -38,6 +38,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.inference import pieces as pieces_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
@@ -48,7 +49,7 @@ DEFAULT_DANCES = ("head_bob", "side_sway", "bounce", "rear_leg_alternate")
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--out", required=True, type=pathlib.Path)
+  cli.add_out(p, "sim2sim")
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policy (pipeline check only)")
   p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: committed dfm)")
   p.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: committed dfm)")

@@ -156,7 +156,8 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
   _plot(task, out, results, rows, commands[-1], q_ref[-1], cur_cfg.ctrl_dt,
         f"{clips[plot_clip].name}@{clips[plot_clip].speed:g}")
   for name, m in metrics.items():
-    print(f"{name:>15}: {key} {m['tracking_rmse']:.3f}, imitation MAE {m['imitation_mae_rad']:.4f} rad, "
+    unit = "rad/s" if task == "locomotion" else "rad"  # yaw rate, or head angle (SUMMARY_KEY).
+    print(f"{name:>15}: {key} {m['tracking_rmse']:.3f} {unit}, imitation MAE {m['imitation_mae_rad']:.4f} rad, "
           f"falls {m['falls']}")
   return headline
 
@@ -200,10 +201,9 @@ def _plot(task, out, results, rows, command, q_ref, dt, dance) -> None:
     _sweep_axis(pitch_ax, rows, "cmd_head_pitch", "achieved_head_pitch", colors, "head pitch (rad)")
     _sweep_axis(yaw_ax, rows, "cmd_head_yaw", "achieved_head_yaw", colors, "head yaw (rad)")
     name = "fig10_gaze.png"
-  for ax in fig.axes:
-    if ax.lines:
+  for ax in fig.axes:  # Every panel with labelled curves gets its legend.
+    if ax.get_legend_handles_labels()[0]:
       ax.legend(fontsize=7)
-      break
   fig.tight_layout()
   fig.savefig(out / name, dpi=100)
   plt.close(fig)

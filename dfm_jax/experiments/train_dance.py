@@ -5,10 +5,13 @@
     python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: a tiny learnable task
 
 With no GPU it runs a CPU-sized configuration (10 clips at speed 1.0, 32 envs) and says so. Re-running with the
-same --out resumes from the last checkpoint. Writes DIR/summary.json.
+same --out resumes from the last checkpoint; re-running a finished run reports it and leaves its folder untouched.
+Writes DIR/summary.json, then evaluates the policy on its clips (Table IV MAE in rad, falls) and renders it beside
+the reference: DIR/eval/ (mae.md, summary.json, GIFs). --out defaults to runs/train_dance-<UTC timestamp>.
 """
 
 import argparse
+import json
 import os
 import pathlib
 import sys
@@ -21,7 +24,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import overrides  # noqa: E402
-from dfm_jax.experiments import compile_cache  # noqa: E402
+from dfm_jax.experiments import cli, compile_cache, evaluate  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, testing, train  # noqa: E402
 
@@ -88,6 +91,28 @@ def load_inputs(conditioning: str, mode: str):
   return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
 
 
+# End-of-run evaluation per configuration: clips (None: all the run trained on) and the GIFs (clips, s, size, fps),
+# small on CPU, where rendering is software (OSMesa) and the rollout shares the 2 cores.
+END_EVAL = {"tiny": dict(num_clips=None, gif_clips=1, gif_seconds=0.2, gif_size=(64, 48), gif_fps=10.0),
+            "cpu": dict(num_clips=2, gif_clips=2, gif_seconds=3.0, gif_size=(160, 120), gif_fps=25.0),
+            "gpu": dict(num_clips=None, gif_clips=2, gif_seconds=4.0, gif_size=(320, 240), gif_fps=25.0)}
+
+
+def evaluate_run(out: pathlib.Path, mode: str) -> dict:
+  """RUN/eval/ for a complete run: kept when it is newer than the run's summary (a finished run re-run), else
+  written by `evaluate.end_of_run`."""
+  summary, done = out / "summary.json", out / "eval" / "summary.json"
+  if done.exists() and done.stat().st_mtime >= summary.stat().st_mtime:
+    result = json.loads(done.read_text())
+    name = next(iter(result["mae_rad"]))
+    print(f"evaluation (already done, {done}): tracking MAE {result['mae_rad'][name]:.4f} rad, falls "
+          f"{result['falls'][name]} of {result['num_clips'][name]} clips")
+    for path in result.get("gifs", []):
+      print(f"  video: {path}")
+    return result
+  return evaluate.end_of_run(out, **END_EVAL[mode])
+
+
 def init_distributed() -> None:
   """jax.distributed.initialize() before any other JAX call, so brax's ppo.train spans every process's devices.
   jax reads JAX_COORDINATOR_ADDRESS itself; JAX_NUM_PROCESSES and JAX_PROCESS_ID are read here (on SLURM and other
@@ -102,7 +127,7 @@ def init_distributed() -> None:
 def main(argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder (resumed if it exists)")
+  cli.add_out(parser, "train_dance", "run folder (resumed if it exists)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--tiny", action="store_true", help="synthetic clips, tiny untrained PAE (tests)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
@@ -113,6 +138,7 @@ def main(argv=None) -> int:
   parser.add_argument("--distributed", action="store_true",
                       help="multi-host run: jax.distributed.initialize() from JAX_COORDINATOR_ADDRESS, "
                            "JAX_NUM_PROCESSES, JAX_PROCESS_ID (see experiments/MULTI_GPU.md)")
+  parser.add_argument("--no-eval", action="store_true", help="skip the end-of-run evaluation and videos")
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
@@ -131,8 +157,11 @@ def main(argv=None) -> int:
   clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
-              max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
+  out = args.out
+  summary = train.train(out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
+                        max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
+  if summary.get("complete") and not args.no_eval and jax.process_index() == 0:
+    evaluate_run(out.resolve(), mode)
   return 0
 
 

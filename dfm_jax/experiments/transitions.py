@@ -32,6 +32,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax.experiments import cli  # noqa: E402
 
 WINDOW_S = 1.0  # Transition window after the switch: the 0.5 s blend plus 0.5 s of settling (dfm_jax choice).
 HEAD = (robot.JOINT_NAMES.index("head_pitch"), robot.JOINT_NAMES.index("head_yaw"))
@@ -39,7 +40,7 @@ HEAD = (robot.JOINT_NAMES.index("head_pitch"), robot.JOINT_NAMES.index("head_yaw
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--out", required=True, type=pathlib.Path)
+  cli.add_out(p, "transitions")
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policies (pipeline check only)")
   p.add_argument("--pae", type=pathlib.Path, default=None)
   p.add_argument("--policy", type=pathlib.Path, default=None, help="DFM policy folder (default: committed dfm)")
@@ -288,7 +289,7 @@ def main(argv=None) -> int:
   summary = _summary(metrics, reference_level, pairs, names, pieces, note, time.time() - t0)
   _plot_fig7(args.out, results, refs, pairs, names, dt)
   _write(args.out, summary, rows)
-  print(json.dumps({k: summary[k] for k in ("peak_head_velocity", "falls")}, indent=1))
+  print(json.dumps({"peak_head_velocity_rad_s": summary["peak_head_velocity"], "falls": summary["falls"]}, indent=1))
   return 0
 
 

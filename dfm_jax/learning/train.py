@@ -50,6 +50,15 @@ class _StopTraining(Exception):
   """Raised after a checkpoint to end brax's loop early (time limit, imitation goal); the run can be resumed."""
 
 
+def logged_name(key: str) -> str:
+  """The metrics.csv / TensorBoard column of a metric: the env's reward terms are raw, before their scale and dt
+  (env.py), so their columns say `raw` (`episode/reward/raw/joint_acceleration`)."""
+  for prefix in ("episode/reward/", "eval/episode_reward/"):
+    if key.startswith(prefix):
+      return f"{prefix}raw/{key[len(prefix):]}"
+  return key
+
+
 class RunLogger:
   """metrics.csv + TensorBoard + progress lines with wall-clock env steps/s and ETA."""
 
@@ -84,7 +93,7 @@ class RunLogger:
            "imitation_per_step": self.episode.get("episode/reward/joint_pos_imitation", float("nan")) / length}
     for k, v in {**metrics, **self.episode}.items():
       if np.ndim(v) == 0 and k not in ("episode/sps",):
-        row[k] = float(v)
+        row[logged_name(k)] = float(v)
     self.rows.append(row)
     self._write_csv()
     for k, v in row.items():
@@ -169,6 +178,12 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   plan = plan_epochs(ppo)
   done_epochs = offset // plan.epoch_steps
   epochs = plan.num_epochs - done_epochs if max_epochs is None else min(max_epochs, plan.num_epochs - done_epochs)
+  finished = finished_summary(run_dir)
+  if finished is not None and finished["env_steps"] >= plan.total_steps:
+    print_fn(f"run folder {run_dir} already finished: {finished['env_steps']:,d} env steps, imitation reward "
+             f"{finished['imitation_reward']:.3f} per step (summary.json); nothing trained, nothing written. A new "
+             "--out starts another run")
+    return finished
   print_fn(f"run folder: {run_dir.resolve()}")
   print_fn(f"conditioning {env_cfg.conditioning}, {len(clip_names)} clips, {ppo.num_envs} envs, "
            f"{plan.total_steps:,d} env steps in {plan.num_epochs} epochs of {plan.epoch_steps:,d}"
@@ -274,7 +289,9 @@ def _eval_summary(metrics: dict[str, float]) -> dict[str, float]:
   """brax evaluator metrics as episode reward, length and imitation reward per step."""
   length = metrics.get("eval/avg_episode_length", float("nan"))
   return {"episode_reward": metrics.get("eval/episode_reward", float("nan")), "episode_length": length,
-          "imitation_per_step": metrics.get("eval/episode_reward/joint_pos_imitation", float("nan")) / length}
+          "imitation_per_step": metrics.get(logged_name("eval/episode_reward/joint_pos_imitation"),
+                                            metrics.get("eval/episode_reward/joint_pos_imitation", float("nan")))
+                                / length}
 
 
 def stop_reason(epoch_ends: list[float], t_start: float, epochs: int, imitation: float,
@@ -303,10 +320,22 @@ def _first_reaching(rows: list[dict[str, float]], goal: float) -> tuple[Optional
   return None, None
 
 
+def finished_summary(run_dir: pathlib.Path) -> Optional[dict[str, Any]]:
+  """The run folder's summary.json if it is complete (trained its planned steps), else None."""
+  path = pathlib.Path(run_dir) / "summary.json"
+  if not path.exists():
+    return None
+  summary = json.loads(path.read_text())
+  return summary if summary.get("complete") else None
+
+
 def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped, timing) -> dict[str, Any]:
   latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
   if latest is None:
     raise RuntimeError(f"{run_dir}: training wrote no checkpoint")
+  if latest[0] == offset and (run_dir / "summary.json").exists():  # Nothing trained: the old summary stays.
+    print_fn(f"no epoch trained in this session; {run_dir / 'summary.json'} left as it was")
+    return json.loads((run_dir / "summary.json").read_text())
   policy_lib.export(latest[1], run_dir / "policy")
   wall = time.time() - t_start
   last = logger.rows[-1] if logger.rows else {}

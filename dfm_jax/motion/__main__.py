@@ -36,7 +36,8 @@ def _cmd_plot(args) -> int:
     clip = io.load(args.name, fps=args.fps, target_fps=None, min_frames=2)
     if args.speed != 1.0:
       clip = processing.change_speed(clip, args.speed)
-  print(f"wrote {plot_clip(clip, args.out)}")
+  out = args.out or f"{pathlib.Path(args.name).stem}_x{args.speed:g}.png"  # Next to where it was asked for.
+  print(f"wrote {plot_clip(clip, out)}")
   return 0
 
 
@@ -79,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
   p.set_defaults(fn=_cmd_export)
   p = sub.add_parser("plot", help="joint angles of a dance (or a clip file) over time, as PNG")
   p.add_argument("name", help="dance name or a .npz/.csv file")
-  p.add_argument("--out", required=True)
+  p.add_argument("--out", help="PNG file (default: NAME_xSPEED.png in the current folder)")
   p.add_argument("--speed", type=float, default=1.0)
   p.add_argument("--duration", type=float, default=6.0)
   p.add_argument("--fps", type=float, help="frame rate of a .csv file")
