@@ -83,3 +83,37 @@ def test_raw_reward_terms_are_named_raw_in_the_metrics():
       "eval/episode_reward/raw/joint_pos_imitation"
   assert train_lib.logged_name("episode/sum_reward") == "episode/sum_reward"  # Scaled: the PPO reward.
   assert train_lib.logged_name("eval/episode_reward") == "eval/episode_reward"
+
+
+def test_rerunning_a_finished_folder_changes_nothing_without_compiling(tmp_path, capsys):
+  """The same check as above on a finished folder written here (config as train_dance writes it, a complete summary
+  and its evaluation), so that it runs in seconds: train_dance returns before building the env."""
+  env, ppo = train_dance.configs("deepmimic", "tiny", None)
+  clips, _, _, _ = train_dance.load_inputs("deepmimic", "tiny")
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  config = train_lib._run_config(env, ppo, train_dance.network_config("tiny"),  # pylint: disable=protected-access
+                                 [library.clip_label(c) for c in clips], "")
+  train_lib._prepare_run_dir(tmp_path, config)  # pylint: disable=protected-access
+  plan = train_lib.plan_epochs(ppo)
+  (tmp_path / "summary.json").write_text(json.dumps({"env_steps": plan.total_steps, "complete": True,
+                                                     "imitation_reward": 0.8}))
+  (tmp_path / "eval").mkdir()
+  (tmp_path / "eval" / "summary.json").write_text(json.dumps({"mae_rad": {"deepmimic": 0.05}, "falls": {
+      "deepmimic": 0}, "num_clips": {"deepmimic": 2}, "gifs": []}))
+  before = _files(tmp_path)
+  assert train_dance.main(["--out", str(tmp_path), *ARGS]) == 0
+  printed = capsys.readouterr().out
+  assert "already finished" in printed and "tracking MAE 0.0500 rad" in printed
+  assert _files(tmp_path) == before
+
+
+def test_rerunning_a_finished_curriculum_changes_nothing(tmp_path, capsys):
+  from dfm_jax.experiments import curriculum  # pylint: disable=import-outside-toplevel
+  (tmp_path / "2_gaze").mkdir()
+  (tmp_path / "2_gaze" / "summary.json").write_text(json.dumps({"env_steps": 12_800, "complete": True}))
+  (tmp_path / "summary.json").write_text(json.dumps({"head_angle_rmse_rad": 0.12, "imitation_mae_rad": 0.07}))
+  before = _files(tmp_path)
+  assert curriculum.main("gaze", ["--out", str(tmp_path), "--tiny"]) == 0
+  printed = capsys.readouterr().out
+  assert "already finished" in printed and "head_angle_rmse_rad 0.120 rad" in printed
+  assert _files(tmp_path) == before
