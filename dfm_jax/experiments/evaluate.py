@@ -176,7 +176,8 @@ def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
       ax.set_title(f"{name}: {names[i]} {joint}", fontsize=8)
       ax.set_xlabel("s")
       ax.set_ylabel("rad")
-  axes[0, 0].legend(fontsize=7)
+  for ax in axes.flat:
+    ax.legend(fontsize=7)
   fig.tight_layout()
   fig.savefig(path, dpi=100)
   plt.close(fig)
