@@ -11,10 +11,13 @@ With --motions the policy imitates that set (plus the library with --include-lib
 checked against the library's before any compute, and a warning names the clips the PAE encodes badly.
 
 With no GPU it runs a CPU-sized configuration (10 clips at speed 1.0, 32 envs) and says so. Re-running with the
-same --out resumes from the last checkpoint. Writes DIR/summary.json.
+same --out resumes from the last checkpoint; re-running a finished run reports it and leaves its folder untouched.
+Writes DIR/summary.json, then evaluates the policy on its clips (Table IV MAE in rad, falls) and renders it beside
+the reference: DIR/eval/ (mae.md, summary.json, GIFs). --out defaults to runs/train_dance-<UTC timestamp>.
 """
 
 import argparse
+import json
 import os
 import pathlib
 import sys
@@ -27,7 +30,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import overrides  # noqa: E402
-from dfm_jax.experiments import compile_cache  # noqa: E402
+from dfm_jax.experiments import cli, compile_cache, evaluate  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, tiny, train  # noqa: E402
 
@@ -120,10 +123,32 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
   return user + (list(clips) if args.include_library else []), model, rep_name
 
 
+# End-of-run evaluation per configuration: clips (None: all the run trained on) and the GIFs (clips, s, size, fps),
+# small on CPU, where rendering is software (OSMesa) and the rollout shares the 2 cores.
+END_EVAL = {"tiny": dict(num_clips=None, gif_clips=1, gif_seconds=0.2, gif_size=(64, 48), gif_fps=10.0),
+            "cpu": dict(num_clips=2, gif_clips=2, gif_seconds=3.0, gif_size=(160, 120), gif_fps=25.0),
+            "gpu": dict(num_clips=None, gif_clips=2, gif_seconds=4.0, gif_size=(320, 240), gif_fps=25.0)}
+
+
+def evaluate_run(out: pathlib.Path, mode: str, motions: list | None = None) -> dict:
+  """RUN/eval/ for a complete run: kept when it is newer than the run's summary (a finished run re-run), else
+  written by `evaluate.end_of_run`."""
+  summary, done = out / "summary.json", out / "eval" / "summary.json"
+  if done.exists() and done.stat().st_mtime >= summary.stat().st_mtime:
+    result = json.loads(done.read_text())
+    name = next(iter(result["mae_rad"]))
+    print(f"evaluation (already done, {done}): tracking MAE {result['mae_rad'][name]:.4f} rad, falls "
+          f"{result['falls'][name]} of {result['num_clips'][name]} clips")
+    for path in result.get("gifs", []):
+      print(f"  video: {path}")
+    return result
+  return evaluate.end_of_run(out, **END_EVAL[mode], motions=motions)
+
+
 def main(argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder (resumed if it exists)")
+  cli.add_out(parser, "train_dance", "run folder (resumed if it exists)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--tiny", action="store_true", help="synthetic clips, tiny untrained PAE (tests)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
@@ -131,6 +156,7 @@ def main(argv=None) -> int:
   parser.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (tests)")
   parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                       help="stop after the last epoch expected to end within this time (resume to go on)")
+  parser.add_argument("--no-eval", action="store_true", help="skip the end-of-run evaluation and videos")
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
@@ -160,11 +186,13 @@ def main(argv=None) -> int:
       clips, model, rep_name = motion_inputs(args, clips, model, rep_name, env_cfg.conditioning)
     table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
     from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-    train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
-                max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
+    summary = train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
+                          max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
   except (cfg_lib.ConfigError, train.TrainingError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
+  if summary.get("complete") and not args.no_eval:
+    evaluate_run(args.out.resolve(), mode, clips if args.motions else None)
   return 0
 
 
