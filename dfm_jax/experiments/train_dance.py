@@ -131,8 +131,12 @@ def main(argv=None) -> int:
   clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  live = None
+  if env_cfg.live_reference:  # Switches and tempo changes play the library's dances as the runtime does.
+    from dfm_jax.learning import live_reference  # pylint: disable=import-outside-toplevel
+    live = live_reference.from_library(model)
   train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
-              max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
+              max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit, live=live)
   return 0
 
 

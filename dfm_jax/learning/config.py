@@ -117,6 +117,16 @@ class DanceEnvConfig:
   physics_impl: str = "jax"
   warp_max_envs: int = 8192
   warp_graph_mode: str = ""  # "": MJX's default (WARP on a GPU: Warp captures CUDA graphs); or one of WARP_GRAPH_MODES.
+  # Live reference (learning.live_reference; off for the paper's Table IV runs, which train on whole clips): the
+  # reference built every step as the 100 Hz runtime builds it, with dance switches (0.5 s latent blend) and tempo
+  # changes at Poisson times. Rates per env in events per second; 0 turns each off.
+  switch_rate_hz: float = 0.0
+  tempo_change_rate_hz: float = 0.0
+  tempo_min: float = 0.5  # Speeds U(tempo_min, tempo_max): the runtime's speed range (RuntimeConfig.speed_range).
+  tempo_max: float = 1.5
+  tempo_step_share: float = 0.3  # Share of tempo changes that are steps; the others are linear ramps.
+  tempo_ramp_min_s: float = 0.5  # Ramp durations U(min, max) in s.
+  tempo_ramp_max_s: float = 2.0
 
   def __post_init__(self):
     if self.conditioning not in CONDITIONINGS:
@@ -155,6 +165,25 @@ class DanceEnvConfig:
     for name in ("action_scale", "head_action_gain"):
       if not getattr(self, name) > 0:
         raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected > 0")
+    for name in ("switch_rate_hz", "tempo_change_rate_hz"):
+      if not getattr(self, name) >= 0:
+        raise ValueError(f"DanceEnvConfig.{name}: found {getattr(self, name)}; expected >= 0 (0: off)")
+    if not 0 < self.tempo_min <= self.tempo_max:
+      raise ValueError(f"DanceEnvConfig.tempo_min, tempo_max: found {self.tempo_min}, {self.tempo_max}; expected "
+                       "0 < tempo_min <= tempo_max")
+    if not 0 <= self.tempo_step_share <= 1:
+      raise ValueError(f"DanceEnvConfig.tempo_step_share: found {self.tempo_step_share}; expected in [0, 1]")
+    if not 0 < self.tempo_ramp_min_s <= self.tempo_ramp_max_s:
+      raise ValueError(f"DanceEnvConfig.tempo_ramp_min_s, tempo_ramp_max_s: found {self.tempo_ramp_min_s}, "
+                       f"{self.tempo_ramp_max_s}; expected 0 < min <= max")
+    if self.live_reference and self.conditioning != "dfm":
+      raise ValueError(f"DanceEnvConfig.switch_rate_hz / tempo_change_rate_hz > 0 build the runtime's fresh "
+                       f"encoding ('dfm'); found conditioning {self.conditioning!r}: set both to 0")
+
+  @property
+  def live_reference(self) -> bool:
+    """True where episodes switch dance or change tempo (learning.live_reference builds their reference)."""
+    return self.switch_rate_hz > 0 or self.tempo_change_rate_hz > 0
 
   @property
   def n_substeps(self) -> int:

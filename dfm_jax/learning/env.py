@@ -42,7 +42,7 @@ from brax.envs.wrappers import training as brax_training
 from mujoco import mjx
 
 from dfm_jax import policy_io, robot
-from dfm_jax.learning import rewards
+from dfm_jax.learning import live_reference, rewards
 from dfm_jax.learning.config import DanceEnvConfig
 from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_index
 
@@ -70,6 +70,7 @@ class DanceInfo:
   last_contact: jax.Array  # [4] bool
   yaw_rate_cmd: jax.Array  # [] rad/s (locomotion curriculum; 0 in dance imitation).
   head_cmd: jax.Array  # [2] head pitch, yaw in rad in the heading frame (gaze curriculum; 0 otherwise).
+  live: Optional[live_reference.LiveState] = None  # The runtime-built reference (config.live_reference only).
 
 
 def load_model(config: DanceEnvConfig) -> mujoco.MjModel:
@@ -113,7 +114,13 @@ def put_model(model: mujoco.MjModel, impl: str = "jax", warp_graph_mode: str = "
 class DanceEnv(brax_base.Env):
   """aibo imitating a reference dance; see the module docstring."""
 
-  def __init__(self, config: DanceEnvConfig, table: ReferenceTable):
+  def __init__(self, config: DanceEnvConfig, table: ReferenceTable,
+               live: Optional[live_reference.LiveReference] = None):
+    """`live` (dance tracks and PAE, live_reference.from_library) is needed where config.live_reference: episodes
+    then start on its dances and the table serves only the observation's size."""
+    if config.live_reference and live is None:
+      raise ValueError("DanceEnv: switch_rate_hz / tempo_change_rate_hz > 0 need live=live_reference.from_library("
+                       "pae_model); or set env.switch_rate_hz=0 env.tempo_change_rate_hz=0")
     if config.conditioning == "fld" and table.fld_starts.shape[0] == 0:
       raise ValueError("DanceEnv: conditioning 'fld' needs a table built with conditioning 'fld' (fld_starts empty)")
     if config.conditioning != "deepmimic" and table.channels == 0:
@@ -123,6 +130,7 @@ class DanceEnv(brax_base.Env):
                        f"episode_length + 1 = {config.episode_length + 1}")
     self.config = config
     self.table = table
+    self.live = live if config.live_reference else None
     self.mj_model = load_model(config)
     self.mjx_model = put_model(self.mj_model, config.physics_impl, config.warp_graph_mode)
     self._resolve_ids(self.mj_model)
@@ -182,6 +190,9 @@ class DanceEnv(brax_base.Env):
     """Random clip and start frame (FLD: a start on the grid), robot on the reference pose and velocity."""
     rng, key_clip, key_start = jax.random.split(rng, 3)
     clip = jax.random.randint(key_clip, (), 0, self.table.num_clips)
+    if self.live is not None:  # A dance of the live tracks and a time on it (live_reference.draw_start).
+      return self._reset_to(rng, clip, jnp.int32(0), jnp.int32(0), live_reference.draw_start(self.live, self.config,
+                                                                                             key_start))
     if self.config.conditioning == "fld":
       fld_start = jax.random.randint(key_start, (), 0, self.table.fld_starts.shape[0])
       start = self.table.fld_starts[fld_start]
@@ -191,16 +202,28 @@ class DanceEnv(brax_base.Env):
     return self.reset_to(rng, clip, start, fld_start)
 
   def reset_to(self, rng: jax.Array, clip: jax.Array, start: jax.Array, fld_start: jax.Array) -> brax_base.State:
-    """Deterministic reset to a given clip and start frame (evaluation uses it with start 0)."""
+    """Deterministic reset to a given clip and start frame (evaluation uses it with start 0). Live reference:
+    `clip` is the live dance, started at frame `start` of its track at speed 1."""
+    live = None
+    if self.live is not None:
+      live = live_reference.start(self.live, clip, jnp.asarray(start, jnp.float32) / robot.MOTION_FPS, 1.0,
+                                  self.config.ctrl_dt)
+    return self._reset_to(rng, clip, start, fld_start, live)
+
+  def _reset_to(self, rng: jax.Array, clip: jax.Array, start: jax.Array, fld_start: jax.Array,
+                live: Optional[live_reference.LiveState]) -> brax_base.State:
     clip, start, fld_start = (jnp.asarray(x, jnp.int32) for x in (clip, start, fld_start))
     q0 = self.table.q_ref[clip, start]
     qd0 = self.table.qvel_ref[clip, start]
+    if live is not None:  # On the live dance's pose, one advance before the first target (as the table's s, s + 1).
+      q0, qd0 = live_reference.sample_pose(self.live, live.dance, live.tau - live.speed * self.config.ctrl_dt)
+      qd0 = qd0 * live.speed
     data = self._initial_data(q0, qd0)
     rng, key_cmd = jax.random.split(rng)
     yaw_rate_cmd, head_cmd = self._sample_command(key_cmd)
     info = DanceInfo(rng=rng, clip=clip, start=start, fld_start=fld_start, step=jnp.int32(0),
                      last_action=jnp.zeros(14), last_qvel=qd0, air_time=jnp.zeros(4),
-                     last_contact=jnp.ones(4, bool), yaw_rate_cmd=yaw_rate_cmd, head_cmd=head_cmd)
+                     last_contact=jnp.ones(4, bool), yaw_rate_cmd=yaw_rate_cmd, head_cmd=head_cmd, live=live)
     rng, key_noise = jax.random.split(rng)
     info = info.replace(rng=rng)
     metrics = {f"reward/{name}": jnp.float32(0.0) for name in REWARD_TERMS}
@@ -272,7 +295,7 @@ class DanceEnv(brax_base.Env):
     rng, key_noise, key_cmd = jax.random.split(info.rng, 3)
     k = info.step + 1
     frame = frame_index(self.table, info.clip, info.start + k)
-    q_star = self._q_star(info, frame, k)
+    q_star = self._q_star(info, frame, k) if info.live is None else info.live.q_star
     target = self.joint_targets(q_star, action)
     data = state.pipeline_state.replace(ctrl=state.pipeline_state.ctrl.at[self._act].set(target))
     data = jax.lax.fori_loop(0, self.config.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
@@ -288,6 +311,8 @@ class DanceEnv(brax_base.Env):
 
     info = info.replace(rng=rng, step=k, last_action=action, last_qvel=data.qvel[self._dadr], air_time=air_time,
                         last_contact=contact)
+    if self.live is not None:  # Its events draw from a stream of their own, so the other draws stay as without.
+      info = info.replace(live=live_reference.step(self.live, self.config, info.live, jax.random.fold_in(key_cmd, 7)))
     info = self._resample_command(info, key_cmd)
     obs = jnp.where(finite, self._observation(data, info, key_noise), 0.0)
     # Keep wrappers' extra metrics (brax's EvalWrapper adds "reward" at reset and expects it back).
@@ -308,7 +333,10 @@ class DanceEnv(brax_base.Env):
     return self.table.q_star[info.clip, frame]
 
   def _reference_obs(self, info: DanceInfo) -> jax.Array:
-    """Reference part of the observation for the next target frame (start + step + 1)."""
+    """Reference part of the observation for the next target frame (start + step + 1), or the live reference's."""
+    if info.live is not None:
+      return policy_io.latent_features(info.live.latents.phase, info.live.latents.frequency,
+                                       info.live.latents.amplitude, info.live.latents.offset, jnp)
     k = info.step + 1
     frame = frame_index(self.table, info.clip, info.start + k)
     if self.config.conditioning == "deepmimic":

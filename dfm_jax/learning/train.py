@@ -145,7 +145,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
           clip_names: list[str], representation: str = "", print_fn: Callable[[str], None] = print,
           max_epochs: Optional[int] = None, network: NetworkConfig = NetworkConfig(),
           time_limit_s: Optional[float] = None, stop_at_imitation: Optional[float] = None,
-          init_params: Optional[Any] = None) -> dict[str, Any]:
+          init_params: Optional[Any] = None, live: Optional[Any] = None) -> dict[str, Any]:
   """Trains (or resumes) PPO in `run_dir`; returns and writes the summary.
 
   `max_epochs` stops early (tests of resume: simulates a killed run). `time_limit_s` stops after the last epoch
@@ -153,7 +153,8 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   and re-running with the same folder trains the remaining epochs. `stop_at_imitation` ends training after the
   first epoch whose imitation reward per step reaches it (DFM's 0.9 gate before a curriculum). `init_params`
   (brax's [normaliser, policy, value]) start a fresh run, e.g. a curriculum from its imitation policy; a run
-  folder with checkpoints resumes from them instead.
+  folder with checkpoints resumes from them instead. `live` (live_reference.LiveReference) serves the envs where
+  env_cfg.live_reference (dance switches and tempo changes in training).
   """
   if ppo.episode_length != env_cfg.episode_length:
     raise ValueError(f"PPOConfig.episode_length = {ppo.episode_length} differs from DanceEnvConfig.episode_length "
@@ -175,7 +176,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
            + (f"; resuming at step {offset:,d}" if offset else ""))
   t_start = time.time()
   logger = RunLogger(run_dir, plan.total_steps, offset, print_fn)
-  env = DanceEnv(env_cfg, table)
+  env = DanceEnv(env_cfg, table, live)
   meta = {"conditioning": env_cfg.conditioning, "representation": representation, "clips": clip_names}
 
   epoch_walls: list[float] = []
@@ -209,7 +210,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
     factory = policy_lib.network_factory(network.hidden, network.init_noise_std)
     # The evaluator's env is wrapped with wrap_env_fn too: without auto-reset it neither resets every env on every
     # step nor, with a reset pool, staggers the time limits that would cut its episodes short.
-    eval_env = DanceEnv(env_cfg.replace(auto_reset=False), table)
+    eval_env = DanceEnv(env_cfg.replace(auto_reset=False), table, live)
     try:
       if ppo.trainer == "lean":
         lean_ppo.train(env, wrap_for_training, factory, remaining, progress, save, eval_env=eval_env,
