@@ -64,3 +64,49 @@ def test_missing_models_say_so(capsys, tmp_path):
   err = capsys.readouterr().err
   assert str(missing) in err and "python -m" in err
   assert not (tmp_path / "out").exists()
+
+
+def test_aperiodic_frames_flag_a_one_off_accent_only():
+  """A looping 10 s track: a 1 Hz sway everywhere (periodic), plus a one-off kick of one leg (4 joints) at 5 s."""
+  t = np.arange(1000) / robot.MOTION_FPS
+  q = np.broadcast_to(robot.HOME_QPOS, (1000, 14)) + 0.2 * np.sin(2 * np.pi * t)[:, None]
+  assert not tr.aperiodic_frames(q, loop=True).any()
+  kicked = q.copy()
+  kicked[:, 4:8] += 0.8 * np.exp(-0.5 * ((t - 5.0) / 0.1) ** 2)[:, None]
+  flags = tr.aperiodic_frames(kicked, loop=True)
+  assert flags[500] and not flags[100] and not flags[900]
+
+
+def test_harder_scenarios_cover_every_dance_and_sweep_tempo():
+  from types import SimpleNamespace
+  t = np.arange(300) / robot.MOTION_FPS
+  tracks = [SimpleNamespace(name=f"d{i}", qpos=robot.HOME_QPOS + 0.1 * np.sin(2 * np.pi * (i + 1) * t)[:, None]
+                            * np.ones(14), qvel=np.zeros((300, 14)), loop=True) for i in range(4)]
+  scen = tr.harder_scenarios(tracks, 12, 0, 400, robot.CTRL_DT)
+  switches = [s for s in scen if s["kind"] == "switch"]
+  assert len(switches) == 12 and all(s["a"] != s["b"] for s in switches)
+  assert sorted({s["a"] for s in switches}) == sorted({s["b"] for s in switches}) == [0, 1, 2, 3]
+  u = sorted(s["switch_tau_a"] for s in switches if s["a"] == 0)  # three strata over the 3 s cycle
+  assert [int(x) for x in u] == [0, 1, 2]
+  ramp = next(s for s in scen if s["kind"] == "tempo_ramp")["speeds"]
+  assert ramp[0] == ramp[-1] == 0.5 and ramp.max() == 1.5
+  steps = next(s for s in scen if s["kind"] == "tempo_step")["speeds"]
+  assert set(np.round(steps, 6)) == {0.5, 1.0, 1.5}
+  assert len(scen) == 12 + 2 * 4
+
+
+@pytest.mark.slow
+def test_tiny_harder_benchmark_runs(tmp_path):
+  rc = tr.main(["--out", str(tmp_path), "--tiny", "--harder", "--pairs", "6", "--seconds-after", "0.5",
+                "--tempo-seconds", "1.0"])
+  assert rc == 0
+  s = json.loads((tmp_path / "summary.json").read_text())
+  groups = s["groups"]
+  for cond in ("latent_interpolation", "hard_switch", "deepmimic_hard_switch"):
+    g = groups[cond]["switch"]
+    assert g["count"] == 6 and 0 <= g["falls"] <= 6 and np.isfinite(g["velocity_peak_head"])
+  for cond in ("latent_interpolation", "deepmimic_hard_switch"):
+    assert groups[cond]["tempo_ramp"]["count"] == groups[cond]["tempo_step"]["count"] == 3
+  assert "tempo_ramp" not in groups["hard_switch"] and s["num_switches"] == 6
+  assert (tmp_path / "fig7_aperiodic_switch.png").stat().st_size > 0
+  assert (tmp_path / "per_scenario.csv").read_text().count("\n") == 1 + 12 + 6 + 12

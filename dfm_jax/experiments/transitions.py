@@ -3,6 +3,7 @@
     python -m dfm_jax.experiments.transitions --out runs/transitions            # committed PAE and policies
     python -m dfm_jax.experiments.transitions --out runs/tr-tiny --tiny --pairs 2 --seconds-after 0.6
     python -m dfm_jax.experiments.transitions --out runs/transitions-noisy --set env.noise_level=1
+    python -m dfm_jax.experiments.transitions --out runs/tr-harder --harder --pairs 200 --policy A --policy B
 
 Each pair (A, B, t_s): A plays from its start; at t_s the command switches to B, which starts at its beginning.
 Conditions, all run in MJX (batched over pairs, jitted, noise off):
@@ -15,8 +16,23 @@ head yaw and all joints (jerk: second difference of the measured joint velocity)
 |q - q_ref_B| (rad) from t_s + 0.5 s to the end. The reference-level comparison (no physics) gives the same
 velocity figures for the decoded blended reference, the decoded hard-switched one and the raw hard-switched q_ref.
 Outputs: summary.json (peak_head_velocity, falls, ...), per_pair.csv, fig7_transition.png, config.json (the
-evaluation env configs and the run's settings). The env configs are the policies' own with noise off and the
-episode length of the run; `--set env.FIELD=VALUE` changes them after that (both policies' envs).
+evaluation env configs and the run's settings). The env configs are the policies' own with noise off, no live
+reference and the episode length of the run; `--set env.FIELD=VALUE` changes them after that (all policies' envs).
+
+The harder benchmark (issue 40), `--harder [--pairs 200] [--policy DIR]...`: every reference built as the 100 Hz
+runtime builds it (learning.live_reference: the played window of the speed-1 tracks, a fresh encoding each step,
+the 0.5 s blend, q* decoded from it), in MJX:
+- switches (`harder_scenarios`): every dance as source and target, the switch at a dance time of A stratified over
+  A's whole cycle (after 1 s of A), each flagged `aperiodic` where A is then inside an aperiodic segment
+  (`aperiodic_frames`: the 1 s of motion around the frame repeats nowhere within 0.3-4 s; the library tags only
+  whole dances);
+- tempo sweeps, per dance: a ramp 0.5 -> 1.5 -> 0.5 and steps 1.0, 1.5, 0.5, 1.0 over --tempo-seconds;
+- conditions: latent_interpolation and hard_switch per DFM policy (prefixed `LABEL:` when several are given),
+  deepmimic_hard_switch (q_ref the played pose, its clip phase from the dance time).
+Metrics: falls, peak and RMS head velocity and jerk (switch: [t_s, t_s + 1 s); tempo: after 0.5 s), tracking MAE
+against the played (time-warped) pose from 0.5 s after the switch, or over the sweep after 0.5 s; per group
+(switch, switch_aperiodic, switch_periodic, tempo_ramp, tempo_step) in summary.json, per scenario in
+per_scenario.csv, and fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one).
 """
 
 import argparse
@@ -42,17 +58,28 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--out", required=True, type=pathlib.Path)
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policies (pipeline check only)")
   p.add_argument("--pae", type=pathlib.Path, default=None)
-  p.add_argument("--policy", type=pathlib.Path, default=None, help="DFM policy folder (default: committed dfm)")
+  p.add_argument("--policy", type=pathlib.Path, action="append", default=None,
+                 help="DFM policy folder (default: committed dfm); repeat it to compare policies (--harder)")
   p.add_argument("--deepmimic-policy", type=pathlib.Path, default=None,
                  help="DeepMimic policy folder (default: committed deepmimic if present, else skipped)")
-  p.add_argument("--pairs", type=int, default=32)
+  p.add_argument("--pairs", type=int, default=None, help="switch pairs (default 32; --harder: 200)")
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--switch-range", type=float, nargs=2, default=(1.0, 2.5), help="t_s drawn uniformly, s")
   p.add_argument("--seconds-after", type=float, default=2.0, help="simulated time after the latest switch")
+  p.add_argument("--harder", action="store_true",
+                 help="the harder benchmark (issue 40): pairs over every dance as source and target, switch times "
+                      "over the whole dance, tempo ramps and steps, through the runtime's live reference")
+  p.add_argument("--tempo-seconds", type=float, default=TEMPO_S, help="length of the tempo sweeps (--harder), s")
   p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                  help="override any DanceEnvConfig field of the evaluation envs (after noise off), e.g. "
                       "env.noise_level=1 env.tilt_limit_rad=1.0 (section: env)")
   args = p.parse_args(argv)
+  if args.pairs is None:
+    args.pairs = 200 if args.harder else 32
+  if args.pairs < 1:
+    p.error(f"--pairs: found {args.pairs}; expected >= 1")
+  if args.policy and len(args.policy) > 1 and not args.harder:
+    p.error("several --policy folders are compared by --harder only")
   try:  # The policies' configs load later; names, values and the config's checks are tried on the defaults now.
     _env_overrides(args, _default_env_config())
   except ValueError as e:
@@ -63,6 +90,12 @@ def parse_args(argv=None) -> argparse.Namespace:
 def _default_env_config():
   from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
   return DanceEnvConfig()
+
+
+def _evaluation_config(config, num_steps: int):
+  """A policy's env config for scripted evaluation: noise off, `num_steps` long, no live reference of its own (the
+  experiment scripts every reference)."""
+  return config.replace(noise_level=0.0, episode_length=num_steps, switch_rate_hz=0.0, tempo_change_rate_hz=0.0)
 
 
 def _env_overrides(args: argparse.Namespace, config):
@@ -152,9 +185,10 @@ def _latent_features(latents: np.ndarray) -> np.ndarray:
   return policy_io.latent_features(*(latents[..., i, :] for i in range(4))).astype(np.float32)
 
 
-def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_a: np.ndarray):
+def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_a: np.ndarray, start_pose=None):
   """Closed loop in MJX with per-step references: (q, qd [P, T, 14], fallen [P, T]).
 
+  Each rollout starts on frame 0 of its table clip `clips_a`, or where given on start_pose = (q0, qd0) [P, 14].
   At control step k (1..T) the policy sees the proprioception after step k-1 and the reference features of step
   k; the target is env.joint_targets(q_target_k, action), as in DanceEnv.step. Proprioception comes from the env's
   own `_observation` (its first policy_io.PROPRIO_SIZE entries), so the layout is the env's."""
@@ -164,8 +198,11 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
   cfg = env.config
   key = jax.random.PRNGKey(0)
 
-  def one(clip, q_tgt, feats):
+  def one(clip, q_tgt, feats, q0, qd0):
     state = env.reset_to(key, clip, 0, 0)
+    if start_pose is not None:
+      data = env._initial_data(q0, qd0)  # pylint: disable=protected-access
+      state = state.replace(pipeline_state=data, obs=env._observation(data, state.info["dance"], key))  # pylint: disable=protected-access
     info = state.info["dance"]
     obs = jnp.concatenate([state.obs[:policy_io.PROPRIO_SIZE], feats[1]])
 
@@ -188,11 +225,14 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
     _, (q, qd, fallen) = jax.lax.scan(body, (state.pipeline_state, info, obs), steps)
     return q, qd, fallen
 
+  if start_pose is None:
+    q0, qd0 = np.asarray(env.table.q_ref)[clips_a, 0], np.asarray(env.table.qvel_ref)[clips_a, 0]
+  else:
+    q0, qd0 = (np.asarray(x, np.float32) for x in start_pose)
   q, qd, fallen = jax.jit(jax.vmap(one))(jnp.asarray(clips_a), jnp.asarray(q_target, jnp.float32),
-                                         jnp.asarray(features, jnp.float32))
+                                         jnp.asarray(features, jnp.float32), jnp.asarray(q0), jnp.asarray(qd0))
   # Prepend step 0 (the reset state) so index k is control step k, like the references.
-  q0 = np.asarray(env.table.q_ref)[clips_a, 0][:, None]
-  qd0 = np.asarray(env.table.qvel_ref)[clips_a, 0][:, None]
+  q0, qd0 = q0[:, None], qd0[:, None]
   return (np.concatenate([q0, np.asarray(q)], 1), np.concatenate([qd0, np.asarray(qd)], 1),
           np.concatenate([np.zeros((len(clips_a), 1), bool), np.asarray(fallen)], 1))
 
@@ -202,7 +242,7 @@ def _load(args):
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   names = ("head_bob", "side_sway", "bounce") if args.tiny else library.dance_names()
-  pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy, names)
+  pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy[0] if args.policy else None, names)
   if args.tiny:
     from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
     _, dm_policy = untrained.random_policy(policy_io.observation_size("deepmimic"), seed=1)
@@ -226,6 +266,13 @@ def main(argv=None) -> int:
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  if args.harder:
+    try:
+      policies = _dfm_policies(args, pieces)
+    except FileNotFoundError as e:
+      print(f"error: {e}", file=sys.stderr)
+      return 2
+    return harder_main(args, pieces, names, policies, deepmimic, note)
   dt = robot.CTRL_DT
   num_steps = int(round((args.switch_range[1] + args.seconds_after) / dt))
   if num_steps >= 600:
@@ -233,9 +280,8 @@ def main(argv=None) -> int:
           file=sys.stderr)
     return 2
   t0 = time.time()
-  cfg = _env_overrides(args, pieces.env_config.replace(noise_level=0.0, episode_length=num_steps))
-  dm_cfg = None if deepmimic is None else _env_overrides(
-      args, deepmimic[1].replace(noise_level=0.0, episode_length=num_steps))
+  cfg = _env_overrides(args, _evaluation_config(pieces.env_config, num_steps))
+  dm_cfg = None if deepmimic is None else _env_overrides(args, _evaluation_config(deepmimic[1], num_steps))
   atomic.write_json(args.out / "config.json", {
       "env": cfg.to_json(), "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set,
       "pairs": args.pairs, "seed": args.seed, "switch_range_s": list(args.switch_range),
@@ -282,7 +328,7 @@ def main(argv=None) -> int:
       rows.append({"condition": name, "pair": i, "dance_a": names[a], "dance_b": names[b], "switch_s": ks * dt,
                    **{k: float(v[i]) for k, v in m.items()}})
   summary = _summary(metrics, reference_level, pairs, names, pieces, note, time.time() - t0)
-  _plot_fig7(args.out, results, refs, pairs, names, dt)
+  _plot_fig7(args.out, results, pairs, names, dt)
   _write(args.out, summary, rows)
   print(json.dumps({k: summary[k] for k in ("peak_head_velocity", "falls")}, indent=1))
   return 0
@@ -306,15 +352,20 @@ def _summary(metrics, reference_level, pairs, names, pieces, note, wall_s) -> di
   }
 
 
-def _plot_fig7(out: pathlib.Path, results, refs, pairs, names, dt) -> None:
+_FIG7_ORDER = ("deepmimic_hard_switch", "hard_switch", "latent_interpolation")
+
+
+def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, index: int = 0,
+               filename: str = "fig7_transition.png") -> None:
+  """Head joint velocities of pair `index` under each condition (the paper's Fig. 7)."""
   out.mkdir(parents=True, exist_ok=True)
-  order = [c for c in ("deepmimic_hard_switch", "hard_switch", "latent_interpolation") if c in results]
-  a, b, ks = pairs[0]
+  order = [c for c in _FIG7_ORDER if c in results]
+  a, b, ks = pairs[index]
   fig, axes = plt.subplots(1, len(order), figsize=(5 * len(order), 3.5), sharey=True, squeeze=False)
   for ax, name in zip(axes[0], order):
-    qd = results[name][1][0]
+    qd = results[name][1][index]
     t = np.arange(qd.shape[0]) * dt
-    blend_end = ks * dt + (0.5 if name == "latent_interpolation" else 0.0)
+    blend_end = ks * dt + (latent_blend_s() if name == "latent_interpolation" else 0.0)
     ax.axvspan(0, ks * dt, color="tab:blue", alpha=0.12, label=f"A: {names[a]}")
     if blend_end > ks * dt:
       ax.axvspan(ks * dt, blend_end, color="tab:purple", alpha=0.12, label="A -> B blend")
@@ -326,7 +377,7 @@ def _plot_fig7(out: pathlib.Path, results, refs, pairs, names, dt) -> None:
   axes[0, 0].set_ylabel("head joint velocity [rad/s]")
   axes[0, -1].legend(fontsize=7, loc="upper right")
   fig.tight_layout()
-  fig.savefig(out / "fig7_transition.png", dpi=120)
+  fig.savefig(out / filename, dpi=120)
   plt.close(fig)
 
 
@@ -334,6 +385,291 @@ def _write(out: pathlib.Path, summary: dict, rows: list[dict]) -> None:
   atomic.write_csv(out / "per_pair.csv", rows)
   atomic.write_json(out / "summary.json", summary)
 
+
+
+# --- The harder benchmark (--harder, issue 40): references built as the runtime builds them (live_reference).
+LEAD_S = 1.0  # The source dance plays this long before its switch.
+TEMPO_S = 4.0  # Tempo sweeps: a ramp 0.5 -> 1.5 -> 0.5 and steps 1.0, 1.5, 0.5, 1.0 (a quarter each) over this long.
+TEMPO_SETTLE_S = 0.5  # Tracking under tempo change is measured after the start's first half second.
+# Aperiodic segments (the library tags whole dances, not segments; `aperiodic_frames` defines them from the data).
+APERIODIC_HALF_WINDOW_S = 0.5
+APERIODIC_LAGS_S = (0.3, 4.0)
+APERIODIC_FLOOR_RAD = 0.05
+APERIODIC_THRESHOLD = 0.5
+
+
+def aperiodic_frames(qpos: np.ndarray, loop: bool, fps: float = robot.MOTION_FPS) -> np.ndarray:
+  """[T] bool: frames inside an aperiodic segment, where the motion around them repeats nowhere nearby.
+
+  Score e(t) = min over lags L (APERIODIC_LAGS_S, either way; looping tracks wrap, others may not run off their
+  ends) of the mean squared joint difference between the 1 s of motion around t and the same stretch L later,
+  divided by the stretch's own variance (at least APERIODIC_FLOOR_RAD^2, so that a hold compares by its absolute
+  error); e = 0 for motion that recurs, ~2 for unrelated motion. Frames with e > APERIODIC_THRESHOLD are aperiodic:
+  one-off accents, freezes and transitions of a longer phrase."""
+  from scipy.ndimage import uniform_filter1d  # pylint: disable=import-outside-toplevel
+  x = np.asarray(qpos, np.float64)
+  n = len(x)
+  size = 2 * int(round(APERIODIC_HALF_WINDOW_S * fps)) + 1
+  mode = "wrap" if loop else "nearest"
+  mean = uniform_filter1d(x, size, axis=0, mode=mode)
+  var = np.mean(uniform_filter1d(x**2, size, axis=0, mode=mode) - mean**2, axis=1)
+  lo, hi = (int(round(v * fps)) for v in APERIODIC_LAGS_S)
+  lags = np.concatenate([np.arange(lo, hi + 1), -np.arange(lo, hi + 1)])
+  t = np.arange(n)
+  best = np.full(n, np.inf)
+  for lag in lags:
+    other = np.mod(t + lag, n) if loop else np.clip(t + lag, 0, n - 1)
+    diff = uniform_filter1d(np.mean((x - x[other]) ** 2, axis=1), size, mode=mode)
+    if not loop:
+      half = size // 2
+      diff = np.where((t + lag - half >= 0) & (t + lag + half <= n - 1) & (t - half >= 0) & (t + half <= n - 1),
+                      diff, np.inf)
+    best = np.minimum(best, diff)
+  return best / np.maximum(var, APERIODIC_FLOOR_RAD**2) > APERIODIC_THRESHOLD
+
+
+def harder_scenarios(tracks, count: int, seed: int, num_steps: int, dt: float) -> list[dict]:
+  """`count` switches over every dance as source and target, then two tempo sweeps per dance.
+
+  Switch i: A = i mod D, B = A + 1 + (i // D) mod (D - 1) (mod D); the switch lands at A's dance time u, stratified
+  over A's cycle (the i // D-th of ceil(count / D) strata, jittered), after LEAD_S of A at speed 1; B starts at its
+  beginning, as the runtime's `play`. Each scenario: kind, a, b, tau0 (A's time at the start), switch step (-1:
+  none), speeds [num_steps + 1] and aperiodic (A at u inside an aperiodic segment, `aperiodic_frames`)."""
+  rng = np.random.default_rng(seed)
+  d = len(tracks)
+  strata = -(-count // d)
+  lead = int(round(LEAD_S / dt))
+  masks = [aperiodic_frames(t.qpos, t.loop) for t in tracks]
+  out = []
+  for i in range(count):
+    a = i % d
+    b = (a + 1 + (i // d) % max(d - 1, 1)) % d
+    cycle = len(tracks[a].qpos) / robot.MOTION_FPS
+    first = 0.0 if tracks[a].loop else LEAD_S  # A non-looping track holds frame 0 before its start.
+    u = first + (i // d + rng.uniform()) / strata * (cycle - first)
+    frame = int(u * robot.MOTION_FPS) % len(tracks[a].qpos)
+    out.append({"kind": "switch", "a": a, "b": b, "tau0": u - LEAD_S, "switch_step": lead, "switch_tau_a": u,
+                "speeds": np.ones(num_steps + 1), "aperiodic": bool(masks[a][frame])})
+  k = np.arange(num_steps + 1) / num_steps
+  ramp = 0.5 + 2.0 * np.minimum(k, 1.0 - k)  # 0.5 -> 1.5 -> 0.5
+  steps = np.array([1.0, 1.5, 0.5, 1.0])[np.minimum((k * 4).astype(int), 3)]
+  for a in range(d):
+    for kind, speeds in (("tempo_ramp", ramp), ("tempo_step", steps)):
+      out.append({"kind": kind, "a": a, "b": a, "tau0": 0.0, "switch_step": -1, "switch_tau_a": float("nan"),
+                  "speeds": speeds, "aperiodic": False})
+  return out
+
+
+def live_sequences(live, scenarios: list[dict], num_steps: int, dt: float, blend: bool) -> dict[str, np.ndarray]:
+  """Per scenario [P, num_steps + 1, ...], index k = runtime step k (index 0 repeats 1): latents [.., 4, c], q*, the
+  played pose (the time-warped reference), dance time tau and dance. The runtime's order: speed, then the switch
+  (B from its beginning; blend False: the reference jumps to B), then the step's advance."""
+  import jax  # pylint: disable=import-outside-toplevel
+  import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import live_reference as lr  # pylint: disable=import-outside-toplevel
+
+  def record(st):
+    lat = jnp.stack([st.latents.phase, st.latents.frequency, st.latents.amplitude, st.latents.offset])
+    return lat, st.q_star, st.window[-1], st.tau, st.dance
+
+  def one(a, b, tau0, ks, speeds):
+    state = lr.start(live, a, tau0, speeds[1], dt)
+
+    def body(state, k):
+      state = state.replace(speed=speeds[k])
+      switched = lr.switch(live, state, b, dt)
+      switched = switched.replace(blending=switched.blending & blend)
+      state = jax.tree.map(lambda x, y: jnp.where(k == ks, x, y), switched, state)
+      state = lr.advance(live, state, dt)
+      return state, record(state)
+
+    _, seq = jax.lax.scan(body, state, jnp.arange(2, num_steps + 1))
+    first = record(state)
+    return jax.tree.map(lambda f, s: jnp.concatenate([f[None], f[None], s]), first, seq)
+
+  arr = lambda key, dtype: jnp.asarray(np.array([s[key] for s in scenarios]), dtype)
+  lat, q_star, played, tau, dance = jax.jit(jax.vmap(one))(arr("a", jnp.int32), arr("b", jnp.int32),
+                                                           arr("tau0", jnp.float32), arr("switch_step", jnp.int32),
+                                                           arr("speeds", jnp.float32))
+  q0, qd0 = jax.vmap(lambda a, tau: lr.sample_pose(live, a, tau))(arr("a", jnp.int32), arr("tau0", jnp.float32))
+  speed0 = arr("speeds", jnp.float32)[:, 1:2]
+  return {"latents": np.asarray(lat), "q_star": np.asarray(q_star), "played": np.asarray(played),
+          "tau": np.asarray(tau), "dance": np.asarray(dance), "q0": np.asarray(q0), "qd0": np.asarray(qd0 * speed0)}
+
+
+def _dfm_policies(args, pieces) -> list[tuple[str, object, object]]:
+  """(label, inference fn, env config) of each DFM policy: --policy in order (default: the committed one)."""
+  from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
+  folders = args.policy or [None]
+  labels = [("dfm" if f is None or args.tiny else pathlib.Path(f).name) for f in folders]
+  out = [(labels[0], pieces.policy, pieces.env_config)]
+  for label, folder in list(zip(labels, folders))[1:]:
+    if args.tiny:
+      break
+    _, inference, env_config = pieces_lib.load_policy_params(folder, "dfm")
+    out.append((label, inference, env_config))
+  return out
+
+
+def _scenario_metrics(q, qd, fallen, scen, seqs, dt, num_steps) -> dict[str, np.ndarray]:
+  """Per scenario: window metrics from the switch (switches) or over the sweep after TEMPO_SETTLE_S (tempo), falls,
+  and tracking MAE |q - played pose| (rad) from 0.5 s after the switch, or over the sweep after TEMPO_SETTLE_S."""
+  ks = np.array([s["switch_step"] for s in scen])
+  is_switch = ks >= 0
+  settle = int(round(TEMPO_SETTLE_S / dt))
+  start = np.where(is_switch, ks, settle)
+  length = np.where(is_switch, int(round(WINDOW_S / dt)), num_steps + 1 - settle)
+  m = {}
+  for L in np.unique(length):
+    sel = length == L
+    part = window_metrics(qd[sel], dt, start[sel], int(L))
+    for key, v in part.items():
+      m.setdefault(key, np.zeros(len(scen)))[sel] = v
+  steps = np.arange(q.shape[1])[None]
+  first = np.where(is_switch, ks + int(round(latent_blend_s() / dt)), settle)
+  late = (steps >= first[:, None]) & ~np.maximum.accumulate(fallen, axis=1)
+  err = np.abs(q - seqs["played"]).mean(-1)
+  m["tracking_mae"] = np.where(late.any(1), (err * late).sum(1) / np.maximum(late.sum(1), 1), np.nan)
+  m["fell"] = fallen.any(1)
+  return m
+
+
+def latent_blend_s() -> float:
+  from dfm_jax.experiments import latent_blend  # pylint: disable=import-outside-toplevel
+  return latent_blend.TRANSITION_S
+
+
+def _harder_summary(metrics: dict, scen: list[dict]) -> dict:
+  """Per condition and scenario group: falls (count), means of peak/RMS head velocity and jerk and of tracking MAE."""
+  kinds = np.array([s["kind"] for s in scen])
+  aperiodic = np.array([s["aperiodic"] for s in scen])
+  groups = {"switch": kinds == "switch", "switch_aperiodic": (kinds == "switch") & aperiodic,
+            "switch_periodic": (kinds == "switch") & ~aperiodic, "tempo_ramp": kinds == "tempo_ramp",
+            "tempo_step": kinds == "tempo_step"}
+  keys = ("velocity_peak_head", "velocity_rms_head", "jerk_peak_head", "jerk_rms_head", "velocity_peak_all",
+          "jerk_rms_all", "tracking_mae")
+  out = {}
+  for cond, m in metrics.items():
+    out[cond] = {}
+    for group, sel in groups.items():
+      sel = sel & m["valid"]
+      if not sel.any():
+        continue
+      out[cond][group] = {"count": int(sel.sum()), "falls": int(m["fell"][sel].sum()),
+                          **{k: float(np.nanmean(m[k][sel])) for k in keys}}
+  return out
+
+
+def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
+  """The harder benchmark: see `harder_scenarios`; writes summary.json, per_scenario.csv, config.json and
+  fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one)."""
+  from dfm_jax.inference import bundle as bundle_lib  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import live_reference  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  dt = robot.CTRL_DT
+  num_steps = int(round(max(LEAD_S + args.seconds_after, args.tempo_seconds) / dt))
+  t0 = time.time()
+  tracks = bundle_lib.dance_tracks(names)
+  live = live_reference.from_tracks(pieces.model, tracks)
+  scen = harder_scenarios(tracks, args.pairs, args.seed, num_steps, dt)
+  configs = {label: _env_overrides(args, _evaluation_config(cfg, num_steps)) for label, _, cfg in policies}
+  dm_cfg = None if deepmimic is None else _env_overrides(args, _evaluation_config(deepmimic[1], num_steps))
+  atomic.write_json(args.out / "config.json", {
+      "harder": True, "envs": {k: v.to_json() for k, v in configs.items()},
+      "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set, "pairs": args.pairs,
+      "seed": args.seed, "seconds_after": args.seconds_after, "tempo_seconds": args.tempo_seconds,
+      "lead_s": LEAD_S, "window_s": WINDOW_S, "aperiodic": {
+          "half_window_s": APERIODIC_HALF_WINDOW_S, "lags_s": list(APERIODIC_LAGS_S),
+          "floor_rad": APERIODIC_FLOOR_RAD, "threshold": APERIODIC_THRESHOLD}})
+  # The table only sizes the envs and gives DeepMimic's clip phase its period; every reference here is live.
+  table = build_reference_table([library.build_clip(n, 1.0, 6.0) for n in names], configs[policies[0][0]],
+                                pieces.model)
+  switch_idx = np.array([i for i, s in enumerate(scen) if s["kind"] == "switch"])
+  seq_blend = live_sequences(live, scen, num_steps, dt, blend=True)
+  seq_hard = jax_tree_take(live_sequences(live, [scen[i] for i in switch_idx], num_steps, dt, blend=False))
+  everything = np.ones(len(scen), bool)
+  only_switch = np.isin(np.arange(len(scen)), switch_idx)
+  clips0 = np.zeros(len(scen), int)
+  results, valid, seqs_of = {}, {}, {}
+  many = len(policies) > 1
+  for label, policy, _ in policies:
+    env = DanceEnv(configs[label], table)
+    prefix = f"{label}:" if many else ""
+    # Both conditions in one batch: the blended reference for every scenario, the hard switch for the switches.
+    q_tgt = np.concatenate([seq_blend["q_star"], seq_hard["q_star"]])
+    feats = _latent_features(np.concatenate([seq_blend["latents"], seq_hard["latents"]]))
+    pose = tuple(np.concatenate([seq_blend[k], seq_hard[k]]) for k in ("q0", "qd0"))
+    stacked = mjx_rollouts(env, policy, q_tgt, feats, np.zeros(len(q_tgt), int), start_pose=pose)
+    n = len(scen)
+    results[f"{prefix}latent_interpolation"] = tuple(x[:n] for x in stacked)
+    valid[f"{prefix}latent_interpolation"], seqs_of[f"{prefix}latent_interpolation"] = everything, seq_blend
+    hard = tuple(_scatter(x[n:], switch_idx, n) for x in stacked)
+    results[f"{prefix}hard_switch"] = hard
+    valid[f"{prefix}hard_switch"] = only_switch
+    seqs_of[f"{prefix}hard_switch"] = {k: _scatter(v, switch_idx, n) for k, v in seq_hard.items()}
+  if deepmimic is not None:
+    dm_env = DanceEnv(dm_cfg, table)
+    frame = seq_blend["tau"] * robot.MOTION_FPS
+    frame = np.mod(frame, table.num_frames)  # The clip phase DeepMimic trained with: frame of the 6 s clip.
+    feats = policy_io.deepmimic_features(seq_blend["played"], frame, table.num_frames).astype(np.float32)
+    results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, deepmimic[0], seq_blend["played"], feats, clips0,
+                                                    start_pose=(seq_blend["q0"], seq_blend["qd0"]))
+    valid["deepmimic_hard_switch"], seqs_of["deepmimic_hard_switch"] = everything, seq_blend
+  metrics, rows = {}, []
+  for cond, (q, qd, fallen) in results.items():
+    m = _scenario_metrics(q, qd, fallen, scen, seqs_of[cond], dt, num_steps)
+    m["valid"] = valid[cond]
+    metrics[cond] = m
+    for i, s in enumerate(scen):
+      if valid[cond][i]:
+        rows.append({"condition": cond, "scenario": i, "kind": s["kind"], "dance_a": names[s["a"]],
+                     "dance_b": names[s["b"]], "switch_tau_a_s": s["switch_tau_a"], "aperiodic": s["aperiodic"],
+                     **{k: float(v[i]) for k, v in m.items() if k != "valid"}})
+  aperiodic_switches = [i for i in switch_idx if scen[i]["aperiodic"]]
+  shown = int(aperiodic_switches[0] if aperiodic_switches else switch_idx[0])
+  summary = {
+      "benchmark": "harder", "groups": _harder_summary(metrics, scen),
+      "num_switches": int(len(switch_idx)), "num_aperiodic_switches": len(aperiodic_switches),
+      "num_tempo_sweeps": int(len(scen) - len(switch_idx)), "dances": list(names),
+      "aperiodic_share_by_tag": _aperiodic_share(tracks),
+      "units": "rad/s (velocity), rad/s^3 (jerk), rad (tracking MAE against the played, time-warped pose); means "
+               f"over scenarios; switch windows [t_s, t_s + {WINDOW_S} s), tempo sweeps after {TEMPO_SETTLE_S} s",
+      "figure_scenario": shown, "tiny_untrained": pieces.tiny, "note": note, "sources": pieces.sources,
+      "wall_s": time.time() - t0,
+  }
+  pairs = [(s["a"], s["b"], s["switch_step"]) for s in scen]
+  first = f"{policies[0][0]}:" if many else ""
+  shown_results = {k[len(first):] if k.startswith(first) else k: v for k, v in results.items()
+                   if k.startswith(first) or k == "deepmimic_hard_switch"}
+  _plot_fig7(args.out, shown_results, pairs, names, dt, index=shown, filename="fig7_aperiodic_switch.png")
+  atomic.write_csv(args.out / "per_scenario.csv", rows)
+  atomic.write_json(args.out / "summary.json", summary)
+  print(json.dumps({c: {g: {k: v[k] for k in ("falls", "velocity_peak_head", "tracking_mae")} for g, v in gs.items()}
+                    for c, gs in summary["groups"].items()}, indent=1))
+  return 0
+
+
+def jax_tree_take(tree: dict) -> dict:
+  return {k: np.asarray(v) for k, v in tree.items()}
+
+
+def _scatter(x: np.ndarray, idx: np.ndarray, n: int) -> np.ndarray:
+  """[n, ...] with x's rows at idx and zeros elsewhere (conditions that run on a subset of the scenarios)."""
+  out = np.zeros((n,) + x.shape[1:], x.dtype)
+  out[idx] = x
+  return out
+
+
+def _aperiodic_share(tracks) -> dict[str, float]:
+  """Share of frames inside aperiodic segments per library tag (periodic / mixed / aperiodic): the definition's
+  sanity check."""
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  shares: dict[str, list[float]] = {}
+  for t in tracks:
+    shares.setdefault(library.get(t.name).tag, []).append(float(aperiodic_frames(t.qpos, t.loop).mean()))
+  return {tag: float(np.mean(v)) for tag, v in sorted(shares.items())}
 
 if __name__ == "__main__":
   sys.exit(main())
