@@ -113,6 +113,7 @@ def test_env_observation_and_q_star_equal_the_runtime(tiny_live):
   assert min(speeds) >= config.tempo_min - 1e-6 and max(speeds) <= config.tempo_max + 1e-6
 
 
+@pytest.mark.slow
 def test_tiny_training_with_switches_and_tempo(tiny_live, tmp_path):
   _, model, live, _, _ = tiny_live
   env_cfg, ppo = train_dance.configs("dfm", "tiny", 3_200)
