@@ -8,7 +8,8 @@ import jax.numpy as jnp
 
 from dfm_jax import robot
 from dfm_jax.inference import bundle as bundle_lib
-from dfm_jax.experiments import latent_blend, untrained
+from dfm_jax.experiments import untrained
+from dfm_jax.representation import latent_blend
 from dfm_jax.inference import imu, runtime
 from dfm_jax.inference.numpy_pae import NumpyPAE
 from dfm_jax.representation.types import Latents

@@ -6,7 +6,7 @@ Each `step` (one control period, `ctrl_dt` = 10 ms):
 2. advances the dance timeline by speed * dt and appends the pose there to the window of the last H played
    frames, so the fresh encoding follows the tempo (speed may change at any time, within [0.5, 1.5]);
 3. encodes the window (PAE, `numpy_pae.NumpyPAE`); during a switch it also encodes the previous dance's window
-   and blends the two latents (Eq. 4 as corrected in `experiments/latent_blend.py`, alpha 0 -> 1 over 0.5 s);
+   and blends the two latents (Eq. 4 as corrected in `representation/latent_blend.py`, alpha 0 -> 1 over 0.5 s);
 4. decodes q* (the last decoded frame), builds the Table II observation, runs the policy MLP and returns
    clip(q* + action_scale * action, joint limits) (action_mode 'residual'; 'home' uses HOME_QPOS instead of q*),
    exactly as `dfm_jax.learning.env.DanceEnv.step` (both through `dfm_jax.policy_io`).
@@ -45,7 +45,7 @@ from dfm_jax.motion.clip import MotionClip
 from dfm_jax.motion.processing import sample
 
 LOG = logging.getLogger(__name__)
-TRANSITION_S = 0.5  # DFM Hardware Inference: "set to 0.5 seconds" (= experiments.latent_blend.TRANSITION_S).
+TRANSITION_S = 0.5  # DFM Hardware Inference: "set to 0.5 seconds" (= representation.latent_blend.TRANSITION_S).
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,8 +108,8 @@ class CommandResult:
 
 
 def blend_latents(a: tuple, b: tuple, alpha: float) -> tuple:
-  """NumPy twin of `experiments.latent_blend.blend` (phase on the shorter arc, theta linear); tests check they agree. The jax
-  version costs ~0.3 ms per call on a CPU, a sixth of the step budget."""
+  """NumPy twin of `representation.latent_blend.blend` (phase on the shorter arc, theta linear); tests check they
+  agree. The jax version costs ~0.3 ms per call on a CPU, a sixth of the step budget."""
   wrap = lambda p: np.mod(p + 0.5, 1.0) - 0.5
   phase = wrap(a[0] + alpha * wrap(b[0] - a[0]))
   return (phase,) + tuple((1.0 - alpha) * x + alpha * y for x, y in zip(a[1:], b[1:]))

@@ -120,6 +120,16 @@ class DanceEnvConfig:
   warp_max_envs: int = 8192
   # "": MJX's default (WARP on a GPU: Warp captures CUDA graphs); or one of WARP_GRAPH_MODES.
   warp_graph_mode: str = ""
+  # Live reference (learning.live_reference; off for the paper's Table IV runs, which train on whole clips): the
+  # reference built every step as the 100 Hz runtime builds it, with dance switches (0.5 s latent blend) and tempo
+  # changes at Poisson times. Rates per env in events per second; 0 turns each off.
+  switch_rate_hz: float = 0.0
+  tempo_change_rate_hz: float = 0.0
+  tempo_min: float = 0.5  # Speeds U(tempo_min, tempo_max): the runtime's speed range (RuntimeConfig.speed_range).
+  tempo_max: float = 1.5
+  tempo_step_share: float = 0.3  # Share of tempo changes that are steps; the others are linear ramps.
+  tempo_ramp_min_s: float = 0.5  # Ramp durations U(min, max) in s.
+  tempo_ramp_max_s: float = 2.0
 
   def __post_init__(self):
     if self.conditioning not in CONDITIONINGS:
@@ -159,6 +169,22 @@ class DanceEnvConfig:
     if self.reset_pool_refill not in RESET_POOL_REFILLS:
       raise ConfigError(f"DanceEnvConfig.reset_pool_refill: found {self.reset_pool_refill!r}; expected one of "
                         f"{RESET_POOL_REFILLS}")
+    check_fields(self, nonnegative=("switch_rate_hz", "tempo_change_rate_hz"), positive=("tempo_min", "tempo_max",
+                 "tempo_ramp_min_s", "tempo_ramp_max_s"), unit=(("tempo_step_share", True),))
+    if self.tempo_min > self.tempo_max:
+      raise ConfigError(f"DanceEnvConfig.tempo_min, tempo_max: found {self.tempo_min}, {self.tempo_max}; expected "
+                        "0 < tempo_min <= tempo_max")
+    if self.tempo_ramp_min_s > self.tempo_ramp_max_s:
+      raise ConfigError(f"DanceEnvConfig.tempo_ramp_min_s, tempo_ramp_max_s: found {self.tempo_ramp_min_s}, "
+                        f"{self.tempo_ramp_max_s}; expected 0 < min <= max")
+    if self.live_reference and self.conditioning != "dfm":
+      raise ConfigError(f"DanceEnvConfig.switch_rate_hz / tempo_change_rate_hz > 0 build the runtime's fresh "
+                        f"encoding ('dfm'); found conditioning {self.conditioning!r}: set both to 0")
+
+  @property
+  def live_reference(self) -> bool:
+    """True where episodes switch dance or change tempo (learning.live_reference builds their reference)."""
+    return self.switch_rate_hz > 0 or self.tempo_change_rate_hz > 0
 
   @property
   def n_substeps(self) -> int:

@@ -250,7 +250,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
           clip_names: list[str], representation: str = "", print_fn: Callable[[str], None] = print,
           max_epochs: Optional[int] = None, network: NetworkConfig = NetworkConfig(),
           time_limit_s: Optional[float] = None, stop_at_imitation: Optional[float] = None,
-          init_params: Optional[Any] = None) -> dict[str, Any]:
+          init_params: Optional[Any] = None, live: Optional[Any] = None) -> dict[str, Any]:
   """Trains (or resumes) PPO in `run_dir`; returns and writes the summary.
 
   `max_epochs` stops early (tests of resume: simulates a killed run). `time_limit_s` stops after the last epoch
@@ -258,8 +258,9 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   and re-running with the same folder trains the remaining epochs. `stop_at_imitation` ends training after the
   first epoch whose imitation reward per step reaches it (DFM's 0.9 gate before a curriculum). `init_params`
   (brax's [normaliser, policy, value]) start a fresh run, e.g. a curriculum from its imitation policy; a run
-  folder with checkpoints resumes from them instead. Raises ConfigError (before the run folder is made) for configs
-  that do not fit together, TrainingError when training diverges.
+  folder with checkpoints resumes from them instead. `live` (live_reference.LiveReference) serves the envs where
+  env_cfg.live_reference (dance switches and tempo changes in training). Raises ConfigError (before the run folder is
+  made) for configs that do not fit together, TrainingError when training diverges.
   """
   env_cfg, physics = check_config(env_cfg, ppo)
   run_dir = pathlib.Path(run_dir).resolve()  # orbax writes only to absolute paths.
@@ -287,9 +288,9 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   compile_at_start = _compile_seconds[0]
   stopped = ""
   if epochs > 0:
-    env = DanceEnv(env_cfg, table)
+    env = DanceEnv(env_cfg, table, live)
     # The evaluator's env holds ended episodes instead of resetting them (env.HoldWhenDoneWrapper).
-    eval_env = DanceEnv(env_cfg.replace(auto_reset=False), table) if ppo.run_evals else None
+    eval_env = DanceEnv(env_cfg.replace(auto_reset=False), table, live) if ppo.run_evals else None
 
     def on_epoch(step, params, metrics):
       if step == 0:  # The evaluation before the first epoch (run_evals only).

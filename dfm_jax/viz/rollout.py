@@ -98,11 +98,11 @@ def transition_table(model, clip_a, clip_b, switch_s: float, rep=None, duration_
   """A one-clip ReferenceTable that dances A, then moves to B by latent interpolation (DFM, Hardware Inference).
 
   Latents are each clip's fresh encodings; from `switch_s` on they are blended A -> B over
-  `experiments.latent_blend.TRANSITION_S` and q* is their reconstruction. q_ref switches hard from A to B (what the
+  `representation.latent_blend.TRANSITION_S` and q* is their reconstruction. q_ref switches hard from A to B (what the
   designer's two clips say); its velocities are those of A, then B.
   """
   from dfm_jax import representation  # pylint: disable=import-outside-toplevel
-  from dfm_jax.experiments import latent_blend  # pylint: disable=import-outside-toplevel
+  from dfm_jax.representation import latent_blend  # pylint: disable=import-outside-toplevel
   rep = rep or representation
   n = min(clip_a.num_frames, clip_b.num_frames) if duration_s is None else int(round(duration_s * robot.MOTION_FPS))
   if n > min(clip_a.num_frames, clip_b.num_frames):
