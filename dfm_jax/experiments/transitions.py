@@ -145,7 +145,7 @@ def reference_sequences(model, table, pairs, num_steps: int, dt: float) -> dict[
   q* (decoded), and the raw q_ref (DeepMimic's) with its clip phase."""
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  from dfm_jax.experiments import latent_blend  # pylint: disable=import-outside-toplevel
+  from dfm_jax.representation import latent_blend  # pylint: disable=import-outside-toplevel
   from dfm_jax.representation.types import Latents  # pylint: disable=import-outside-toplevel
   n = table.num_frames
   loop = np.asarray(table.loop)
@@ -536,7 +536,7 @@ def _scenario_metrics(q, qd, fallen, scen, seqs, dt, num_steps) -> dict[str, np.
 
 
 def latent_blend_s() -> float:
-  from dfm_jax.experiments import latent_blend  # pylint: disable=import-outside-toplevel
+  from dfm_jax.representation import latent_blend  # pylint: disable=import-outside-toplevel
   return latent_blend.TRANSITION_S
 
 
