@@ -31,9 +31,16 @@ def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
   params = ppo_checkpoint.load(pathlib.Path(policy_dir).resolve())  # orbax needs absolute paths.
   policy = NumpyPolicy.from_brax_params(params, bool(config.normalize_observations))
   bundle = make_bundle(NumpyPAE.from_model(model), policy, env_config, dance_tracks(),
-                       {"pae": str(pae_dir or rep.MODELS_DIR / "dfm"), "policy": str(policy_dir),
+                       {"pae": _source(pae_dir or rep.MODELS_DIR / "dfm"), "policy": _source(policy_dir),
                         "policy_meta": meta})
   return save_bundle(bundle, out)
+
+
+def _source(path: pathlib.Path) -> str:
+  """`path` relative to the checkout where it lies inside it, so a committed bundle names no machine's folders."""
+  path = pathlib.Path(path).resolve()
+  root = pathlib.Path(__file__).resolve().parents[2]
+  return str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
 
 
 def main(argv=None) -> int:
