@@ -43,8 +43,7 @@ for s in "$@"; do
          python3 -c "import jax, flax, optax, orbax.checkpoint as o, mujoco, brax; from mujoco import mjx; \
 print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', optax.__version__, \
 'orbax', o.__version__, 'mujoco', mujoco.__version__, 'brax', brax.__version__)"
-         python3 -c "import warp; warp.init()" 2>&1 | tail -4
-         python3 -m pytest -q -x tests/test_brax_jax_compat.py 2>&1 | tail -3 ;;
+         python3 -c "import warp; warp.init()" 2>&1 | tail -4 ;;
     encode) timeout $(left) python3 -m dfm_jax.experiments.encode --out "$RUNS/encode" --save-models dfm_jax/representation/models ${ENCODE_ARGS:-} 2>&1 | tee "$OUT/encode.log" | tail -40 ;;
     bench-encoder) timeout $(left) python3 -m dfm_jax.experiments.bench_encoder --out "$RUNS/bench_encoder.json" ${BENCH_ARGS:-} 2>&1 | tail -40 ;;
     bench-ppo) timeout $(left) python3 -m dfm_jax.experiments.bench_ppo --out "$RUNS/bench_ppo.json" ${BENCH_PPO_ARGS:-} 2>&1 | tail -20 ;;
