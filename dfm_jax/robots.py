@@ -14,6 +14,7 @@ single source; each robot's README gives every number's source, and each robot's
 """
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -213,8 +214,13 @@ def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
       motion_fps=_number(path, "motion_fps", raw["motion_fps"], positive=True), **files)
 
 
-def load_robot(name: str, robots_dir: str | pathlib.Path | None = None) -> RobotSpec:
-  """The spec in `<robots_dir>/<name>/robot.json` (default `robots/` of the repo, or $DFM_ROBOTS_DIR)."""
+DEFAULT_ROBOT = "aibo"  # The paper's robot; every stage takes it unless told otherwise.
+
+
+@functools.lru_cache(maxsize=None)
+def load_robot(name: str = DEFAULT_ROBOT, robots_dir: str | pathlib.Path | None = None) -> RobotSpec:
+  """The spec in `<robots_dir>/<name>/robot.json` (default `robots/` of the repo, or $DFM_ROBOTS_DIR), read once
+  per process: specs are immutable, so every stage shares one object per robot."""
   root = pathlib.Path(robots_dir) if robots_dir is not None else ROBOTS_DIR
   path = root / name / ROBOT_FILE
   if not path.is_file():

@@ -7,6 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from dfm_jax import robots
 from dfm_jax.motion import humanoid_gaits
+from dfm_jax.motion.clip import MotionClip, MotionError, check_clip
 
 # A stance foot may move this much in the world over its stance (m): the IK is closed-form, so only round-off.
 _SLIDE_TOL_M = 1e-3
@@ -133,3 +134,19 @@ def test_infeasible_gait_is_refused(spec):
     humanoid_gaits.generate(spec, humanoid_gaits.Gait("flail", vx=0.4, period=0.2, duty=0.5, step_height=0.2))
   with pytest.raises(humanoid_gaits.GaitError, match="expected 'mit_humanoid'"):
     humanoid_gaits.generate(robots.load_robot("aibo"), humanoid_gaits.Gait("walk"))
+
+
+def test_gaits_are_motion_clips_checked_against_the_humanoid(spec):
+  clip = humanoid_gaits.build_clip("walk_0.6")
+  assert isinstance(clip, MotionClip) and clip.robot is spec and clip.loop
+  assert check_clip(clip) == []  # the humanoid's fps, speed limits and a seamless loop.
+  assert humanoid_gaits.clips_from_labels(["walk_0.6@1", "jog_1.2@1.25"])[1].speed == pytest.approx(1.25, abs=0.01)
+  assert len(humanoid_gaits.all_clips()) == len(humanoid_gaits.gaits())
+  with pytest.raises(MotionError, match="expected the 14 aibo joints"):  # aibo is the default robot.
+    MotionClip(clip.name, clip.joint_names, clip.fps, clip.qpos, clip.qvel)
+  bad = clip.qpos.copy()
+  bad[5, spec.joint_index("left_knee")] = -0.2
+  with pytest.raises(MotionError, match=r"left_knee = -0.200 rad at frame 5.*robots/mit_humanoid/robot.json"):
+    clip.replace(qpos=bad)
+  with pytest.raises(MotionError, match="expected one of"):
+    humanoid_gaits.build_clip("moonwalk")

@@ -1,7 +1,7 @@
 """The motion clip type and its checks against the robot (joint limits, servo speeds, velocity consistency).
 
-A clip is what every later stage consumes: joint positions and velocities at a fixed frame rate, in the robot's
-joint order (`robot.JOINT_NAMES`). Construction validates everything that would silently break training
+A clip is what every later stage consumes: joint positions and velocities at a fixed frame rate, in its robot's
+joint order (`clip.robot.joint_names`, a `dfm_jax.robots.RobotSpec`; aibo unless given). Construction validates everything that would silently break training
 (shapes, NaN, names, joint limits); servo speed limits are *reported*, not enforced, because imported motion
 may need slowing first (`speed_report`, `fit_speed` in `processing.py`).
 """
@@ -10,7 +10,7 @@ import dataclasses
 
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import robots
 
 # DFM, Motion Design: each dance is augmented to five frequency variations.
 SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5)
@@ -35,13 +35,14 @@ class MotionClip:
 
   Attributes:
     name: dance or file name.
-    joint_names: must equal `robot.JOINT_NAMES` (the loaders reorder permuted columns for you).
-    fps: frames per second (the pipeline uses `robot.MOTION_FPS` = 100).
+    joint_names: must equal `robot.joint_names` (the loaders reorder permuted columns for you).
+    fps: frames per second (the pipeline uses `robot.motion_fps` = 100).
     qpos: [T, J] joint positions in rad, inside the robot's joint limits.
     qvel: [T, J] joint velocities in rad/s, consistent with qpos (analytic or finite differences).
     loop: True if the frame after the last one is the first one again, i.e. the clip can be played end to end
       repeatedly without a jump (tiling and wrap-around sampling rely on it).
     speed: playback-speed factor relative to the authored dance (1.0 = as designed; 1.5 = 1.5x faster).
+    robot: the robot the clip is for: its joint names, limits and servo speeds are what the clip is checked against.
   """
 
   name: str
@@ -51,6 +52,7 @@ class MotionClip:
   qvel: np.ndarray
   loop: bool = False
   speed: float = 1.0
+  robot: robots.RobotSpec = dataclasses.field(default_factory=robots.load_robot, repr=False, compare=False)
 
   def __post_init__(self):
     object.__setattr__(self, "joint_names", tuple(str(n) for n in self.joint_names))
@@ -83,51 +85,56 @@ def validate(clip: MotionClip, source: str) -> None:
   """Raises MotionError for anything a later stage cannot use; see `MotionClip` for the contract."""
   if not isinstance(clip.name, str) or not clip.name:
     raise fail(source, "name", repr(clip.name), "a non-empty string")
-  check_joint_names(clip.joint_names, source)
+  spec = clip.robot
+  if not isinstance(spec, robots.RobotSpec):
+    raise fail(source, "robot", repr(spec), "a dfm_jax.robots.RobotSpec, e.g. robots.load_robot('aibo')")
+  check_joint_names(clip.joint_names, source, spec)
   if not np.isfinite(clip.fps) or clip.fps <= 0:
     raise fail(source, "fps", repr(clip.fps), "a positive frame rate in Hz, e.g. 100")
   if not np.isfinite(clip.speed) or clip.speed <= 0:
     raise fail(source, "speed", repr(clip.speed), "a positive speed factor, e.g. 1.0")
   for field in ("qpos", "qvel"):
     arr = getattr(clip, field)
-    if arr.ndim != 2 or arr.shape[1] != robot.NUM_JOINTS or arr.shape[0] < 2:
-      raise fail(source, field, f"shape {arr.shape}", f"[frames >= 2, {robot.NUM_JOINTS}] (frames x joints)")
+    if arr.ndim != 2 or arr.shape[1] != spec.num_joints or arr.shape[0] < 2:
+      raise fail(source, field, f"shape {arr.shape}", f"[frames >= 2, {spec.num_joints}] (frames x joints)")
     bad = ~np.isfinite(arr)
     if bad.any():
       frame, joint = np.argwhere(bad)[0]
       raise fail(source, field, f"{bad.sum()} non-finite values (first at frame {frame}, joint "
-                 f"{robot.JOINT_NAMES[joint]})", "finite numbers")
+                 f"{spec.joint_names[joint]})", "finite numbers")
   if clip.qvel.shape != clip.qpos.shape:
     raise fail(source, "qvel", f"shape {clip.qvel.shape}", f"the shape of qpos {clip.qpos.shape}")
-  problems = position_violations(clip.qpos)
+  problems = position_violations(clip.qpos, spec)
   if problems:
     raise fail(source, "qpos", "; ".join(problems[:3]) + (" ..." if len(problems) > 3 else ""),
-               "angles inside robot.JOINT_LOWER..JOINT_UPPER")
+               f"angles inside the joint ranges of robots/{spec.name}/robot.json")
 
 
-def check_joint_names(names, source: str) -> None:
+def check_joint_names(names, source: str, spec: robots.RobotSpec | None = None) -> None:
+  spec = spec or robots.load_robot()
   names = tuple(names)
-  if names == robot.JOINT_NAMES:
+  if names == spec.joint_names:
     return
-  missing = [n for n in robot.JOINT_NAMES if n not in names]
-  unknown = [n for n in names if n not in robot.JOINT_NAMES]
+  missing = [n for n in spec.joint_names if n not in names]
+  unknown = [n for n in names if n not in spec.joint_names]
   if missing or unknown or len(names) != len(set(names)):
     raise fail(source, "joint_names", f"missing {missing}, unknown {unknown}, {len(names)} names",
-               f"the {robot.NUM_JOINTS} robot joints {list(robot.JOINT_NAMES)}")
-  raise fail(source, "joint_names", f"order {list(names)}", f"robot order {list(robot.JOINT_NAMES)} "
+               f"the {spec.num_joints} {spec.name} joints {list(spec.joint_names)}")
+  raise fail(source, "joint_names", f"order {list(names)}", f"{spec.name} order {list(spec.joint_names)} "
              "(load through dfm_jax.motion.io, which reorders columns)")
 
 
-def position_violations(qpos: np.ndarray) -> list[str]:
-  """One line per joint whose angle leaves its range, with the worst value and the frame."""
+def position_violations(qpos: np.ndarray, spec: robots.RobotSpec | None = None) -> list[str]:
+  """One line per joint whose angle leaves its range (of `spec`, default aibo), with the worst value and the frame."""
+  spec = spec or robots.load_robot()
   out = []
-  for j, name in enumerate(robot.JOINT_NAMES):
-    lo, hi = robot.JOINT_LOWER[j] - LIMIT_TOL_RAD, robot.JOINT_UPPER[j] + LIMIT_TOL_RAD
+  for j, name in enumerate(spec.joint_names):
+    lo, hi = spec.joint_lower[j] - LIMIT_TOL_RAD, spec.joint_upper[j] + LIMIT_TOL_RAD
     col = qpos[:, j]
     if col.min() < lo or col.max() > hi:
       frame = int(np.argmax(np.maximum(lo - col, col - hi)))
-      out.append(f"{name} = {col[frame]:.3f} rad at frame {frame} outside [{robot.JOINT_LOWER[j]:.3f}, "
-                 f"{robot.JOINT_UPPER[j]:.3f}]")
+      out.append(f"{name} = {col[frame]:.3f} rad at frame {frame} outside [{spec.joint_lower[j]:.3f}, "
+                 f"{spec.joint_upper[j]:.3f}]")
   return out
 
 
@@ -136,32 +143,35 @@ class SpeedReport:
   """Peak joint speed relative to the servo limits. `fit_factor` < 1 is the slow-down that makes the clip fit."""
 
   peak_speed: np.ndarray  # [J] rad/s, max |qvel| per joint.
-  ratio: np.ndarray  # [J] peak_speed / robot.JOINT_SPEED_LIMIT.
+  ratio: np.ndarray  # [J] peak_speed / the robot's joint_speed_limit.
   worst_joint: str
   max_ratio: float
   fit_factor: float  # min(1, 1 / max_ratio): multiply the clip's speed by this to respect every servo limit.
+  robot: robots.RobotSpec = dataclasses.field(default_factory=robots.load_robot, repr=False, compare=False)
 
   @property
   def ok(self) -> bool:
     return self.max_ratio <= 1.0 + 1e-9
 
   def describe(self) -> str:
-    j = robot.JOINT_NAMES.index(self.worst_joint)
+    names, limits = self.robot.joint_names, self.robot.joint_speed_limit
+    j = names.index(self.worst_joint)
     if self.ok:
       return (f"joint speeds OK: peak {self.max_ratio:.0%} of the limit ({self.worst_joint} "
-              f"{self.peak_speed[j]:.2f} of {robot.JOINT_SPEED_LIMIT[j]:.2f} rad/s)")
+              f"{self.peak_speed[j]:.2f} of {limits[j]:.2f} rad/s)")
     over = [f"{n} {s:.2f} rad/s > {lim:.2f} (+{r - 1:.0%})" for n, s, lim, r in
-            zip(robot.JOINT_NAMES, self.peak_speed, robot.JOINT_SPEED_LIMIT, self.ratio) if r > 1.0]
+            zip(names, self.peak_speed, limits, self.ratio) if r > 1.0]
     return (f"joint speeds exceed the servo limits: {', '.join(over)}; playing it at speed factor "
             f"{self.fit_factor:.3f} (i.e. {1 / self.fit_factor:.3f}x slower) would fit")
 
 
 def speed_report(clip: MotionClip) -> SpeedReport:
+  spec = clip.robot
   peak = np.abs(clip.qvel).max(axis=0)
-  ratio = peak / robot.JOINT_SPEED_LIMIT
+  ratio = peak / spec.joint_speed_limit
   worst = int(np.argmax(ratio))
   max_ratio = float(ratio[worst])
-  return SpeedReport(peak, ratio, robot.JOINT_NAMES[worst], max_ratio, min(1.0, 1.0 / max(max_ratio, 1e-12)))
+  return SpeedReport(peak, ratio, spec.joint_names[worst], max_ratio, min(1.0, 1.0 / max(max_ratio, 1e-12)), spec)
 
 
 def finite_difference_velocity(qpos: np.ndarray, fps: float, loop: bool) -> np.ndarray:
@@ -181,8 +191,8 @@ def velocity_mismatch(clip: MotionClip) -> float:
 def check_clip(clip: MotionClip, min_frames: int = WINDOW) -> list[str]:
   """Everything the robot pipeline would object to; an empty list means the clip is usable as is."""
   problems = []
-  if not np.isclose(clip.fps, robot.MOTION_FPS):
-    problems.append(f"fps is {clip.fps:g}; the pipeline runs at {robot.MOTION_FPS:g} (resample it)")
+  if not np.isclose(clip.fps, clip.robot.motion_fps):
+    problems.append(f"fps is {clip.fps:g}; the pipeline runs at {clip.robot.motion_fps:g} (resample it)")
   if clip.num_frames < min_frames:
     problems.append(f"{clip.num_frames} frames; at least one window of {min_frames} is needed")
   report = speed_report(clip)

@@ -11,14 +11,21 @@ So the reference is kinematically consistent: feet that are down do not slide (t
 it with MuJoCo forward kinematics), and every clip is checked against the spec's joint and speed limits.
 The trunk path (`root_pos`, `root_yaw`) and the foot contacts come with the joint angles.
 
-The clips are arrays in the spec's joint order; `dfm_jax.motion.clip.MotionClip` checks against aibo's 14 joints,
-so it is not used here.
+A `GaitClip` carries the trunk path and contacts besides the joints; `to_motion_clip` gives the `MotionClip` the
+later stages take, and `build_clip` / `all_clips` / `clips_from_labels` are the humanoid's counterparts of the aibo
+dance library's (clips by name, at playback speeds, labelled 'name@speed').
 """
 
 import dataclasses
+import functools
+
 import numpy as np
 
 from dfm_jax import robots
+from dfm_jax.motion import processing
+from dfm_jax.motion.clip import MotionClip, MotionError
+
+ROBOT = "mit_humanoid"
 
 # Leg geometry of robots/mit_humanoid/mit_humanoid.xml (tests check it against MuJoCo's forward kinematics).
 HIP_Y = 0.082  # Hip yaw axis, lateral offset from the pelvis (humanoid_R_sf.urdf).
@@ -86,6 +93,7 @@ class GaitClip:
     foot_contact: [T, 2] True while the (left, right) foot is down.
     loop: the frame after the last is the first again (whole strides).
     gait: the parameters it was made from.
+    robot: the spec it was generated for.
   """
 
   name: str
@@ -98,10 +106,16 @@ class GaitClip:
   foot_contact: np.ndarray
   loop: bool
   gait: Gait
+  robot: robots.RobotSpec
 
   @property
   def num_frames(self) -> int:
     return int(self.qpos.shape[0])
+
+  def to_motion_clip(self) -> MotionClip:
+    """The joint motion as the pipeline's clip type, checked against the robot's joints and limits."""
+    return MotionClip(name=self.name, joint_names=self.joint_names, fps=self.fps, qpos=self.qpos, qvel=self.qvel,
+                      loop=self.loop, robot=self.robot)
 
   @property
   def frames_per_stride(self) -> int:
@@ -172,8 +186,8 @@ def leg_ik(foot: np.ndarray, foot_yaw: np.ndarray) -> np.ndarray:
 
 def generate(spec: robots.RobotSpec, gait: Gait, strides: int = 3) -> GaitClip:
   """`strides` whole strides of `gait` at the spec's motion frame rate, checked against its limits."""
-  if spec.name != "mit_humanoid":
-    raise GaitError(f"gait '{gait.name}': robot '{spec.name}'; expected 'mit_humanoid', whose leg geometry this "
+  if spec.name != ROBOT:
+    raise GaitError(f"gait '{gait.name}': robot '{spec.name}'; expected '{ROBOT}', whose leg geometry this "
                     "module's IK encodes")
   fps = spec.motion_fps
   frames_per_stride = gait.period * fps
@@ -206,7 +220,7 @@ def generate(spec: robots.RobotSpec, gait: Gait, strides: int = 3) -> GaitClip:
   _check_limits(spec, gait, q, qvel)
   return GaitClip(name=gait.name, joint_names=spec.joint_names, fps=fps, qpos=q, qvel=qvel,
                   root_pos=np.concatenate([root_xy, root_z[:, None]], -1), root_yaw=root_yaw, foot_contact=contact,
-                  loop=True, gait=gait)
+                  loop=True, gait=gait, robot=spec)
 
 
 def _check_limits(spec: robots.RobotSpec, gait: Gait, q: np.ndarray, qvel: np.ndarray) -> None:
@@ -271,3 +285,36 @@ def gaits() -> tuple[Gait, ...]:
 def library(spec: robots.RobotSpec, strides: int = 3) -> list[GaitClip]:
   """Every gait of `gaits()` as a clip of `strides` strides."""
   return [generate(spec, gait, strides) for gait in gaits()]
+
+
+def gait_names() -> tuple[str, ...]:
+  return tuple(g.name for g in gaits())
+
+
+@functools.lru_cache(maxsize=256)
+def build_clip(name: str, speed: float = 1.0, strides: int = 3) -> MotionClip:
+  """Gait `name` as a looping MotionClip of `strides` strides, played `speed` times faster (whole frames per loop,
+  so the speed moves by less than one frame's worth; `clip.speed` holds the exact factor)."""
+  by_name = {g.name: g for g in gaits()}
+  if name not in by_name:
+    raise MotionError(f"humanoid gait library: field 'name': found {name!r}; expected one of {list(by_name)}")
+  clip = generate(robots.load_robot(ROBOT), by_name[name], strides).to_motion_clip()
+  return clip if speed == 1.0 else processing.change_speed(clip, float(speed))
+
+
+def all_clips(speeds=(1.0,), strides: int = 3) -> list[MotionClip]:
+  """Every gait at every playback speed, gait-major. The gaits already span walking to running speeds, so the
+  default plays each as generated."""
+  return [build_clip(name, float(s), strides) for name in gait_names() for s in speeds]
+
+
+def clips_from_labels(labels) -> list[MotionClip]:
+  """The clips that 'name@speed' labels (`library.clip_label`) name, in order."""
+  clips = []
+  for label in labels:
+    name, at, speed = str(label).rpartition("@")
+    if not at:
+      raise MotionError(f"humanoid gait library: field 'clip label': found {label!r}; expected 'name@speed', e.g. "
+                        "'walk_0.6@1'")
+    clips.append(build_clip(name, float(speed)))
+  return clips

@@ -5,7 +5,6 @@ another tool), so they work from frames alone, with C1 cubic Hermite interpolati
 
 import numpy as np
 
-from dfm_jax import robot
 from dfm_jax.motion.clip import WINDOW, MotionClip, fail, speed_report
 
 
@@ -28,11 +27,12 @@ def sample(clip: MotionClip, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]
   qpos = h00 * qi + h10 * vi + h01 * qj + h11 * vj
   qvel = (d00 * qi + d10 * vi + d01 * qj + d11 * vj) / dt
   # Cubic overshoot between frames can poke past a limit the frames respect; clamp to the robot's range.
-  return np.clip(qpos, robot.JOINT_LOWER, robot.JOINT_UPPER), qvel
+  return np.clip(qpos, clip.robot.joint_lower, clip.robot.joint_upper), qvel
 
 
-def resample(clip: MotionClip, fps: float = robot.MOTION_FPS) -> MotionClip:
-  """Same motion, same duration, new frame rate (e.g. 30 or 120 fps mocap -> 100 Hz)."""
+def resample(clip: MotionClip, fps: float | None = None) -> MotionClip:
+  """Same motion, same duration, new frame rate (e.g. 30 or 120 fps mocap -> 100 Hz; default the robot's)."""
+  fps = clip.robot.motion_fps if fps is None else fps
   if not fps > 0:
     raise fail(f"clip '{clip.name}'", "fps", repr(fps), "a positive target frame rate")
   span = clip.duration_s if clip.loop else (clip.num_frames - 1) * clip.dt
@@ -87,9 +87,11 @@ def fit_speed(clip: MotionClip, margin: float = 1.0) -> MotionClip:
   return out
 
 
-def prepare(clip: MotionClip, fps: float = robot.MOTION_FPS, min_frames: int = WINDOW,
+def prepare(clip: MotionClip, fps: float | None = None, min_frames: int = WINDOW,
             fix_speed: bool = False) -> MotionClip:
-  """The import pipeline: resample to fps, optionally slow to fit the servos, then tile a short loop."""
+  """The import pipeline: resample to fps (default the robot's), optionally slow to fit the servos, then tile a
+  short loop."""
+  fps = clip.robot.motion_fps if fps is None else fps
   if not np.isclose(clip.fps, fps):
     clip = resample(clip, fps)
   if fix_speed:
