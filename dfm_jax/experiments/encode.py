@@ -4,6 +4,7 @@
     python -m dfm_jax.experiments.encode --out runs/encode --save-models dfm_jax/representation/models
     python -m dfm_jax.experiments.encode --out runs/eval --eval-only --clips 10  # the committed models
     python -m dfm_jax.experiments.encode --out runs/encode --set pae.noise=0.05 fld.forecast_steps=50
+    python -m dfm_jax.experiments.encode --out runs/encode_humanoid --robot mit_humanoid  # its 42 gaits, d = 18
 
 DFM reconstructs each frame from a fresh encoding of the latest H frames; FLD encodes the first window once and
 propagates φ with θ held (Eq. 1-2). Outputs: per_clip.csv/.md (MAE in rad against the designed reference, the
@@ -25,18 +26,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax import atomic, overrides, robots  # noqa: E402
 from dfm_jax import representation as rep  # noqa: E402
 from dfm_jax.representation import synthetic  # noqa: E402
 
 MODELS = ("dfm", "fld")
 UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)  # Fig. 6: speeds not in the training library.
-FIG4_JOINTS = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")  # The rear-right leg whose lift the paper measures.
+# Per robot: the joints of Fig. 4 (aibo: the rear-right leg whose lift the paper measures) and the default clips of
+# Fig. 4/5 and Fig. 6.
+FIG4_JOINTS = {"aibo": ("RR_hip_pitch", "RR_hip_roll", "RR_knee"),
+               "mit_humanoid": ("left_hip_pitch", "left_knee", "left_ankle")}
+FIGURE_CLIPS = {"aibo": ("rear_leg_alternate", "head_bob"), "mit_humanoid": ("walk_0.6", "walk_0.6")}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--out", required=True, type=pathlib.Path, help="run folder (rerun with the same one to resume)")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(FIGURE_CLIPS),
+                 help="whose motion library to encode (the PAE's input width is its joint count)")
   p.add_argument("--eval-only", action="store_true", help="load models instead of training them")
   p.add_argument("--models-dir", type=pathlib.Path, default=None,
                  help="with --eval-only: load DIR/dfm and DIR/fld (default: the committed models)")
@@ -68,6 +75,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                       "forecast_steps/forecast_sample_steps), dfm.FIELD or fld.FIELD (one model), e.g. pae.noise=0.05 "
                       "fld.forecast_steps=50 (sections: pae, dfm, fld)")
   args = p.parse_args(argv)
+  if args.robot != robots.DEFAULT_ROBOT and (args.synthetic_dances or (args.eval_only and not args.models_dir)):
+    p.error(f"--robot {args.robot}: --synthetic-dances and the committed models are aibo's; use its gait library "
+            "and, with --eval-only, --models-dir")
   try:
     model_configs(args)  # A typo in --set fails here, before the run folder exists.
   except ValueError as e:
@@ -83,7 +93,7 @@ def model_configs(args: argparse.Namespace) -> dict[str, rep.PAEConfig]:
   fields = ("iterations", "window", "channels", "hidden", "batch_size", "learning_rate", "weight_decay", "noise",
             "seed", "val_every", "checkpoint_every")
   flags = {f: getattr(args, f) for f in fields if getattr(args, f) is not None}
-  base = rep.PAEConfig(**flags)
+  base = rep.PAEConfig(**flags, state_dim=robots.load_robot(getattr(args, "robot", robots.DEFAULT_ROBOT)).num_joints)
   assignments = getattr(args, "set", None) or []
   shared = [a for a in assignments if a.partition(".")[0].strip() == "pae"]
   for item in shared:
@@ -99,10 +109,15 @@ def model_configs(args: argparse.Namespace) -> dict[str, rep.PAEConfig]:
 
 
 def clip_library(args: argparse.Namespace):
-  """The motion library (34 dances x 5 speeds), or a synthetic stand-in for smoke runs."""
+  """The motion library (aibo: 34 dances x 5 speeds; mit_humanoid: its 42 gaits), or a synthetic stand-in for smoke
+  runs."""
   if args.synthetic_dances:
     return synthetic.SyntheticLibrary(num_dances=args.synthetic_dances)
-  from dfm_jax.motion import library  # Imported here so synthetic smoke runs do not need the motion stage.
+  # Imported here so synthetic smoke runs do not need the motion stage.
+  if args.robot == "mit_humanoid":
+    from dfm_jax.motion import humanoid_gaits  # pylint: disable=import-outside-toplevel
+    return humanoid_gaits
+  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   return library
 
 
@@ -185,15 +200,17 @@ def _save_figure(fig, path: pathlib.Path) -> None:
   atomic.write(path, buf.getvalue())
 
 
-def plot_reconstruction(models, clip, out: pathlib.Path) -> pathlib.Path:
-  """Fig. 4's orange curves: designed reference vs DFM and FLD reconstructions of the rear-right leg."""
+def plot_reconstruction(models, clip, out: pathlib.Path, joints: tuple[str, ...] = FIG4_JOINTS["aibo"],
+                        joint_names: tuple[str, ...] = robots.load_robot().joint_names) -> pathlib.Path:
+  """Fig. 4's orange curves: designed reference vs DFM and FLD reconstructions of `joints` (aibo: the rear-right
+  leg)."""
   ref = np.asarray(clip.qpos, np.float32)
   q_dfm, _ = rep.dfm_reconstruct_clip(models["dfm"], ref, clip.loop)
   q_fld, _ = rep.fld_reconstruct_clip(models["fld"], ref)
   t = np.arange(ref.shape[0]) / clip.fps
-  fig, axes = plt.subplots(len(FIG4_JOINTS), 1, figsize=(9, 2.2 * len(FIG4_JOINTS)), sharex=True)
-  for ax, joint in zip(axes, FIG4_JOINTS):
-    j = robot.JOINT_NAMES.index(joint)
+  fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.2 * len(joints)), sharex=True)
+  for ax, joint in zip(axes, joints):
+    j = joint_names.index(joint)
     ax.plot(t, ref[:, j], color="tab:blue", label="reference")
     ax.plot(t, q_fld[:, j], color="tab:orange", ls="--", label="FLD (encode once, N=%d)" %
             models["fld"].config.forecast_steps)
@@ -280,11 +297,14 @@ def main(argv=None) -> dict:
   eval_s = time.perf_counter() - start
   write_tables(rows, out)
   names = library.dance_names()
-  dance = _pick_dance(names, args.dance, "rear_leg_alternate")
-  speed_dance = _pick_dance(names, args.speed_dance, "head_bob")
+  fig_default, speed_default = FIGURE_CLIPS[args.robot]
+  dance = _pick_dance(names, args.dance, fig_default)
+  speed_dance = _pick_dance(names, args.speed_dance, speed_default)
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)
-  figures = [plot_reconstruction(models, fig_clip, out), plot_latents(models, fig_clip, out),
+  spec = robots.load_robot(args.robot)
+  figures = [plot_reconstruction(models, fig_clip, out, FIG4_JOINTS[args.robot], spec.joint_names),
+             plot_latents(models, fig_clip, out),
              plot_frequency_vs_speed(speed_data, out)]
   mean = lambda key: float(np.mean([r[key] for r in rows]))
   summary = {
@@ -293,7 +313,7 @@ def main(argv=None) -> dict:
       "dfm_model_propagated_mae_rad": mean("dfm_model_propagated_mae_rad"),
       "num_clips_evaluated": len(rows), "num_training_clips": len(clips), "eval_s": eval_s,
       "training_speed": {n: info[n].get("timing") for n in MODELS}, "models": info,
-      "frequency_vs_speed": speed_data, "figure_dance": dance,
+      "frequency_vs_speed": speed_data, "figure_dance": dance, "robot": args.robot,
       "files": {"per_clip_csv": str(out / "per_clip.csv"), "per_clip_md": str(out / "per_clip.md"),
                 "figures": [str(f) for f in figures]},
       "command": " ".join(sys.argv) if argv is None else " ".join(["encode", *argv]),

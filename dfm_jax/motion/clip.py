@@ -1,9 +1,9 @@
 """The motion clip type and its checks against the robot (joint limits, servo speeds, velocity consistency).
 
 A clip is what every later stage consumes: joint positions and velocities at a fixed frame rate, in its robot's
-joint order (`clip.robot.joint_names`, a `dfm_jax.robots.RobotSpec`; aibo unless given). Construction validates everything that would silently break training
-(shapes, NaN, names, joint limits); servo speed limits are *reported*, not enforced, because imported motion
-may need slowing first (`speed_report`, `fit_speed` in `processing.py`).
+joint order (`clip.robot`, a `dfm_jax.robots.RobotSpec`; aibo unless given). Construction validates everything that
+would silently break training (shapes, NaN, names, joint limits); servo speed limits are *reported*, not enforced,
+because imported motion may need slowing first (`speed_report`, `fit_speed` in `processing.py`).
 """
 
 import dataclasses

@@ -287,7 +287,8 @@ def library(spec: robots.RobotSpec, strides: int = 3) -> list[GaitClip]:
   return [generate(spec, gait, strides) for gait in gaits()]
 
 
-def gait_names() -> tuple[str, ...]:
+def dance_names() -> tuple[str, ...]:
+  """The gait names, in library order (named as in the dance library, so either library serves the stages)."""
   return tuple(g.name for g in gaits())
 
 
@@ -305,7 +306,7 @@ def build_clip(name: str, speed: float = 1.0, strides: int = 3) -> MotionClip:
 def all_clips(speeds=(1.0,), strides: int = 3) -> list[MotionClip]:
   """Every gait at every playback speed, gait-major. The gaits already span walking to running speeds, so the
   default plays each as generated."""
-  return [build_clip(name, float(s), strides) for name in gait_names() for s in speeds]
+  return [build_clip(name, float(s), strides) for name in dance_names() for s in speeds]
 
 
 def clips_from_labels(labels) -> list[MotionClip]:
