@@ -137,9 +137,13 @@ def test_infeasible_gait_is_refused(spec):
 
 
 def test_gaits_are_motion_clips_checked_against_the_humanoid(spec):
-  clip = humanoid_gaits.build_clip("walk_0.6")
+  clip = humanoid_gaits.build_clip("walk_0.6", duration_s=None)
   assert isinstance(clip, MotionClip) and clip.robot is spec and clip.loop
   assert check_clip(clip) == []  # the humanoid's fps, speed limits and a seamless loop.
+  long = humanoid_gaits.build_clip("walk_0.6")  # 6 s, as the dance library's clips: the gait goes on unchanged.
+  assert long.num_frames == 600 and not long.loop and check_clip(long) == []
+  np.testing.assert_allclose(long.qpos[:clip.num_frames], clip.qpos, atol=1e-12)
+  np.testing.assert_allclose(long.qpos[clip.num_frames:2 * clip.num_frames], clip.qpos, atol=1e-12)
   assert humanoid_gaits.clips_from_labels(["walk_0.6@1", "jog_1.2@1.25"])[1].speed == pytest.approx(1.25, abs=0.01)
   assert len(humanoid_gaits.all_clips()) == len(humanoid_gaits.gaits())
   with pytest.raises(MotionError, match="expected the 14 aibo joints"):  # aibo is the default robot.

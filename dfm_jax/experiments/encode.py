@@ -113,12 +113,8 @@ def clip_library(args: argparse.Namespace):
   runs."""
   if args.synthetic_dances:
     return synthetic.SyntheticLibrary(num_dances=args.synthetic_dances)
-  # Imported here so synthetic smoke runs do not need the motion stage.
-  if args.robot == "mit_humanoid":
-    from dfm_jax.motion import humanoid_gaits  # pylint: disable=import-outside-toplevel
-    return humanoid_gaits
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  return library
+  import dfm_jax.motion  # pylint: disable=import-outside-toplevel  # here: synthetic smoke runs need no motion stage.
+  return dfm_jax.motion.library_for(args.robot)
 
 
 def _pick_dance(names, wanted: str | None, default: str) -> str:

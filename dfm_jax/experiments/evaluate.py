@@ -1,14 +1,16 @@
 """Tracking accuracy (DFM Table IV, in simulation): each policy rolled out deterministically on every clip from frame 0
-for the whole clip, MAE between the designer's joint positions and the simulated ones over all 14 joints.
+for the whole clip, MAE between the designer's joint positions and the simulated ones over all joints (aibo: 14).
 
     python -m dfm_jax.experiments.evaluate --out runs/eval                  # committed policies (dfm, fld, deepmimic)
     python -m dfm_jax.experiments.evaluate --policy runs/dfm/policy --clips 5 --out /tmp/eval
+    python -m dfm_jax.experiments.evaluate --robot mit_humanoid --policy runs/h/policy --out /tmp/eval_h
 
 Writes mae.md (per speed and overall; per clip in mae.csv), summary.json ({"mae_rad": {policy: value}}) and
 fig4_joint_tracking.png (reference, reconstruction and simulated angle for a rear-leg-lift dance, paper Fig. 4).
 """
 
 import argparse
+import json
 import os
 import pathlib
 import sys
@@ -22,34 +24,38 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax import atomic, motion, robots  # noqa: E402
 from dfm_jax.experiments import compile_cache  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
 
-PLOT_DANCE = "rear_leg_alternate"
-PLOT_JOINTS = ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")
+# Per robot, the clip and joints of the tracking figure (aibo: a rear-leg-lift dance, paper Fig. 4).
+PLOT = {"aibo": ("rear_leg_alternate", ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")),
+        "mit_humanoid": ("walk_0.6", ("left_hip_pitch", "left_knee", "left_ankle"))}
+PAPER_TABLE_IV = {"aibo": "Paper (hardware): FLD 0.132, DFM 0.094.",
+                  "mit_humanoid": "Paper (simulation): FLD 0.125, DFM 0.103."}
 ROLLOUT_BATCH = 24  # clips per compiled rollout (envs in one vmap)
 
 
-def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False):
-  """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE); all 170
-  library clips, or with `trained_clips` the ones the policy was trained on."""
+def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False, robot: str = robots.DEFAULT_ROBOT):
+  """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE); all
+  clips of the robot's library (aibo: 170), or with `trained_clips` the ones the policy was trained on."""
   representation = meta.get("representation", "")
   if representation == "tiny-untrained" or all(n.startswith("synthetic_") for n in meta.get("clips", [])):
     from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
     clips, model, rep, _ = train_dance.load_inputs(meta["conditioning"], "tiny")
   else:
-    from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+    library = motion.library_for(robot)
     clips, model, rep = library.all_clips(), None, None
     if trained_clips:
       clips = library.clips_from_labels(meta["clips"])
-    if representation.startswith("committed:"):
+    if representation.startswith(("committed:", "path:")):
       from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-      model = rep.load_committed(representation.split(":", 1)[1])
+      kind, _, where = representation.partition(":")
+      model = rep.load_committed(where) if kind == "committed" else rep.load_model(pathlib.Path(where))
   if num_clips:
-    plot = [c for c in clips if getattr(c, "name", "") == PLOT_DANCE and c.speed == 1.0]
+    plot = [c for c in clips if getattr(c, "name", "") == PLOT[robot][0] and c.speed == 1.0]
     clips = (plot + [c for c in clips if not any(c is p for p in plot)])[:num_clips]  # identity: clips hold arrays
   return clips, model, rep
 
@@ -61,7 +67,7 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   Clips run `batch` at a time through one compiled rollout (the last batch padded): on the 2-core CPU machine one
   rollout of all 170 clips at once never returned (XLA's CPU runtime sat idle waiting on it, 2026-12-13)."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
-  clips, model, rep = _inputs(meta, num_clips, trained_clips)
+  clips, model, rep = _inputs(meta, num_clips, trained_clips, env_cfg.robot)
   num_frames = clips[0].qpos.shape[0]
   # Every rollout starts at frame 0, so FLD's held-latent reference is needed for that start only (the training
   # grid of starts would decode a whole clip per start and clip: over an hour for 170 clips on CPU).
@@ -99,7 +105,7 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   fld = env_cfg.conditioning == "fld"  # FLD's reference from frame 0 is the held-theta one of start 0.
   q_star = np.asarray(table.fld_q_star[:, 0, :num_frames] if fld else table.q_star)
   return {"clips": clips, "q_sim": np.concatenate(q_sim), "q_ref": np.asarray(table.q_ref), "q_star": q_star,
-          "fell": np.concatenate(fell), "conditioning": env_cfg.conditioning}
+          "fell": np.concatenate(fell), "conditioning": env_cfg.conditioning, "robot": env_cfg.robot}
 
 
 def mae_tables(results: dict[str, dict]) -> tuple[list[dict], dict[str, float]]:
@@ -125,8 +131,10 @@ def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
     lines.append(f"| {s:g} | " + " | ".join(f"{c:.4f}" for c in cells) + " |")
   lines.append("| **all** | " + " | ".join(f"**{overall[n]:.4f}**" for n in names) + " |")
   falls = {n: int(sum(r["fell"] for r in rows if r["policy"] == n)) for n in names}
-  text = ("# Tracking MAE (rad), designer reference vs simulated joints, all 14 joints, whole clip\n\n"
-          + "\n".join(lines) + f"\n\nClips with a fall: {falls}. Paper (hardware): FLD 0.132, DFM 0.094.\n")
+  first = next(iter(results.values()))
+  joints, robot = first["q_ref"].shape[-1], first["robot"]
+  text = (f"# Tracking MAE (rad), designer reference vs simulated joints, all {joints} joints, whole clip\n\n"
+          + "\n".join(lines) + f"\n\nClips with a fall: {falls}. {PAPER_TABLE_IV[robot]}\n")
   atomic.write(out / "mae.md", text)
   summary = {"mae_rad": overall, "falls": falls, "num_clips": {n: len(r["clips"]) for n, r in results.items()}}
   atomic.write_json(out / "summary.json", summary)
@@ -139,14 +147,16 @@ def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
-  fig, axes = plt.subplots(len(PLOT_JOINTS), len(results), figsize=(4 * len(results), 2.5 * len(PLOT_JOINTS)),
+  plot_dance, plot_joints = PLOT[next(iter(results.values()))["robot"]]  # main() evaluates one robot at a time.
+  fig, axes = plt.subplots(len(plot_joints), len(results), figsize=(4 * len(results), 2.5 * len(plot_joints)),
                            squeeze=False)
   for col, (name, r) in enumerate(results.items()):
+    spec = robots.load_robot(r["robot"])
     names = [c.name for c in r["clips"]]
-    i = names.index(PLOT_DANCE) if PLOT_DANCE in names else 0
-    t = np.arange(r["q_ref"].shape[1]) / robot.MOTION_FPS
-    for row, joint in enumerate(PLOT_JOINTS):
-      j = robot.JOINT_NAMES.index(joint)
+    i = names.index(plot_dance) if plot_dance in names else 0
+    t = np.arange(r["q_ref"].shape[1]) / spec.motion_fps
+    for row, joint in enumerate(plot_joints):
+      j = spec.joint_index(joint)
       ax = axes[row, col]
       ax.plot(t, r["q_ref"][i, :, j], label="reference")
       ax.plot(t[:r["q_star"].shape[1]], r["q_star"][i, :, j], label="reconstruction")
@@ -163,15 +173,26 @@ def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
 def main(argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(PLOT),
+                      help="the robot whose policies are evaluated (each --policy must be trained for it)")
   parser.add_argument("--policy", type=pathlib.Path, action="append",
-                      help="policy folder (repeatable); default: committed dfm, fld, deepmimic")
+                      help="policy folder (repeatable); default: committed dfm, fld, deepmimic (aibo's)")
   parser.add_argument("--clips", type=int, default=None, help="evaluate only the first N clips")
   parser.add_argument("--trained-clips", action="store_true",
                       help="evaluate each policy on the clips it was trained on (default: all 170 clips)")
   parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/evaluate"))
   args = parser.parse_args(argv)
-  folders = args.policy or [policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic")
-                            if (policy_lib.POLICIES_DIR / n).exists()]
+  committed = [] if args.robot != robots.DEFAULT_ROBOT else [
+      policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic") if (policy_lib.POLICIES_DIR / n).exists()]
+  folders = args.policy or committed
+  if not folders and args.robot != robots.DEFAULT_ROBOT:
+    parser.error(f"--robot {args.robot}: no committed policies; pass --policy DIR/policy from train_dance --robot "
+                 f"{args.robot}")
+  for folder in folders:
+    saved = json.loads((folder / policy_lib.ENV_CONFIG_FILE).read_text()) if folder.is_dir() else {}
+    trained_for = saved.get("robot", robots.DEFAULT_ROBOT)
+    if trained_for != args.robot:
+      parser.error(f"--policy {folder}: trained for robot {trained_for!r}; expected {args.robot!r} (--robot)")
   if not folders:
     raise FileNotFoundError(f"No committed policies under {policy_lib.POLICIES_DIR}; train one with "
                             "python -m dfm_jax.experiments.train_dance and pass --policy DIR/policy")

@@ -3,6 +3,7 @@
     python -m dfm_jax.experiments.train_dance --out runs/dfm                 # GPU: full run (one 10-minute call)
     python -m dfm_jax.experiments.train_dance --out runs/fld --conditioning fld
     python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: a tiny learnable task
+    python -m dfm_jax.experiments.train_dance --out runs/h --robot mit_humanoid --pae runs/encode_h/models/dfm
 
 With no GPU it runs a CPU-sized configuration (10 clips at speed 1.0, 32 envs) and says so. Re-running with the
 same --out resumes from the last checkpoint. Writes DIR/summary.json.
@@ -20,7 +21,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # TF32 hurts R
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import overrides  # noqa: E402
+from dfm_jax import motion, overrides, robots  # noqa: E402
 from dfm_jax.experiments import compile_cache  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, testing, train  # noqa: E402
@@ -32,11 +33,11 @@ TINY_TASK_OFFSET = np.array([0.0, 0.0, 0.2] * 4 + [0.3, 0.3])
 TINY_TASK_AMPLITUDE = 0.1
 
 
-def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cfg_lib.DanceEnvConfig,
-                                                                              cfg_lib.PPOConfig]:
+def configs(conditioning: str, mode: str, num_timesteps: int | None,
+            robot: str = robots.DEFAULT_ROBOT) -> tuple[cfg_lib.DanceEnvConfig, cfg_lib.PPOConfig]:
   """'gpu': paper/FLD defaults; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task in seconds for tests
   (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the lr)."""
-  env = cfg_lib.DanceEnvConfig(conditioning=conditioning)
+  env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot)
   ppo = cfg_lib.PPOConfig()
   if mode == "cpu":
     env = env.replace(episode_length=200, fld_start_stride=50)
@@ -69,8 +70,9 @@ def apply_overrides(env: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network
   return env, ppo, network
 
 
-def load_inputs(conditioning: str, mode: str):
-  """(clips, PAE model or None, representation API or None, representation name)."""
+def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT, pae: pathlib.Path | None = None):
+  """(clips, PAE model or None, representation API or None, representation name). The PAE: the one saved in
+  `pae` (representation name 'path:<pae>'), else aibo's committed one."""
   if mode == "tiny":
     clips = testing.synthetic_clips(testing.TINY_NUM_CLIPS, testing.TINY_NUM_FRAMES, TINY_TASK_AMPLITUDE,
                                     TINY_TASK_OFFSET)
@@ -78,13 +80,14 @@ def load_inputs(conditioning: str, mode: str):
       return clips, None, None, ""
     from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
     return clips, testing.tiny_pae_model(), rep, "tiny-untrained"
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  clips = library.all_clips()
+  clips = motion.library_for(robot).all_clips()
   if mode == "cpu":
     clips = [c for c in clips if c.speed == 1.0][:10]
   if conditioning == "deepmimic":
     return clips, None, None, ""
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  if pae is not None:
+    return clips, rep.load_model(pae), rep, f"path:{pae}"
   return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
 
 
@@ -104,6 +107,11 @@ def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder (resumed if it exists)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                      help="robots/<name>/: the env's robot and its motion library")
+  parser.add_argument("--pae", type=pathlib.Path, default=None,
+                      help="PAE model folder for dfm/fld (encode --save-models DIR writes DIR/dfm, DIR/fld); default: "
+                           "aibo's committed model")
   parser.add_argument("--tiny", action="store_true", help="synthetic clips, tiny untrained PAE (tests)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
   parser.add_argument("--num-timesteps", type=int, default=None)
@@ -117,21 +125,26 @@ def main(argv=None) -> int:
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
   args = parser.parse_args(argv)
+  if args.robot != robots.DEFAULT_ROBOT and args.tiny:
+    parser.error(f"--robot {args.robot}: --tiny's synthetic clips are aibo's; use --cpu")
+  if args.robot != robots.DEFAULT_ROBOT and args.conditioning != "deepmimic" and args.pae is None:
+    parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: the committed PAE is aibo's; pass --pae "
+                 f"DIR/{args.conditioning} from python -m dfm_jax.experiments.encode --robot {args.robot} "
+                 "--save-models DIR")
   if args.distributed:
     init_distributed()
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
     print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "
           "cores); the paper-scale run needs a GPU.")
-  env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps)
+  env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps, args.robot)
   try:
     env_cfg, ppo, network = apply_overrides(env_cfg, ppo, network_config(mode), args.set)
   except ValueError as e:
     parser.error(str(e))
-  clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
+  clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode, env_cfg.robot, args.pae)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
+  train.train(args.out, env_cfg, ppo, table, [motion.library.clip_label(c) for c in clips], rep_name,
               max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit)
   return 0
 

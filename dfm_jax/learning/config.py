@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from dfm_jax import policy_io, robot
+from dfm_jax import policy_io, robot, robots
 from dfm_jax.policy_io import ACTION_MODES, COMMAND_SIZE, CONDITIONINGS  # The policy's contract owns them.
 
 TASKS = ("imitation", "locomotion", "gaze")  # What the command asks besides dancing: nothing, yaw rate, head angles.
@@ -59,9 +59,11 @@ class DanceEnvConfig:
   """The dance-imitation env. Timing: DFM Motion Learning (400 Hz physics, 100 Hz control); rest: module docs of
   `dfm_jax.learning.env` say why each choice was made."""
   conditioning: str = "dfm"  # "dfm" | "fld" | "deepmimic": same env and rewards, different reference and obs.
-  ctrl_dt: float = robot.CTRL_DT  # 100 Hz control (paper).
-  sim_dt: float = robot.SIM_DT  # 400 Hz physics (paper); n_substeps = ctrl_dt / sim_dt = 4.
-  scene_xml: str = str(robot.SCENE_XML)
+  robot: str = robots.DEFAULT_ROBOT  # robots/<robot>/robot.json: joints, feet, timing and the scene.
+  # 0 and "" follow the robot's spec (aibo: 100 Hz control and 400 Hz physics, the paper's; n_substeps = 4).
+  ctrl_dt: float = 0.0
+  sim_dt: float = 0.0
+  scene_xml: str = ""
   episode_length: int = 500  # Control steps (5 s); clips are 6 s long.
   action_mode: str = "residual"  # "residual": target = q*_t + scale*a; "home": target = HOME_QPOS + scale*a.
   action_scale: float = 0.25  # rad per unit action (legged_gym ANYmal 0.25; FLD 0.5 on a non-residual target).
@@ -119,6 +121,15 @@ class DanceEnvConfig:
   warp_graph_mode: str = ""  # "": MJX's default (WARP on a GPU: Warp captures CUDA graphs); or one of WARP_GRAPH_MODES.
 
   def __post_init__(self):
+    spec = robots.load_robot(self.robot)  # A RobotSpecError names the robots known.
+    for name, value in (("ctrl_dt", spec.ctrl_dt), ("sim_dt", spec.sim_dt), ("scene_xml", str(spec.scene))):
+      if not getattr(self, name):
+        object.__setattr__(self, name, value)
+    folder = pathlib.Path(self.scene_xml).parent
+    if folder.parent == robots.ROBOTS_DIR and folder.name != self.robot:  # e.g. dataclasses.replace(robot=...)
+      raise ValueError(f"DanceEnvConfig.scene_xml: found robot {folder.name!r}'s scene {self.scene_xml} for robot "
+                       f"{self.robot!r}; expected its own: build DanceEnvConfig(robot={self.robot!r}), or set "
+                       "ctrl_dt, sim_dt and scene_xml with it")
     if self.conditioning not in CONDITIONINGS:
       raise ValueError(f"DanceEnvConfig.conditioning: found {self.conditioning!r}; expected one of {CONDITIONINGS}")
     if self.task not in TASKS:
@@ -161,15 +172,22 @@ class DanceEnvConfig:
     return int(round(self.ctrl_dt / self.sim_dt))
 
   @property
+  def spec(self) -> robots.RobotSpec:
+    return robots.load_robot(self.robot)
+
+  @property
   def joint_action_scale(self) -> np.ndarray:
-    """[14] rad per unit action in robot.JOINT_NAMES order: action_scale, times head_action_gain on the head."""
-    return policy_io.joint_action_scale(self.action_scale, self.head_action_gain)
+    """[J] rad per unit action in the robot's joint order: action_scale, times head_action_gain on the head."""
+    return policy_io.joint_action_scale(self.action_scale, self.head_action_gain, self.spec)
 
   @property
   def command_size(self) -> int:
     return COMMAND_SIZE[self.task]
 
   def replace(self, **changes) -> "DanceEnvConfig":
+    """The config with `changes`; a new robot brings its own timing and scene unless `changes` set them."""
+    if changes.get("robot", self.robot) != self.robot:
+      changes = {"ctrl_dt": 0.0, "sim_dt": 0.0, "scene_xml": "", **changes}
     return dataclasses.replace(self, **changes)
 
   def to_json(self) -> dict[str, Any]:

@@ -41,7 +41,7 @@ from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
 from mujoco import mjx
 
-from dfm_jax import policy_io, robot
+from dfm_jax import policy_io
 from dfm_jax.learning import rewards
 from dfm_jax.learning.config import DanceEnvConfig
 from dfm_jax.learning.reference import ReferenceTable, fld_latents_at, frame_index
@@ -64,10 +64,10 @@ class DanceInfo:
   start: jax.Array  # int32 start frame.
   fld_start: jax.Array  # int32 index into table.fld_starts (0 unless conditioning == "fld").
   step: jax.Array  # int32 control steps since the start.
-  last_action: jax.Array  # [14]
-  last_qvel: jax.Array  # [14]
-  air_time: jax.Array  # [4] s since each paw left the floor.
-  last_contact: jax.Array  # [4] bool
+  last_action: jax.Array  # [J]
+  last_qvel: jax.Array  # [J]
+  air_time: jax.Array  # [F] s since each foot left the floor.
+  last_contact: jax.Array  # [F] bool
   yaw_rate_cmd: jax.Array  # [] rad/s (locomotion curriculum; 0 in dance imitation).
   head_cmd: jax.Array  # [2] head pitch, yaw in rad in the heading frame (gaze curriculum; 0 otherwise).
 
@@ -111,7 +111,7 @@ def put_model(model: mujoco.MjModel, impl: str = "jax", warp_graph_mode: str = "
 
 
 class DanceEnv(brax_base.Env):
-  """aibo imitating a reference dance; see the module docstring."""
+  """A robot (config.robot, aibo by default) imitating a reference motion; see the module docstring."""
 
   def __init__(self, config: DanceEnvConfig, table: ReferenceTable):
     if config.conditioning == "fld" and table.fld_starts.shape[0] == 0:
@@ -122,6 +122,13 @@ class DanceEnv(brax_base.Env):
       raise ValueError(f"DanceEnv: FLD table covers {table.fld_q_star.shape[2]} steps; expected >= "
                        f"episode_length + 1 = {config.episode_length + 1}")
     self.config = config
+    self.robot = config.spec
+    if config.task == "gaze" and not self.robot.head_joints:
+      raise ValueError(f"DanceEnv: task 'gaze' needs head joints; robot '{self.robot.name}' has none "
+                       f"(robots/{self.robot.name}/robot.json: head_joints)")
+    if table.q_ref.shape[-1] != self.robot.num_joints:
+      raise ValueError(f"DanceEnv: the reference table has {table.q_ref.shape[-1]} joints; robot "
+                       f"'{self.robot.name}' has {self.robot.num_joints} (build the table from its clips)")
     self.table = table
     self.mj_model = load_model(config)
     self.mjx_model = put_model(self.mj_model, config.physics_impl, config.warp_graph_mode)
@@ -130,24 +137,26 @@ class DanceEnv(brax_base.Env):
 
   # --- Model ids, resolved once so the traced code only indexes.
   def _resolve_ids(self, m: mujoco.MjModel) -> None:
-    src = self.config.scene_xml
+    src, spec = self.config.scene_xml, self.robot
     def need(kind, name):
       i = mujoco.mj_name2id(m, kind, name)
       if i < 0:
-        raise ValueError(f"{src}: no {kind.name[6:].lower()} named '{name}'; expected the contract of robot.py")
+        raise ValueError(f"{src}: no {kind.name[6:].lower()} named '{name}'; expected the contract of "
+                         f"robots/{spec.name}/robot.json")
       return i
-    joints = [need(mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.JOINT_NAMES]
+    joints = [need(mujoco.mjtObj.mjOBJ_JOINT, n) for n in spec.joint_names]
     self._qadr = np.array([m.jnt_qposadr[j] for j in joints])
     self._dadr = np.array([m.jnt_dofadr[j] for j in joints])
-    self._act = np.array([need(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in robot.JOINT_NAMES])
-    self._imu = need(mujoco.mjtObj.mjOBJ_SITE, "imu")
-    self._trunk = need(mujoco.mjtObj.mjOBJ_BODY, "trunk")
-    self._head = need(mujoco.mjtObj.mjOBJ_BODY, "head")
-    self._feet = np.array([need(mujoco.mjtObj.mjOBJ_GEOM, f) for f in robot.FEET])
+    self._act = np.array([need(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in spec.joint_names])
+    self._imu = need(mujoco.mjtObj.mjOBJ_SITE, spec.imu_site)
+    self._trunk = need(mujoco.mjtObj.mjOBJ_BODY, spec.trunk_body)
+    # The gaze terms look along the head body; a robot without head joints has no gaze task (checked in __init__).
+    self._head = need(mujoco.mjtObj.mjOBJ_BODY, "head") if spec.head_joints else None
+    self._feet = np.array([need(mujoco.mjtObj.mjOBJ_GEOM, f) for f in spec.feet])
     self._foot_radius = float(np.max(m.geom_size[self._feet, 0]))
     self._contact_sensor = np.array([m.sensor_adr[need(mujoco.mjtObj.mjOBJ_SENSOR, f"{f}_contact")]
-                                     for f in robot.FEET])
-    vel = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{f}_vel") for f in robot.FEET]
+                                     for f in spec.feet])
+    vel = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{f}_vel") for f in spec.feet]
     self._foot_vel_sensor = np.array([m.sensor_adr[i] for i in vel]) if min(vel) >= 0 else None
     # Contacts are read through contact sensors only (data="found": the number of contacts of a geom pair), the
     # public way that works on both MJX backends; MJX-Warp keeps one contact buffer for the whole batch.
@@ -157,18 +166,18 @@ class DanceEnv(brax_base.Env):
     self._selfcol_sensor = sensors("selfcol_")
     self._fall_sensor = sensors("fall_")
     if len(self._fall_sensor) == 0:
-      raise ValueError(f"{src}: no contact sensor named 'fall_*'; expected trunk/head-floor sensors for falls "
-                       "(robots/aibo/scene.xml)")
+      raise ValueError(f"{src}: no contact sensor named 'fall_*'; expected a sensor per fall geom of "
+                       f"robots/{spec.name}/robot.json (fall_geoms)")
     self._home_qpos = np.array(m.key_qpos[need(mujoco.mjtObj.mjOBJ_KEY, "home")], dtype=np.float32)
 
   # --- brax Env interface.
   @property
   def observation_size(self) -> int:
-    return observation_size(self.config.conditioning, self.table.channels, self.config.task)
+    return observation_size(self.config.conditioning, self.table.channels, self.config.task, self.robot)
 
   @property
   def action_size(self) -> int:
-    return robot.NUM_JOINTS
+    return self.robot.num_joints
 
   @property
   def backend(self) -> str:
@@ -199,8 +208,9 @@ class DanceEnv(brax_base.Env):
     rng, key_cmd = jax.random.split(rng)
     yaw_rate_cmd, head_cmd = self._sample_command(key_cmd)
     info = DanceInfo(rng=rng, clip=clip, start=start, fld_start=fld_start, step=jnp.int32(0),
-                     last_action=jnp.zeros(14), last_qvel=qd0, air_time=jnp.zeros(4),
-                     last_contact=jnp.ones(4, bool), yaw_rate_cmd=yaw_rate_cmd, head_cmd=head_cmd)
+                     last_action=jnp.zeros(self.robot.num_joints), last_qvel=qd0,
+                     air_time=jnp.zeros(len(self.robot.feet)), last_contact=jnp.ones(len(self.robot.feet), bool),
+                     yaw_rate_cmd=yaw_rate_cmd, head_cmd=head_cmd)
     rng, key_noise = jax.random.split(rng)
     info = info.replace(rng=rng)
     metrics = {f"reward/{name}": jnp.float32(0.0) for name in REWARD_TERMS}
@@ -298,7 +308,8 @@ class DanceEnv(brax_base.Env):
   def joint_targets(self, q_star: jax.Array, action: jax.Array) -> jax.Array:
     """PD targets (policy_io.joint_targets): q* (residual mode) or the home pose, plus the per-joint action scale
     times the action, clipped to the joint limits."""
-    return policy_io.joint_targets(q_star, action, self.config.joint_action_scale, self.config.action_mode, jnp)
+    return policy_io.joint_targets(q_star, action, self.config.joint_action_scale, self.config.action_mode, jnp,
+                                   self.robot)
 
   # --- Reference lookup.
   def _q_star(self, info: DanceInfo, frame: jax.Array, k: jax.Array) -> jax.Array:
@@ -327,7 +338,9 @@ class DanceEnv(brax_base.Env):
 
   def head_orientation(self, data: mjx.Data) -> jax.Array:
     """[pitch, yaw] of the head's forward axis in the heading frame (levelled, turned by the trunk's yaw): the
-    gaze task's q_h. Pitch > 0 nose up, yaw > 0 to the left, as the head joints."""
+    gaze task's q_h. Pitch > 0 nose up, yaw > 0 to the left, as the head joints. Zeros without a head."""
+    if self._head is None:
+      return jnp.zeros(2)
     trunk = data.xmat[self._trunk]
     heading = jnp.arctan2(trunk[1, 0], trunk[0, 0])
     fwd = data.xmat[self._head][:, 0]
@@ -359,8 +372,8 @@ class DanceEnv(brax_base.Env):
     level = self.config.noise_level
     k_q, k_qd, k_g = jax.random.split(key, 3)
     uniform = lambda k, shape, s: level * s * jax.random.uniform(k, shape, minval=-1.0, maxval=1.0)
-    q = data.qpos[self._qadr] + uniform(k_q, (14,), noise.joint_pos)
-    qd = data.qvel[self._dadr] + uniform(k_qd, (14,), noise.joint_vel)
+    q = data.qpos[self._qadr] + uniform(k_q, self._qadr.shape, noise.joint_pos)
+    qd = data.qvel[self._dadr] + uniform(k_qd, self._dadr.shape, noise.joint_vel)
     gravity = self._gravity(data) + uniform(k_g, (3,), noise.gravity)
     contact = self._foot_contacts(data).astype(jnp.float32)
     return policy_io.observation(q, qd, info.last_action, contact, gravity, self._reference_obs(info),
@@ -378,7 +391,7 @@ class DanceEnv(brax_base.Env):
     if self._foot_vel_sensor is not None:
       foot_vel = jnp.stack([data.sensordata[a:a + 2] for a in self._foot_vel_sensor])
     else:
-      foot_vel = jnp.zeros((4, 2))
+      foot_vel = jnp.zeros((len(self._feet), 2))
     terms = {
         "joint_pos_imitation": rewards.joint_pos_imitation(q_star, q),
         "yaw_rate_tracking": rewards.yaw_rate_tracking(info.yaw_rate_cmd, yaw_rate, self.config.yaw_rate_sigma_sq),

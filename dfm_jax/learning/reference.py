@@ -1,13 +1,13 @@
 """Precomputed references for all clips and frames, so the env step only indexes (the encoder would cost ~11 ms per
 control step at 8192 envs on an H100, far more than the physics).
 
-- `q_ref`, `qvel_ref` [N, T, 14]: the designer's clip (start state and the evaluation target).
-- `q_star` [N, T, 14] and latents [N, T, c]: DFM's fresh encoding of the H-frame window ending at each frame and
+- `q_ref`, `qvel_ref` [N, T, J]: the designer's clip (start state and the evaluation target); J joints (aibo 14).
+- `q_star` [N, T, J] and latents [N, T, c]: DFM's fresh encoding of the H-frame window ending at each frame and
   its reconstruction (last decoded frame); for DeepMimic q* = q_ref and there are no latents (c = 0).
 - FLD holds theta from the episode's first window and advances the phase by f dt. That reference depends on the
   start frame, so it is precomputed on a grid of start frames (`fld_starts`, stride `fld_start_stride`) for every
-  step of an episode: `fld_q_star` [N, S, L, 14], `fld_latents0` [N, S, c] (decoding in the step instead costs one
-  decoder pass per env and step, ~the encoder's cost; the table costs N*S*L*14 floats, 143 MB for 170 clips,
+  step of an episode: `fld_q_star` [N, S, L, J], `fld_latents0` [N, S, c] (decoding in the step instead costs one
+  decoder pass per env and step, ~the encoder's cost; the table costs N*S*L*J floats, 143 MB for 170 clips,
   stride 20, L = 501).
 """
 
@@ -25,16 +25,16 @@ from dfm_jax.learning.config import DanceEnvConfig
 @flax.struct.dataclass
 class ReferenceTable:
   """Reference data for N clips of T frames (see module docstring for each field's meaning)."""
-  q_ref: jax.Array  # [N, T, 14]
-  qvel_ref: jax.Array  # [N, T, 14]
-  q_star: jax.Array  # [N, T, 14]
+  q_ref: jax.Array  # [N, T, J]
+  qvel_ref: jax.Array  # [N, T, J]
+  q_star: jax.Array  # [N, T, J]
   phase: jax.Array  # [N, T, c], cycles in [-0.5, 0.5)
   frequency: jax.Array  # [N, T, c], Hz
   amplitude: jax.Array  # [N, T, c]
   offset: jax.Array  # [N, T, c]
   loop: jax.Array  # [N] bool
   fld_starts: jax.Array  # [S] int32 start frames (S = 0 unless conditioning == "fld")
-  fld_q_star: jax.Array  # [N, S, L, 14]
+  fld_q_star: jax.Array  # [N, S, L, J]
   fld_latents0: jax.Array  # [N, S, 4, c]: phase, frequency, amplitude, offset at the start frame
 
   @property
@@ -61,16 +61,18 @@ def _default_representation() -> Any:
   return representation
 
 
-def _check_clips(clips: Sequence[Any]) -> int:
+def _check_clips(clips: Sequence[Any], config: DanceEnvConfig) -> int:
   if not clips:
     raise ValueError("build_reference_table: found 0 clips; expected at least one MotionClip")
   lengths = {int(c.qpos.shape[0]) for c in clips}
   if len(lengths) != 1:
     raise ValueError(f"build_reference_table: clips have frame counts {sorted(lengths)}; expected one length "
                      "(the table stacks clips)")
+  joints = config.spec.num_joints
   for c in clips:
-    if c.qpos.shape[1:] != (14,) or c.qvel.shape != c.qpos.shape:
-      raise ValueError(f"clip '{c.name}': qpos {c.qpos.shape}, qvel {c.qvel.shape}; expected [T, 14] each")
+    if c.qpos.shape[1:] != (joints,) or c.qvel.shape != c.qpos.shape:
+      raise ValueError(f"clip '{c.name}': qpos {c.qpos.shape}, qvel {c.qvel.shape}; expected [T, {joints}] each "
+                       f"(robot '{config.robot}')")
   return lengths.pop()
 
 
@@ -79,12 +81,13 @@ def build_reference_table(clips: Sequence[Any], config: DanceEnvConfig, model: O
   """Stacks clips and precomputes q* and latents for `config.conditioning`.
 
   Args:
-    clips: MotionClips (name, qpos [T,14], qvel [T,14], loop) of equal length T.
+    clips: MotionClips (name, qpos [T, J], qvel [T, J], loop) of equal length T, J the joints of config.robot.
     config: the env config (conditioning, episode length, FLD start stride, ctrl_dt).
     model: a `rep.PAEModel`; required for "dfm" and "fld".
     rep: the representation API (`encode_clip`, `reconstruct`, `propagate`); defaults to `dfm_jax.representation`.
   """
-  num_frames = _check_clips(clips)
+  num_frames = _check_clips(clips, config)
+  joints = config.spec.num_joints
   q_ref = jnp.asarray(np.stack([c.qpos for c in clips]), jnp.float32)
   qvel_ref = jnp.asarray(np.stack([c.qvel for c in clips]), jnp.float32)
   loop = jnp.asarray([bool(c.loop) for c in clips])
@@ -92,13 +95,13 @@ def build_reference_table(clips: Sequence[Any], config: DanceEnvConfig, model: O
   if config.conditioning == "deepmimic":
     empty = jnp.zeros((n, num_frames, 0), jnp.float32)
     return ReferenceTable(q_ref, qvel_ref, q_ref, empty, empty, empty, empty, loop,
-                          jnp.zeros((0,), jnp.int32), jnp.zeros((n, 0, 1, 14)), jnp.zeros((n, 0, 4, 0)))
+                          jnp.zeros((0,), jnp.int32), jnp.zeros((n, 0, 1, joints)), jnp.zeros((n, 0, 4, 0)))
   if model is None:
     raise ValueError(f"build_reference_table: conditioning '{config.conditioning}' needs a PAE model; found None")
   rep = rep or _default_representation()
   lat, q_star = _encode_all(clips, model, rep)
   fld_starts = jnp.zeros((0,), jnp.int32)
-  fld_q_star = jnp.zeros((n, 0, 1, 14))
+  fld_q_star = jnp.zeros((n, 0, 1, joints))
   c = lat.phase.shape[-1]
   fld_latents0 = jnp.zeros((n, 0, 4, c))
   if config.conditioning == "fld":

@@ -293,20 +293,26 @@ def dance_names() -> tuple[str, ...]:
 
 
 @functools.lru_cache(maxsize=256)
-def build_clip(name: str, speed: float = 1.0, strides: int = 3) -> MotionClip:
-  """Gait `name` as a looping MotionClip of `strides` strides, played `speed` times faster (whole frames per loop,
-  so the speed moves by less than one frame's worth; `clip.speed` holds the exact factor)."""
+def build_clip(name: str, speed: float = 1.0, duration_s: float | None = 6.0) -> MotionClip:
+  """Gait `name` played `speed` times faster for `duration_s` seconds (6 s, the dance library's clip length, so
+  the tables that stack clips take both libraries alike; the clip then ends mid-stride, loop False), or with
+  duration_s None three whole strides that loop (whole frames per loop: the speed moves by less than a frame's
+  worth; `clip.speed` holds the exact factor)."""
   by_name = {g.name: g for g in gaits()}
   if name not in by_name:
     raise MotionError(f"humanoid gait library: field 'name': found {name!r}; expected one of {list(by_name)}")
-  clip = generate(robots.load_robot(ROBOT), by_name[name], strides).to_motion_clip()
-  return clip if speed == 1.0 else processing.change_speed(clip, float(speed))
+  gait = by_name[name]
+  strides = 3 if duration_s is None else int(np.ceil(duration_s * speed / gait.period)) + 1
+  clip = generate(robots.load_robot(ROBOT), gait, strides).to_motion_clip()
+  if duration_s is None:
+    return clip if speed == 1.0 else processing.change_speed(clip, float(speed))
+  return processing.change_speed(clip, float(speed), duration_s=duration_s)
 
 
-def all_clips(speeds=(1.0,), strides: int = 3) -> list[MotionClip]:
+def all_clips(speeds=(1.0,), duration_s: float | None = 6.0) -> list[MotionClip]:
   """Every gait at every playback speed, gait-major. The gaits already span walking to running speeds, so the
   default plays each as generated."""
-  return [build_clip(name, float(s), strides) for name in dance_names() for s in speeds]
+  return [build_clip(name, float(s), duration_s) for name in dance_names() for s in speeds]
 
 
 def clips_from_labels(labels) -> list[MotionClip]:

@@ -1,0 +1,67 @@
+"""The env takes its robot from DanceEnvConfig.robot: the humanoid's env builds from its spec, resets and steps."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dfm_jax import policy_io, robot, robots
+from dfm_jax import representation as rep
+from dfm_jax.learning import env as env_lib
+from dfm_jax.learning import reference
+from dfm_jax.learning.config import DanceEnvConfig
+from dfm_jax.motion import humanoid_gaits
+
+
+def test_config_follows_the_robot():
+  aibo = DanceEnvConfig()
+  assert (aibo.robot, aibo.ctrl_dt, aibo.sim_dt, aibo.scene_xml) == ("aibo", robot.CTRL_DT, robot.SIM_DT,
+                                                                     str(robot.SCENE_XML))
+  spec = robots.load_robot("mit_humanoid")
+  humanoid = aibo.replace(robot="mit_humanoid")
+  assert (humanoid.sim_dt, humanoid.n_substeps, humanoid.scene_xml) == (spec.sim_dt, 2, str(spec.scene))
+  assert DanceEnvConfig.from_json(humanoid.to_json()) == humanoid
+  np.testing.assert_array_equal(humanoid.joint_action_scale, np.full(18, 0.25, np.float32))  # no head joints.
+  with pytest.raises(ValueError, match="robot 'aibo'.s scene"):
+    DanceEnvConfig(robot="mit_humanoid", scene_xml=str(robot.SCENE_XML))
+  with pytest.raises(robots.RobotSpecError, match="no robot 'spot'"):
+    DanceEnvConfig(robot="spot")
+
+
+def test_humanoid_env_resets_and_steps():
+  spec = robots.load_robot("mit_humanoid")
+  clips = [humanoid_gaits.build_clip(n) for n in ("walk_in_place", "walk_0.4")]
+  config = DanceEnvConfig(robot="mit_humanoid", episode_length=5)
+  model = rep.init_model(rep.PAEConfig(window=16, hidden=(8,), state_dim=spec.num_joints), jax.random.key(0))
+  env = env_lib.DanceEnv(config, reference.build_reference_table(clips, config, model=model))
+  assert env.action_size == 18 and env.observation_size == policy_io.observation_size("dfm", 8, spec=spec)
+  assert env.observation_size == 3 * 18 + 2 + 3 + 5 * 8
+  state = jax.jit(env.reset)(jax.random.key(1))
+  step = jax.jit(env.step)
+  for _ in range(3):
+    state = step(state, jnp.zeros(env.action_size))
+  assert state.obs.shape == (env.observation_size,) and np.all(np.isfinite(state.obs))
+  assert np.isfinite(float(state.reward)) and float(state.done) == 0.0  # the PD servos hold the reference pose.
+  with pytest.raises(ValueError, match="needs head joints"):
+    env_lib.DanceEnv(config.replace(task="gaze"), env.table)
+
+
+def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys):
+  from dfm_jax.experiments import evaluate, train_dance  # pylint: disable=import-outside-toplevel
+  env_cfg, _ = train_dance.configs("deepmimic", "cpu", None, "mit_humanoid")
+  assert env_cfg.robot == "mit_humanoid" and env_cfg.scene_xml == str(robots.load_robot("mit_humanoid").scene)
+  clips, model, _, _ = train_dance.load_inputs("deepmimic", "cpu", "mit_humanoid")
+  assert len(clips) == 10 and model is None and {c.qpos.shape for c in clips} == {(600, 18)}
+  labels = [f"{c.name}@{c.speed:g}" for c in clips[:2]]
+  inputs = evaluate._inputs  # pylint: disable=protected-access
+  again, _, _ = inputs({"clips": labels}, None, trained_clips=True, robot="mit_humanoid")
+  np.testing.assert_array_equal(again[1].qpos, clips[1].qpos)
+  for argv, message in [(["--robot", "mit_humanoid"], "the committed PAE is aibo's"),
+                        (["--robot", "mit_humanoid", "--tiny", "--conditioning", "deepmimic"], "synthetic clips")]:
+    with pytest.raises(SystemExit):
+      train_dance.main(["--out", str(tmp_path / "run"), *argv])
+    assert message in capsys.readouterr().err
+  assert not (tmp_path / "run").exists()
+  with pytest.raises(SystemExit):
+    evaluate.main(["--robot", "mit_humanoid", "--out", str(tmp_path / "eval")])
+  assert "no committed policies" in capsys.readouterr().err
