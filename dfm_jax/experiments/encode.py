@@ -5,6 +5,7 @@
     python -m dfm_jax.experiments.encode --out runs/eval --eval-only --clips 10  # the committed models
     python -m dfm_jax.experiments.encode --out runs/encode --set pae.noise=0.05 fld.forecast_steps=50
     python -m dfm_jax.experiments.encode --out runs/mine --motions my_clips/ --finetune --save-models models/mine
+    python -m dfm_jax.experiments.encode --out runs/encode_humanoid --robot mit_humanoid  # its 42 gaits, d = 18
 
 With --motions (a folder or .npz/.csv files, see dfm_jax.motion.motion_set) the PAEs train on that set (plus the
 library with --include-library), or fine-tune from the committed models with --finetune; every clip of the set is
@@ -30,21 +31,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax import atomic, overrides, robots  # noqa: E402
 from dfm_jax import representation as rep  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.representation import synthetic  # noqa: E402
 
 MODELS = ("dfm", "fld")
-UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)
+UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)  # Fig. 6: speeds not in the training library.
 # Library clips spread over the dances whose reconstruction MAE is the quality gate's baseline.
-BASELINE_CLIPS = 10  # Fig. 6: speeds not in the training library.
-FIG4_JOINTS = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")  # The rear-right leg whose lift the paper measures.
+BASELINE_CLIPS = 10
+# Per robot: the joints of Fig. 4 (aibo: the rear-right leg whose lift the paper measures) and the default clips of
+# Fig. 4/5 and Fig. 6.
+FIG4_JOINTS = {"aibo": ("RR_hip_pitch", "RR_hip_roll", "RR_knee"),
+               "mit_humanoid": ("left_hip_pitch", "left_knee", "left_ankle")}
+FIGURE_CLIPS = {"aibo": ("rear_leg_alternate", "head_bob"), "mit_humanoid": ("walk_0.6", "walk_0.6")}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(p, "encode", "run folder (rerun with the same one to resume)")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(FIGURE_CLIPS),
+                 help="whose motion library to encode (the PAE's input width is its joint count)")
   p.add_argument("--eval-only", action="store_true", help="load models instead of training them")
   p.add_argument("--models-dir", type=pathlib.Path, default=None,
                  help="with --eval-only: load DIR/dfm and DIR/fld (default: the committed models)")
@@ -90,6 +97,10 @@ def parse_args(argv=None) -> argparse.Namespace:
       p.error(f"{', '.join(given)}: only with --motions PATH...")
   if args.finetune and args.eval_only:
     p.error("--finetune trains; --eval-only loads without training: expected one of them")
+  if args.robot != robots.DEFAULT_ROBOT and (args.synthetic_dances or args.motions or
+                                             ((args.eval_only or args.finetune) and not args.models_dir)):
+    p.error(f"--robot {args.robot}: --synthetic-dances, --motions and the committed models are aibo's; use its gait "
+            "library and, with --eval-only, --models-dir")
   try:
     model_configs(args)  # A typo in --set fails here, before the run folder exists.
     check_args(args)
@@ -121,7 +132,7 @@ def model_configs(args: argparse.Namespace) -> dict[str, rep.PAEConfig]:
   fields = ("iterations", "window", "channels", "hidden", "batch_size", "learning_rate", "weight_decay", "noise",
             "seed", "val_every", "checkpoint_every")
   flags = {f: getattr(args, f) for f in fields if getattr(args, f) is not None}
-  base = rep.PAEConfig(**flags)
+  base = rep.PAEConfig(**flags, state_dim=robots.load_robot(getattr(args, "robot", robots.DEFAULT_ROBOT)).num_joints)
   assignments = getattr(args, "set", None) or []
   shared = [a for a in assignments if a.partition(".")[0].strip() == "pae"]
   for item in shared:
@@ -137,11 +148,12 @@ def model_configs(args: argparse.Namespace) -> dict[str, rep.PAEConfig]:
 
 
 def clip_library(args: argparse.Namespace):
-  """The motion library (34 dances x 5 speeds), or a synthetic stand-in for smoke runs."""
+  """The motion library (aibo: 34 dances x 5 speeds; mit_humanoid: its 42 gaits), or a synthetic stand-in for smoke
+  runs."""
   if args.synthetic_dances:
     return synthetic.SyntheticLibrary(num_dances=args.synthetic_dances)
-  from dfm_jax.motion import library  # Imported here so synthetic smoke runs do not need the motion stage.
-  return library
+  import dfm_jax.motion  # pylint: disable=import-outside-toplevel  # here: synthetic smoke runs need no motion stage.
+  return dfm_jax.motion.library_for(args.robot)
 
 
 def _pick_dance(names, wanted: str | None, default: str) -> str:
@@ -253,15 +265,17 @@ def _legend_on_top(ax, ncol: int, extend: bool = True, room: float = 0.4, **kwar
   ax.legend(loc="upper center", ncol=ncol, fontsize=7, title_fontsize=7, **kwargs)
 
 
-def plot_reconstruction(models, clip, out: pathlib.Path) -> pathlib.Path:
-  """Fig. 4's orange curves: designed reference vs DFM and FLD reconstructions of the rear-right leg."""
+def plot_reconstruction(models, clip, out: pathlib.Path, joints: tuple[str, ...] = FIG4_JOINTS["aibo"],
+                        joint_names: tuple[str, ...] = robots.load_robot().joint_names) -> pathlib.Path:
+  """Fig. 4's orange curves: designed reference vs DFM and FLD reconstructions of `joints` (aibo: the rear-right
+  leg)."""
   ref = np.asarray(clip.qpos, np.float32)
   q_dfm, _ = rep.dfm_reconstruct_clip(models["dfm"], ref, clip.loop)
   q_fld, _ = rep.fld_reconstruct_clip(models["fld"], ref)
   t = np.arange(ref.shape[0]) / clip.fps
-  fig, axes = plt.subplots(len(FIG4_JOINTS), 1, figsize=(9, 2.2 * len(FIG4_JOINTS)), sharex=True)
-  for ax, joint in zip(axes, FIG4_JOINTS):
-    j = robot.JOINT_NAMES.index(joint)
+  fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.2 * len(joints)), sharex=True)
+  for ax, joint in zip(axes, joints):
+    j = joint_names.index(joint)
     ax.plot(t, ref[:, j], color="tab:blue", label="reference")
     ax.plot(t, q_fld[:, j], color="tab:purple", ls="--", label="FLD (encode once, N=%d)" %
             models["fld"].config.forecast_steps)
@@ -364,8 +378,9 @@ def main(argv=None) -> dict:
 def run(args: argparse.Namespace, argv=None) -> dict:
   library = clip_library(args)
   names = library.dance_names()
-  dance = _pick_dance(names, args.dance, "rear_leg_alternate")  # Before training, so a typo costs nothing.
-  speed_dance = _pick_dance(names, args.speed_dance, "head_bob")
+  fig_default, speed_default = FIGURE_CLIPS[args.robot]
+  dance = _pick_dance(names, args.dance, fig_default)  # Before training, so a typo costs nothing.
+  speed_dance = _pick_dance(names, args.speed_dance, speed_default)
   user_clips = load_motions(args)
   out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
@@ -389,7 +404,9 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   gate = None if user_clips is None else motion_set_gate(models, rows, baseline)
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)
-  figures = [plot_reconstruction(models, fig_clip, out), plot_latents(models, fig_clip, out),
+  spec = robots.load_robot(args.robot)
+  figures = [plot_reconstruction(models, fig_clip, out, FIG4_JOINTS[args.robot], spec.joint_names),
+             plot_latents(models, fig_clip, out),
              plot_frequency_vs_speed(speed_data, out)]
   mean = lambda key: float(np.mean([r[key] for r in rows]))
   summary = {
@@ -398,7 +415,7 @@ def run(args: argparse.Namespace, argv=None) -> dict:
       "dfm_model_propagated_mae_rad": mean("dfm_model_propagated_mae_rad"),
       "num_clips_evaluated": len(rows), "num_training_clips": len(clips), "eval_s": eval_s,
       "training_speed": {n: info[n].get("timing") for n in MODELS}, "models": info,
-      "frequency_vs_speed": speed_data, "figure_dance": dance, "motion_set_gate": gate,
+      "frequency_vs_speed": speed_data, "figure_dance": dance, "motion_set_gate": gate, "robot": args.robot,
       "files": {"per_clip_csv": str(out / "per_clip.csv"), "per_clip_md": str(out / "per_clip.md"),
                 "figures": [str(f) for f in figures]},
       "command": " ".join(sys.argv) if argv is None else " ".join(["encode", *argv]),

@@ -1,10 +1,11 @@
 """Tracking accuracy (DFM Table IV, in simulation): each policy rolled out deterministically on every clip from frame 0
-for the whole clip, MAE between the designer's joint positions and the simulated ones over all 14 joints.
+for the whole clip, MAE between the designer's joint positions and the simulated ones over all joints (aibo: 14).
 
     python -m dfm_jax.experiments.evaluate --out runs/eval                  # committed policies (dfm, fld, deepmimic)
     python -m dfm_jax.experiments.evaluate --policy runs/dfm/policy --clips 5 --out /tmp/eval   # first 5 dances
     python -m dfm_jax.experiments.evaluate --policy runs/dfm/policy --clips head_bob side_sway --speeds 1.0
     python -m dfm_jax.experiments.evaluate --policy runs/mine/policy --motions my_clips/ --out /tmp/eval_mine
+    python -m dfm_jax.experiments.evaluate --robot mit_humanoid --policy runs/h/policy --out /tmp/eval_h
 
 With --motions the policies are rolled out on that set (dfm_jax.motion.motion_set): clips of different lengths run
 for the longest one, and each clip's MAE and falls count its own frames only (the table's valid_mask).
@@ -14,6 +15,7 @@ fig4_joint_tracking.png (reference, reconstruction and simulated angle for a rea
 """
 
 import argparse
+import json
 import os
 import pathlib
 import sys
@@ -27,22 +29,26 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax import atomic, motion, robots  # noqa: E402
 from dfm_jax.experiments import cli, compile_cache  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
 
-PLOT_DANCE = "rear_leg_alternate"
-PLOT_JOINTS = ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")
+# Per robot, the clip and joints of the tracking figure (aibo: a rear-leg-lift dance, paper Fig. 4).
+PLOT = {"aibo": ("rear_leg_alternate", ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")),
+        "mit_humanoid": ("walk_0.6", ("left_hip_pitch", "left_knee", "left_ankle"))}
+PAPER_TABLE_IV = {"aibo": "Paper (hardware): FLD 0.132, DFM 0.094.",
+                  "mit_humanoid": "Paper (simulation): FLD 0.125, DFM 0.103."}
 ROLLOUT_BATCH = 24  # clips per compiled rollout (envs in one vmap)
 
 
-def select_clips(clips: list, dances=None, speeds=None) -> list:
-  """The clips of `dances` (names, or an int N: the first N dances, the Fig. 4 dance first) at `speeds` (None: all)."""
+def select_clips(clips: list, dances=None, speeds=None, first: str = PLOT[robots.DEFAULT_ROBOT][0]) -> list:
+  """The clips of `dances` (names, or an int N: the first N dances, the figure's dance `first`) at `speeds` (None:
+  all)."""
   names = list(dict.fromkeys(c.name for c in clips))
   if isinstance(dances, int):
-    dances = sorted(names, key=lambda n: n != PLOT_DANCE)[:dances]
+    dances = sorted(names, key=lambda n: n != first)[:dances]
   elif dances is not None:
     unknown = sorted(set(dances) - set(names))
     if unknown:
@@ -55,44 +61,45 @@ def select_clips(clips: list, dances=None, speeds=None) -> list:
 
 
 def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False, motions: list | None = None,
-            dances=None, speeds=None):
-  """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE); all 170
-  library clips, or with `trained_clips` the ones the policy was trained on; then `select_clips(dances, speeds)` and
-  the first `num_clips` clips."""
+            dances=None, speeds=None, robot: str = robots.DEFAULT_ROBOT):
+  """Clips and PAE model as the policy was trained (tiny runs: synthetic clips and the tiny untrained PAE); all
+  clips of the robot's library (aibo: 170), or with `trained_clips` the ones the policy was trained on; then
+  `select_clips(dances, speeds)` and the first `num_clips` clips."""
   representation = meta.get("representation", "")
   if representation == "tiny-untrained" or all(n.startswith("synthetic_") for n in meta.get("clips", [])):
     from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
     clips, model, rep, _ = train_dance.load_inputs(meta["conditioning"], "tiny")
   else:
-    from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+    library = motion.library_for(robot)
     clips, model, rep = library.all_clips(), None, None
     if trained_clips:
       clips = library.clips_from_labels(meta["clips"])
-    if representation.startswith("committed:"):
+    if representation.startswith(("committed:", "path:")):
       from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-      model = rep.load_committed(representation.split(":", 1)[1])
+      kind, _, where = representation.partition(":")
+      model = rep.load_committed(where) if kind == "committed" else rep.load_model(pathlib.Path(where))
     elif representation and pathlib.Path(representation).is_dir():  # train_dance --models-dir: a saved PAE.
       from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
       model = rep.load_model(pathlib.Path(representation))
   if motions is not None:
     clips = motions
   if dances is not None or speeds is not None:
-    clips = select_clips(clips, dances, speeds)
+    clips = select_clips(clips, dances, speeds, PLOT[robot][0])
   if num_clips:
-    plot = [c for c in clips if getattr(c, "name", "") == PLOT_DANCE and c.speed == 1.0]
+    plot = [c for c in clips if getattr(c, "name", "") == PLOT[robot][0] and c.speed == 1.0]
     clips = (plot + [c for c in clips if not any(c is p for p in plot)])[:num_clips]  # identity: clips hold arrays
   return clips, model, rep
 
 
 def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False,
             batch: int = ROLLOUT_BATCH, motions: list | None = None, dances=None, speeds=None) -> dict:
-  """Simulated joints [N, T, 14] (and full qpos [N, T, 21]) with reference and reconstruction, for every clip, noise
-  off, no resets.
+  """Simulated joints [N, T, J] (and full qpos [N, T, 7 + J]; aibo J = 14) with reference and reconstruction, for
+  every clip, noise off, no resets.
 
   Clips run `batch` at a time through one compiled rollout (the last batch padded): on the 2-core CPU machine one
   rollout of all 170 clips at once never returned (XLA's CPU runtime sat idle waiting on it, 2026-12-13)."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
-  clips, model, rep = _inputs(meta, num_clips, trained_clips, motions, dances, speeds)
+  clips, model, rep = _inputs(meta, num_clips, trained_clips, motions, dances, speeds, env_cfg.robot)
   if motions is not None and model is not None:
     _quality_gate(model, clips)
   num_frames = max(c.qpos.shape[0] for c in clips)
@@ -134,8 +141,9 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   mask = np.asarray(reference.valid_mask(table))  # [N, T]; step k ends on frame k + 1.
   fell = (np.concatenate(fell) & mask[:, 1:]).any(axis=1)
   qpos = np.concatenate(qpos)
-  return {"clips": clips, "qpos": qpos, "q_sim": qpos[..., 7:], "q_ref": np.asarray(table.q_ref), "q_star": q_star,
-          "fell": fell, "mask": mask, "conditioning": env_cfg.conditioning}
+  q_sim = qpos[..., qpos.shape[-1] - env.robot.num_joints:]  # the joints follow the free base.
+  return {"clips": clips, "qpos": qpos, "q_sim": q_sim, "q_ref": np.asarray(table.q_ref), "q_star": q_star,
+          "fell": fell, "mask": mask, "conditioning": env_cfg.conditioning, "robot": env_cfg.robot}
 
 
 def _quality_gate(model, clips: list) -> None:
@@ -172,8 +180,10 @@ def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
     lines.append(f"| {s:g} | " + " | ".join(f"{c:.4f}" for c in cells) + " |")
   lines.append("| **all** | " + " | ".join(f"**{overall[n]:.4f}**" for n in names) + " |")
   falls = {n: int(sum(r["fell"] for r in rows if r["policy"] == n)) for n in names}
-  text = ("# Tracking MAE (rad), designer reference vs simulated joints, all 14 joints, whole clip\n\n"
-          + "\n".join(lines) + f"\n\nClips with a fall: {falls}. Paper (hardware): FLD 0.132, DFM 0.094.\n")
+  first = next(iter(results.values()))
+  joints, robot = first["q_ref"].shape[-1], first["robot"]
+  text = (f"# Tracking MAE (rad), designer reference vs simulated joints, all {joints} joints, whole clip\n\n"
+          + "\n".join(lines) + f"\n\nClips with a fall: {falls}. {PAPER_TABLE_IV[robot]}\n")
   atomic.write(out / "mae.md", text)
   summary = {"mae_rad": overall, "falls": falls, "num_clips": {n: len(r["clips"]) for n, r in results.items()}}
   atomic.write_json(out / "summary.json", summary)
@@ -186,14 +196,16 @@ def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
-  fig, axes = plt.subplots(len(PLOT_JOINTS), len(results), figsize=(4 * len(results), 2.5 * len(PLOT_JOINTS)),
+  plot_dance, plot_joints = PLOT[next(iter(results.values()))["robot"]]  # main() evaluates one robot at a time.
+  fig, axes = plt.subplots(len(plot_joints), len(results), figsize=(4 * len(results), 2.5 * len(plot_joints)),
                            squeeze=False)
   for col, (name, r) in enumerate(results.items()):
+    spec = robots.load_robot(r["robot"])
     names = [c.name for c in r["clips"]]
-    i = names.index(PLOT_DANCE) if PLOT_DANCE in names else 0
-    t = np.arange(r["q_ref"].shape[1]) / robot.MOTION_FPS
-    for row, joint in enumerate(PLOT_JOINTS):
-      j = robot.JOINT_NAMES.index(joint)
+    i = names.index(plot_dance) if plot_dance in names else 0
+    t = np.arange(r["q_ref"].shape[1]) / spec.motion_fps
+    for row, joint in enumerate(plot_joints):
+      j = spec.joint_index(joint)
       ax = axes[row, col]
       ax.plot(t, r["q_ref"][i, :, j], label="reference")
       ax.plot(t[:r["q_star"].shape[1]], r["q_star"][i, :, j], label="reconstruction")
@@ -214,7 +226,7 @@ def render_beside_reference(result: dict, out: pathlib.Path, num_clips: int = 2,
   `seconds` of each, in `out`. Raises viz.gl.RenderUnavailable (one line with the fix) without a GL library."""
   from dfm_jax import viz  # pylint: disable=import-outside-toplevel
   viz.gl.ensure_headless()
-  steps = max(2, int(round(seconds * robot.MOTION_FPS)))
+  steps = max(2, int(round(seconds * robots.load_robot(result["robot"]).motion_fps)))
   paths = []
   for i, clip in enumerate(result["clips"][:num_clips]):
     frames = viz.render_rollout(result["qpos"][i, :steps], result["q_ref"][i, :steps], fps=fps, size=size,
@@ -255,8 +267,10 @@ def end_of_run(run_dir: pathlib.Path, num_clips: int | None = None, gif_clips: i
 def main(argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(PLOT),
+                      help="the robot whose policies are evaluated (each --policy must be trained for it)")
   parser.add_argument("--policy", type=pathlib.Path, action="append",
-                      help="policy folder (repeatable); default: committed dfm, fld, deepmimic")
+                      help="policy folder (repeatable); default: committed dfm, fld, deepmimic (aibo's)")
   parser.add_argument("--clips", nargs="+", default=None, metavar="DANCE",
                       help="dances to evaluate (at every speed of --speeds), or a count N: the first N dances")
   parser.add_argument("--speeds", nargs="+", type=float, default=None, help="playback speeds (default: all)")
@@ -268,12 +282,25 @@ def main(argv=None) -> int:
   m.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
   m.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
   args = parser.parse_args(argv)
+  committed = [] if args.robot != robots.DEFAULT_ROBOT else [
+      policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic") if (policy_lib.POLICIES_DIR / n).exists()]
+  folders = args.policy or committed
+  if not folders and args.robot != robots.DEFAULT_ROBOT:
+    parser.error(f"--robot {args.robot}: no committed policies; pass --policy DIR/policy from train_dance --robot "
+                 f"{args.robot}")
+  for folder in folders:
+    saved = json.loads((folder / policy_lib.ENV_CONFIG_FILE).read_text()) if folder.is_dir() else {}
+    trained_for = saved.get("robot", robots.DEFAULT_ROBOT)
+    if trained_for != args.robot:
+      parser.error(f"--policy {folder}: trained for robot {trained_for!r}; expected {args.robot!r} (--robot)")
   if args.clips and len(args.clips) == 1 and args.clips[0].isdigit():
     args.clips = int(args.clips[0])
   if not args.motions and (args.csv_fps or args.extend):
     parser.error("--csv-fps, --extend: only with --motions PATH...")
   if args.motions and (args.clips or args.trained_clips or args.speeds):
     parser.error("--motions evaluates the whole set: expected no --clips, --speeds or --trained-clips with it")
+  if args.motions and args.robot != robots.DEFAULT_ROBOT:
+    parser.error(f"--motions with --robot {args.robot}: motion sets are aibo clips; leave --robot out")
   motions = None
   if args.motions:
     from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel
@@ -282,8 +309,6 @@ def main(argv=None) -> int:
     except MotionError as e:
       cli.fail(str(e))
     print(f"motion set: {motion_set.describe(motions)}", flush=True)
-  folders = args.policy or [policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic")
-                            if (policy_lib.POLICIES_DIR / n).exists()]
   if not folders:
     raise FileNotFoundError(f"No committed policies under {policy_lib.POLICIES_DIR}; train one with "
                             "python -m dfm_jax.experiments.train_dance and pass --policy DIR/policy")

@@ -5,6 +5,7 @@
     python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: a tiny learnable task
     python -m dfm_jax.experiments.train_dance --out runs/mine --motions my_clips/ --include-library \
         --models-dir models/mine                                              # your own motion set
+    python -m dfm_jax.experiments.train_dance --out runs/h --robot mit_humanoid --pae runs/encode_h/models/dfm
 
 With --motions the policy imitates that set (plus the library with --include-library), encoded by the PAE of
 --models-dir (from `encode --motions ... --save-models DIR`) or the committed one; the set's reconstruction error is
@@ -29,7 +30,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # The physics 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import overrides  # noqa: E402
+from dfm_jax import motion, overrides, robots  # noqa: E402
 from dfm_jax.experiments import cli, compile_cache, evaluate  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, tiny, train  # noqa: E402
@@ -41,12 +42,12 @@ TINY_TASK_OFFSET = np.array([0.0, 0.0, 0.2] * 4 + [0.3, 0.3])
 TINY_TASK_AMPLITUDE = 0.1
 
 
-def configs(conditioning: str, mode: str, num_timesteps: int | None) -> tuple[cfg_lib.DanceEnvConfig,
-                                                                              cfg_lib.PPOConfig]:
+def configs(conditioning: str, mode: str, num_timesteps: int | None,
+            robot: str = robots.DEFAULT_ROBOT) -> tuple[cfg_lib.DanceEnvConfig, cfg_lib.PPOConfig]:
   """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task
   in seconds for tests (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the
   lr)."""
-  env = cfg_lib.DanceEnvConfig(conditioning=conditioning)
+  env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot)
   ppo = cfg_lib.PPOConfig()
   if mode == "gpu":  # The fastest configuration measured to learn as well as FLD's 4096 envs (experiments/RESULTS.md, "PPO training").
     ppo = ppo.replace(num_timesteps=36_765_696, num_envs=8192, batch_size=2048, num_evals=18)
@@ -81,8 +82,9 @@ def apply_overrides(env: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network
   return env, ppo, network
 
 
-def load_inputs(conditioning: str, mode: str):
-  """(clips, PAE model or None, representation API or None, representation name)."""
+def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT, pae: pathlib.Path | None = None):
+  """(clips, PAE model or None, representation API or None, representation name). The PAE: the one saved in
+  `pae` (representation name 'path:<pae>'), else aibo's committed one."""
   if mode == "tiny":
     clips = tiny.synthetic_clips(tiny.TINY_NUM_CLIPS, tiny.TINY_NUM_FRAMES, TINY_TASK_AMPLITUDE,
                                     TINY_TASK_OFFSET)
@@ -90,13 +92,14 @@ def load_inputs(conditioning: str, mode: str):
       return clips, None, None, ""
     from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
     return clips, tiny.tiny_pae_model(), rep, "tiny-untrained"
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  clips = library.all_clips()
+  clips = motion.library_for(robot).all_clips()
   if mode == "cpu":
     clips = [c for c in clips if c.speed == 1.0][:10]
   if conditioning == "deepmimic":
     return clips, None, None, ""
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  if pae is not None:
+    return clips, rep.load_model(pae), rep, f"path:{pae}"
   return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
 
 
@@ -150,6 +153,11 @@ def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(parser, "train_dance", "run folder (resumed if it exists)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                      help="robots/<name>/: the env's robot and its motion library")
+  parser.add_argument("--pae", type=pathlib.Path, default=None,
+                      help="PAE model folder for dfm/fld (encode --save-models DIR writes DIR/dfm, DIR/fld); default: "
+                           "aibo's committed model")
   parser.add_argument("--tiny", action="store_true", help="synthetic clips, tiny untrained PAE (tests)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
   parser.add_argument("--num-timesteps", type=int, default=None)
@@ -170,27 +178,35 @@ def main(argv=None) -> int:
   args = parser.parse_args(argv)
   if not args.motions and (args.include_library or args.models_dir or args.csv_fps or args.extend):
     parser.error("--include-library, --models-dir, --csv-fps, --extend: only with --motions PATH...")
+  if args.pae is not None and args.models_dir is not None:
+    parser.error("--pae DIR and --models-dir DIR both name the PAE: expected one of them")
+  if args.robot != robots.DEFAULT_ROBOT and (args.tiny or args.motions):
+    parser.error(f"--robot {args.robot}: --tiny's synthetic clips and --motions sets are aibo's; use its library")
+  if args.robot != robots.DEFAULT_ROBOT and args.conditioning != "deepmimic" and args.pae is None:
+    parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: the committed PAE is aibo's; pass --pae "
+                 f"DIR/{args.conditioning} from python -m dfm_jax.experiments.encode --robot {args.robot} "
+                 "--save-models DIR")
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
     print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "
           "cores); the paper-scale run needs a GPU.")
+
   try:
-    env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps)
+    env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps, args.robot)
     env_cfg, ppo, network = apply_overrides(env_cfg, ppo, network_config(mode), args.set)
   except ValueError as e:  # A bad --set value or name, or a field out of its range (cfg_lib.ConfigError).
     parser.error(str(e))
   try:
     train.check_config(env_cfg, ppo)  # Before the inputs load and the PAE compiles.
-    clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode)
+    clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode, env_cfg.robot, args.pae)
     if args.motions:
       clips, model, rep_name = motion_inputs(args, clips, model, rep_name, env_cfg.conditioning)
     table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
-    from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
     live = None
     if env_cfg.live_reference:  # Switches and tempo changes play the library's dances as the runtime does.
       from dfm_jax.learning import live_reference  # pylint: disable=import-outside-toplevel
       live = live_reference.from_library(model)
-    summary = train.train(args.out, env_cfg, ppo, table, [library.clip_label(c) for c in clips], rep_name,
+    summary = train.train(args.out, env_cfg, ppo, table, [motion.library.clip_label(c) for c in clips], rep_name,
                           max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit, live=live)
   except (cfg_lib.ConfigError, train.TrainingError) as e:
     print(f"error: {e}", file=sys.stderr)

@@ -6,7 +6,6 @@ interpolation through (qpos, qvel).
 
 import numpy as np
 
-from dfm_jax import robot
 from dfm_jax.motion.clip import (WINDOW, MotionClip, fail, finite_difference_velocity, oscillation_report,
                                  speed_report)
 
@@ -35,11 +34,12 @@ def sample(clip: MotionClip, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]
   qpos = h00 * qi + h10 * vi + h01 * qj + h11 * vj
   qvel = (d00 * qi + d10 * vi + d01 * qj + d11 * vj) / dt
   # Cubic overshoot between frames can poke past a limit the frames respect; clamp to the robot's range.
-  return np.clip(qpos, robot.JOINT_LOWER, robot.JOINT_UPPER), qvel
+  return np.clip(qpos, clip.robot.joint_lower, clip.robot.joint_upper), qvel
 
 
-def resample(clip: MotionClip, fps: float = robot.MOTION_FPS) -> MotionClip:
-  """Same motion, same duration, new frame rate (e.g. 30 or 120 fps mocap -> 100 Hz)."""
+def resample(clip: MotionClip, fps: float | None = None) -> MotionClip:
+  """Same motion, same duration, new frame rate (e.g. 30 or 120 fps mocap -> 100 Hz; default the robot's)."""
+  fps = clip.robot.motion_fps if fps is None else fps
   if not fps > 0:
     raise fail(f"clip '{clip.name}'", "fps", repr(fps), "a positive target frame rate")
   span = clip.duration_s if clip.loop else (clip.num_frames - 1) * clip.dt
@@ -150,10 +150,11 @@ def fit_speed(clip: MotionClip, margin: float = 1.0) -> MotionClip:
   return out
 
 
-def prepare(clip: MotionClip, fps: float = robot.MOTION_FPS, min_frames: int = WINDOW, fix_speed: bool = False,
+def prepare(clip: MotionClip, fps: float | None = None, min_frames: int = WINDOW, fix_speed: bool = False,
             extend_mode: str | None = None) -> MotionClip:
-  """The import pipeline: refuse frame-rate jitter, resample to fps (qvel derived from the resampled qpos),
-  optionally slow to fit the servos, then extend a short clip (see `extend`)."""
+  """The import pipeline: refuse frame-rate jitter, resample to fps (default the robot's; qvel derived from the
+  resampled qpos), optionally slow to fit the servos, then extend a short clip (see `extend`)."""
+  fps = clip.robot.motion_fps if fps is None else fps
   oscillation = oscillation_report(clip)
   if oscillation:
     raise fail(f"clip '{clip.name}'", "qpos", oscillation, "smooth motion")
