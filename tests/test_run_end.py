@@ -59,9 +59,9 @@ def test_rerunning_a_finished_run_leaves_its_folder_untouched(finished_run, caps
 
 def test_clips_name_dances_and_a_count_takes_the_first_dances():
   from dfm_jax.experiments import evaluate  # pylint: disable=import-outside-toplevel
-  clips = [types.SimpleNamespace(name=n, speed=s) for n in ("head_bob", evaluate.PLOT_DANCE, "side_sway")
+  clips = [types.SimpleNamespace(name=n, speed=s) for n in ("head_bob", evaluate.PLOT["aibo"][0], "side_sway")
            for s in (0.5, 1.0)]
-  assert {c.name for c in evaluate.select_clips(clips, 2)} == {evaluate.PLOT_DANCE, "head_bob"}
+  assert {c.name for c in evaluate.select_clips(clips, 2)} == {evaluate.PLOT["aibo"][0], "head_bob"}
   assert len(evaluate.select_clips(clips, 2)) == 4  # Every speed of each dance.
   chosen = evaluate.select_clips(clips, ["side_sway"], [1.0])
   assert [(c.name, c.speed) for c in chosen] == [("side_sway", 1.0)]
