@@ -1,0 +1,25 @@
+"""bench_peer: the epoch arithmetic from wall-clock and the stand-in mesh for Playground's missing menagerie assets.
+The entry point itself runs on the GPU machine (experiments/results/peer_bench/README.md)."""
+
+import mujoco
+import pytest
+
+from dfm_jax.experiments import bench_peer
+
+
+def test_epoch_figures_from_wall_clock():
+  # Epochs end at 10, 12 and 14 s, 100 env steps each; the evaluator took 1, 0.5 and 0.5 s of them.
+  f = bench_peer.epoch_figures([10.0, 12.0, 14.0], [100, 200, 300], [1.0, 0.5, 0.5])
+  assert f["end_to_end_env_steps_per_s"] == pytest.approx(300 / 14)
+  assert f["steady_with_evals_env_steps_per_s"] == pytest.approx(200 / 4)
+  assert f["training_env_steps_per_s"] == pytest.approx(200 / 3)
+  assert f["startup_s"] == pytest.approx(8.0)
+  assert f["eval_s_per_epoch"] == pytest.approx(0.5)
+
+
+def test_stand_in_mesh_is_a_closed_box():
+  xml = ('<mujoco><asset><mesh name="m" file="part.stl"/></asset>'
+         '<worldbody><body><freejoint/><geom type="mesh" mesh="m"/></body></worldbody></mujoco>')
+  m = mujoco.MjModel.from_xml_string(xml, {"part.stl": bench_peer._box_stl(0.02)})  # pylint: disable=protected-access
+  assert m.nmesh == 1
+  assert m.body_mass[1] == pytest.approx(1000 * 0.04 ** 3, rel=1e-4)  # default density, a 4 cm cube.
