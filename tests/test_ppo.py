@@ -29,7 +29,7 @@ def test_every_ppo_field_out_of_range_is_refused_with_its_name(field, value, exp
     ({"noise_level": math.inf}, "noise_level: found inf; expected a finite number"),
     ({"noise": cfg_lib.NoiseScales(joint_vel=math.nan)}, "NoiseScales.joint_vel"),
     ({"reward_scales": cfg_lib.RewardScales(torque=math.inf)}, "RewardScales.torque"),
-    ({"action_scale": 0.0}, "action_scale: found 0.0; expected > 0"), ({"sim_dt": 0.0}, "sim_dt"),
+    ({"action_scale": 0.0}, "action_scale: found 0.0; expected > 0"), ({"sim_dt": -0.0025}, "sim_dt"),
     ({"episode_length": 0}, "episode_length: found 0"), ({"zero_command_prob": 1.5}, "zero_command_prob"),
     ({"head_pitch_cmd_min": 0.5}, "head_pitch_cmd_min = 0.5 is above"), ({"reset_pool_size": -1}, "reset_pool_size"),
     ({"physics_impl": "bullet"}, "physics_impl")])

@@ -89,6 +89,7 @@ def test_rerunning_a_finished_folder_changes_nothing_without_compiling(tmp_path,
   """The same check as above on a finished folder written here (config as train_dance writes it, a complete summary
   and its evaluation), so that it runs in seconds: train_dance returns before building the env."""
   env, ppo = train_dance.configs("deepmimic", "tiny", None)
+  env, _ = train_lib.check_config(env, ppo)  # The config as train() saves it (physics and reset pool resolved).
   clips, _, _, _ = train_dance.load_inputs("deepmimic", "tiny")
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   config = train_lib._run_config(env, ppo, train_dance.network_config("tiny"),  # pylint: disable=protected-access

@@ -13,6 +13,7 @@ dance policy or a `train_dance` run's `policy/`).
 """
 
 import argparse
+import json
 import os
 import pathlib
 import sys

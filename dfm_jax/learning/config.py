@@ -151,10 +151,13 @@ class DanceEnvConfig:
       raise ConfigError(f"DanceEnvConfig.action_mode: found {self.action_mode!r}; expected one of {ACTION_MODES}")
     check_fields(self, counts=("episode_length", "fld_start_stride", "warp_max_envs"),
                  positive=("ctrl_dt", "sim_dt", "action_scale", "head_action_gain", "tilt_limit_rad",
-                           "yaw_rate_sigma_sq", "command_resample_mean_s"),
+                           "yaw_rate_sigma_sq"),
                  nonnegative=("noise_level", "air_time_threshold_s", "head_orientation_gain", "yaw_rate_cmd_max",
                               "head_yaw_cmd_max"),
                  finite=("head_pitch_cmd_min", "head_pitch_cmd_max"), unit=(("zero_command_prob", True),))
+    if not self.command_resample_mean_s > 0:  # inf: the command is never redrawn (task_eval's fixed commands).
+      raise ConfigError(f"DanceEnvConfig.command_resample_mean_s: found {self.command_resample_mean_s}; expected > 0 "
+                        "(inf: never redrawn)")
     check_fields(self.noise, nonnegative=tuple(f.name for f in dataclasses.fields(self.noise)))
     check_fields(self.reward_scales, finite=tuple(f.name for f in dataclasses.fields(self.reward_scales)))
     ratio = self.ctrl_dt / self.sim_dt
