@@ -35,6 +35,8 @@ def test_motion_flags_and_bad_sets_are_refused(tmp_path, capsys):
     evaluate.main(["--motions", str(tmp_path), "--clips", "3", "--out", str(tmp_path / "o")])
   assert e.value.code == 2
   (tmp_path / "set").mkdir()
-  assert evaluate.main(["--motions", str(tmp_path / "set"), "--out", str(tmp_path / "o")]) == 2
+  with pytest.raises(SystemExit) as e:
+    evaluate.main(["--motions", str(tmp_path / "set"), "--out", str(tmp_path / "o")])
+  assert e.value.code == 2
   assert "set: field 'folder': found no .npz or .csv files" in capsys.readouterr().err
   assert not (tmp_path / "o").exists()

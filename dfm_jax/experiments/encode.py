@@ -54,7 +54,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                  help="whose motion library to encode (the PAE's input width is its joint count)")
   p.add_argument("--eval-only", action="store_true", help="load models instead of training them")
   p.add_argument("--models-dir", type=pathlib.Path, default=None,
-                 help="with --eval-only: load DIR/dfm and DIR/fld (default: the committed models)")
+                 help="with --eval-only or --finetune: load DIR/dfm and DIR/fld (default: the committed models)")
   p.add_argument("--save-models", type=pathlib.Path, default=None,
                  help="write the trained models as DIR/dfm and DIR/fld (npz + json, committable)")
   p.add_argument("--clips", type=int, default=None, help="evaluate N clips spread over the library (default all)")
@@ -116,8 +116,9 @@ def check_args(args: argparse.Namespace) -> None:
   if args.synthetic_dances < 0:
     raise ValueError(f"--synthetic-dances {args.synthetic_dances}: expected >= 0")
   if args.models_dir is not None:
-    if not args.eval_only:
-      raise ValueError("--models-dir is read with --eval-only only; add --eval-only (or use --save-models DIR)")
+    if not (args.eval_only or getattr(args, "finetune", False)):
+      raise ValueError("--models-dir is read with --eval-only or --finetune only; add one of them (or use --save-models "
+                       "DIR to write models)")
     missing = [str(args.models_dir / n) for n in MODELS if not (args.models_dir / n / "config.json").is_file()]
     if missing:
       raise ValueError(f"--models-dir {args.models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and "
