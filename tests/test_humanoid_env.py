@@ -57,7 +57,8 @@ def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys):
   again, _, _ = inputs({"clips": labels}, None, trained_clips=True, robot="mit_humanoid")
   np.testing.assert_array_equal(again[1].qpos, clips[1].qpos)
   for argv, message in [(["--robot", "mit_humanoid"], "the committed PAE is aibo's"),
-                        (["--robot", "mit_humanoid", "--tiny", "--conditioning", "deepmimic"], "synthetic clips")]:
+                        (["--robot", "mit_humanoid", "--tiny", "--conditioning", "deepmimic"], "synthetic clips"),
+                        (["--robot", "mit_humanoid", "--models-dir", str(tmp_path / "nowhere")], "no PAE model at")]:
     with pytest.raises(SystemExit):
       train_dance.main(["--out", str(tmp_path / "run"), *argv])
     assert message in capsys.readouterr().err

@@ -5,7 +5,7 @@
     python -m dfm_jax.experiments.train_dance --out /tmp/t --tiny            # tests: a tiny learnable task
     python -m dfm_jax.experiments.train_dance --out runs/mine --motions my_clips/ --include-library \
         --models-dir models/mine                                              # your own motion set
-    python -m dfm_jax.experiments.train_dance --out runs/h --robot mit_humanoid --pae runs/encode_h/models/dfm
+    python -m dfm_jax.experiments.train_dance --out runs/h --robot mit_humanoid --models-dir runs/encode_h/models
 
 With --motions the policy imitates that set (plus the library with --include-library), encoded by the PAE of
 --models-dir (from `encode --motions ... --save-models DIR`) or the committed one; the set's reconstruction error is
@@ -82,9 +82,10 @@ def apply_overrides(env: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network
   return env, ppo, network
 
 
-def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT, pae: pathlib.Path | None = None):
-  """(clips, PAE model or None, representation API or None, representation name). The PAE: the one saved in
-  `pae` (representation name 'path:<pae>'), else aibo's committed one."""
+def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
+                models_dir: pathlib.Path | None = None):
+  """(clips, PAE model or None, representation API or None, representation name). The PAE: `models_dir`/<conditioning>
+  as `encode --save-models DIR` writes it (representation name 'path:<folder>'), else aibo's committed one."""
   if mode == "tiny":
     clips = tiny.synthetic_clips(tiny.TINY_NUM_CLIPS, tiny.TINY_NUM_FRAMES, TINY_TASK_AMPLITUDE,
                                     TINY_TASK_OFFSET)
@@ -98,14 +99,14 @@ def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
   if conditioning == "deepmimic":
     return clips, None, None, ""
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  if pae is not None:
-    return clips, rep.load_model(pae), rep, f"path:{pae}"
+  if models_dir is not None:
+    return clips, rep.load_model(models_dir / conditioning), rep, f"path:{models_dir / conditioning}"
   return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
 
 
 def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
-  """(clips, model, representation name) for --motions: the user's set (plus `clips` with --include-library), the
-  PAE of --models-dir if given, and the quality-gate warning printed before anything compiles."""
+  """(clips, model, representation name) for --motions: the user's set (plus `clips` with --include-library) and the
+  quality-gate warning, printed before anything compiles."""
   from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel
   try:
     user = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
@@ -114,10 +115,6 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
     raise SystemExit(2) from None
   print(f"motion set: {motion_set.describe(user)}", flush=True)
   baseline = clips[::max(1, len(clips) // 10)][:10]
-  if args.models_dir is not None and conditioning != "deepmimic":
-    from dfm_jax import representation as rep_lib  # pylint: disable=import-outside-toplevel
-    model = rep_lib.load_model(args.models_dir / conditioning)
-    rep_name = str(args.models_dir / conditioning)
   if model is not None:
     base = float(np.mean(motion_set.reconstruction_mae(model, baseline)))
     maes = motion_set.reconstruction_mae(model, user)
@@ -155,9 +152,9 @@ def main(argv=None) -> int:
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
   parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
                       help="robots/<name>/: the env's robot and its motion library")
-  parser.add_argument("--pae", type=pathlib.Path, default=None,
-                      help="PAE model folder for dfm/fld (encode --save-models DIR writes DIR/dfm, DIR/fld); default: "
-                           "aibo's committed model")
+  parser.add_argument("--models-dir", type=pathlib.Path, default=None,
+                      help="the PAE of DIR/<conditioning> for dfm/fld, as `encode --save-models DIR` writes it (a "
+                           "motion set's or another robot's); default: aibo's committed models")
   parser.add_argument("--tiny", action="store_true", help="synthetic clips, tiny untrained PAE (tests)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
   parser.add_argument("--num-timesteps", type=int, default=None)
@@ -171,21 +168,20 @@ def main(argv=None) -> int:
   m = parser.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
   m.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
   m.add_argument("--include-library", action="store_true", help="with --motions: imitate the library as well")
-  m.add_argument("--models-dir", type=pathlib.Path, help="with --motions: the PAE of DIR/<conditioning> (encode "
-                 "--save-models DIR) instead of the committed one")
   m.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
   m.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
   args = parser.parse_args(argv)
-  if not args.motions and (args.include_library or args.models_dir or args.csv_fps or args.extend):
-    parser.error("--include-library, --models-dir, --csv-fps, --extend: only with --motions PATH...")
-  if args.pae is not None and args.models_dir is not None:
-    parser.error("--pae DIR and --models-dir DIR both name the PAE: expected one of them")
+  if not args.motions and (args.include_library or args.csv_fps or args.extend):
+    parser.error("--include-library, --csv-fps, --extend: only with --motions PATH...")
   if args.robot != robots.DEFAULT_ROBOT and (args.tiny or args.motions):
     parser.error(f"--robot {args.robot}: --tiny's synthetic clips and --motions sets are aibo's; use its library")
-  if args.robot != robots.DEFAULT_ROBOT and args.conditioning != "deepmimic" and args.pae is None:
-    parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: the committed PAE is aibo's; pass --pae "
-                 f"DIR/{args.conditioning} from python -m dfm_jax.experiments.encode --robot {args.robot} "
-                 "--save-models DIR")
+  if args.robot != robots.DEFAULT_ROBOT and args.conditioning != "deepmimic" and args.models_dir is None:
+    parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: the committed PAE is aibo's; pass "
+                 f"--models-dir DIR from python -m dfm_jax.experiments.encode --robot {args.robot} --save-models DIR")
+  if args.models_dir is not None and args.conditioning != "deepmimic" and \
+      not (args.models_dir / args.conditioning / "config.json").is_file():
+    parser.error(f"--models-dir {args.models_dir}: no PAE model at {args.models_dir / args.conditioning}; expected "
+                 "DIR/dfm and DIR/fld as `python -m dfm_jax.experiments.encode --save-models DIR` writes them")
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
     print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "
@@ -198,7 +194,7 @@ def main(argv=None) -> int:
     parser.error(str(e))
   try:
     train.check_config(env_cfg, ppo)  # Before the inputs load and the PAE compiles.
-    clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode, env_cfg.robot, args.pae)
+    clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode, env_cfg.robot, args.models_dir)
     if args.motions:
       clips, model, rep_name = motion_inputs(args, clips, model, rep_name, env_cfg.conditioning)
     table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
