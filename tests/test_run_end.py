@@ -118,3 +118,21 @@ def test_rerunning_a_finished_curriculum_changes_nothing(tmp_path, capsys):
   printed = capsys.readouterr().out
   assert "already finished" in printed and "head_angle_rmse_rad 0.120 rad" in printed
   assert _files(tmp_path) == before
+
+
+def test_more_steps_asked_of_a_run_folder_train_it_on(tmp_path):
+  """A larger ppo.num_timesteps and nothing else changed: the folder's config takes the new total (training goes on
+  from the last checkpoint); a total it has already trained leaves the folder as it is; any other change is refused."""
+  env, ppo = train_dance.configs("deepmimic", "tiny", None)
+  env, _ = train_lib.check_config(env, ppo)
+  config = lambda p: train_lib._run_config(env, p, train_dance.network_config("tiny"),  # pylint: disable=protected-access
+                                           ["a@1"], "")
+  prepare = train_lib._prepare_run_dir  # pylint: disable=protected-access
+  assert prepare(tmp_path, config(ppo)) == 0
+  saved = lambda: json.loads((tmp_path / "config.json").read_text())
+  more = ppo.replace(num_timesteps=2 * ppo.num_timesteps)
+  assert prepare(tmp_path, config(more)) == 0 and saved() == config(more)
+  assert prepare(tmp_path, config(ppo)) == 0 and saved() == config(ppo)  # Fewer: nothing trained yet, so it is taken.
+  with pytest.raises(train_lib.ConfigError, match="ppo.num_timesteps alone may grow"):
+    prepare(tmp_path, config(more.replace(learning_rate=1e-4)))
+  assert saved() == config(ppo)

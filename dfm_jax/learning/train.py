@@ -8,7 +8,8 @@ Resume restores the normaliser and the policy and value params of the last check
 state and the adaptive learning rate. A resumed run counts the steps of its last checkpoint as an offset, trains only
 the remaining epochs (same epoch size, so the same compiled program), and ends at the same total step count as an
 uninterrupted run. metrics.csv keeps the rows up to that checkpoint and rebuilds any that a kill lost (a kill after a
-checkpoint, before its row was written) from the checkpoints' own records.
+checkpoint, before its row was written) from the checkpoints' own records. Asked for more steps (a larger
+ppo.num_timesteps, nothing else changed), a run trains on from its last checkpoint to the new total.
 
 Divergence: an epoch with a non-finite loss, gradient or parameter ends the run with `TrainingError`; its checkpoint
 is not written, so the last checkpoint and `policy/` stay the last good ones.
@@ -184,16 +185,25 @@ def _prepare_run_dir(run_dir: pathlib.Path, config: dict) -> int:
     for name, cls in (("env", DanceEnvConfig), ("ppo", PPOConfig), ("network", NetworkConfig)):
       if isinstance(saved.get(name), dict):
         saved[name] = cls.from_json(saved[name], f"{path}: {name}").to_json()
-    if saved != config:
+    if saved != config and not _only_more_steps(saved, config):
       diff = sorted(k for k in set(saved) | set(config) if saved.get(k) != config.get(k))
       raise ConfigError(f"{path}: run folder holds a different config (sections {diff} differ); expected the same "
-                        "config to resume, or use a new --out folder")
-  else:
+                        "config to resume (ppo.num_timesteps alone may grow, to train on), or use a new --out folder")
+  latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
+  offset = latest[0] if latest else 0
+  # A new folder, or more steps asked than the run has trained: the config on disk becomes this one.
+  if not path.exists() or (saved != config and config["ppo"]["num_timesteps"] > offset):
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(config, indent=2, sort_keys=True))
     tmp.rename(path)
-  latest = policy_lib.latest_checkpoint(run_dir / "checkpoints")
-  return latest[0] if latest else 0
+  return offset
+
+
+def _only_more_steps(saved: dict, config: dict) -> bool:
+  """Whether the two run configs differ in ppo.num_timesteps alone (a finished run asked to train on)."""
+  if not (isinstance(saved.get("ppo"), dict) and isinstance(config.get("ppo"), dict)):
+    return False
+  return {**saved, "ppo": {**saved["ppo"], "num_timesteps": config["ppo"]["num_timesteps"]}} == config
 
 
 def check_config(env_cfg: DanceEnvConfig, ppo: PPOConfig) -> tuple[DanceEnvConfig, str]:
@@ -271,8 +281,8 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
   finished = finished_summary(run_dir)
   if finished is not None and finished["env_steps"] >= plan.total_steps:
     print_fn(f"run folder {run_dir} already finished: {finished['env_steps']:,d} env steps, imitation reward "
-             f"{finished['imitation_reward']:.3f} per step (summary.json); nothing trained, nothing written. A new "
-             "--out starts another run")
+             f"{finished['imitation_reward']:.3f} per step (summary.json); nothing trained, nothing written. A larger "
+             "--num-timesteps trains it on; a new --out starts another run")
     return finished
   print_fn(f"run folder: {run_dir.resolve()}")
   print_fn(physics)
