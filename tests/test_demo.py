@@ -3,6 +3,7 @@ and nothing is skipped (the demo is what a newcomer runs first)."""
 
 import json
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -24,3 +25,35 @@ def test_tiny_demo_writes_videos_and_figures(tmp_path):
   for path in summary["figures"]:
     with Image.open(path) as png:
       assert png.size[0] > 100
+
+
+def _motion_folder(root):
+  from dfm_jax.motion import io, library  # pylint: disable=import-outside-toplevel
+  for name, frames, loop in (("gait", 148, True), ("hop", 120, False)):
+    q, v = library.get("side_sway" if loop else "bounce").evaluate(np.arange(frames) / 100.0)
+    io.save_npz(library.build_clip("side_sway").replace(name=name, qpos=q, qvel=v, loop=loop), root / f"{name}.npz")
+  return root
+
+
+def test_demo_shows_a_motion_set_and_refuses_bad_input(tmp_path, capsys):
+  """With --motions the demo's clips (videos, Figs. 4-5) and its transition pair are the user's; flags that do not fit
+  and bad files end it with one line and no output folder."""
+  from dfm_jax.experiments import demo  # pylint: disable=import-outside-toplevel
+  (tmp_path / "set").mkdir()
+  folder = _motion_folder(tmp_path / "set")
+  args = demo.parse_args(["--motions", str(folder), "--out", str(tmp_path / "o")])
+  clips, pair = demo.demo_clips(args)
+  assert [c.name for c in clips] == ["gait", "hop"] and [c.name for c in pair] == ["gait", "hop"]
+  assert [c.num_frames for c in clips] == [148, 120]
+  one = demo.parse_args(["--motions", str(folder / "gait.npz"), "--out", str(tmp_path / "o")])
+  assert [c.name for c in demo.demo_clips(one)[1]] == list(demo.TRANSITION)  # A set of one: the library's pair.
+  for argv, message in [(["--motions", str(folder), "--dances", "head_bob"], "expected no --dances"),
+                        (["--extend", "hold"], "only with --motions"),
+                        (["--models-dir", str(tmp_path / "nowhere")], "no PAE model at")]:
+    with pytest.raises(SystemExit):
+      demo.parse_args([*argv, "--out", str(tmp_path / "o")])
+    assert message in capsys.readouterr().err
+  (folder / "bad.npz").write_bytes(b"not a zip")
+  with pytest.raises(SystemExit) as e:
+    demo.main(["--motions", str(folder), "--out", str(tmp_path / "o")])
+  assert e.value.code == 2 and "bad.npz" in capsys.readouterr().err and not (tmp_path / "o").exists()

@@ -23,3 +23,27 @@ def fail(message: str, code: int = 2):
   """Ends the entry point with `error: MESSAGE` on one line and exit status 2 (no traceback)."""
   print(f"error: {message}", file=sys.stderr, flush=True)
   raise SystemExit(code)
+
+
+def add_motion_set(parser):
+  """`--motions PATH...`, `--csv-fps`, `--extend` (dfm_jax.motion.motion_set); returns their group, for the flags that
+  an entry point adds to them."""
+  group = parser.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
+  group.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
+  group.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
+  group.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
+  return group
+
+
+def load_motion_set(args, prefix: str = "") -> list | None:
+  """The clips of `--motions` (None without it), described on one line; a bad file ends the entry point with its
+  MotionError (file, field and fix) before anything is written."""
+  if not args.motions:
+    return None
+  from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel  # only with --motions
+  try:
+    clips = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
+  except MotionError as e:
+    fail(str(e))
+  print(f"{prefix}motion set: {motion_set.describe(clips)}", flush=True)
+  return clips

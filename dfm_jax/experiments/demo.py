@@ -2,12 +2,14 @@
 
     python -m dfm_jax.experiments.demo --out runs/demo
     python -m dfm_jax.experiments.demo --policy runs/train_dance-<stamp>/policy  # your own policy
+    python -m dfm_jax.experiments.demo --motions my_clips/ --models-dir models/mine --policy runs/mine/policy
 
 Always: the designer's reference dances played kinematically (GIF). With the committed representation models
 (dfm_jax/representation/models/): Figs. 4-6 of the representation (reconstruction, latents, frequency vs speed).
 With the committed DFM dance policy (dfm_jax/learning/policies/dfm/, or `--policy DIR`) as well: the policy dancing each clip beside its
 reference (GIF), a latent transition between two dances (GIF), Fig. 4 with the policy's joint angles and Fig. 7
-(head joint velocities through a transition). Anything missing is listed under `skipped` in summary.json with the
+(head joint velocities through a transition). With --motions the videos and Figs. 4-5 show your clips instead of
+library dances (the transition: your first two clips), encoded by the PAE of --models-dir. Anything missing is listed under `skipped` in summary.json with the
 command that produces it. The policy runs in its own env config with noise off; `--set env.FIELD=VALUE` changes it
 after that, and the effective one is written to config.json.
 """
@@ -47,6 +49,9 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of one video panel")
   p.add_argument("--fps", type=float, default=25.0, help="video frame rate (GIF: 25 or 50 are exact)")
   p.add_argument("--tiny", action="store_true", help="smoke test: tiny videos, one dance")
+  p.add_argument("--models-dir", type=pathlib.Path, default=None,
+                 help="the PAE of DIR/dfm and DIR/fld, as `encode --save-models DIR` writes it (default: committed)")
+  cli.add_motion_set(p)
   p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                  help="override any DanceEnvConfig field of the policy's env (after noise off), e.g. "
                       "env.noise_level=1 (section: env)")
@@ -56,6 +61,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     overrides.apply_all({"env": DanceEnvConfig()}, args.set)
   except ValueError as e:
     p.error(str(e))
+  if args.motions and args.dances != list(DEFAULT_DANCES):
+    p.error("--motions shows your clips: expected no --dances with it")
+  if not args.motions and (args.csv_fps or args.extend):
+    p.error("--csv-fps, --extend: only with --motions PATH...")
+  missing = [str(args.models_dir / n) for n in ("dfm", "fld")
+             if args.models_dir is not None and not (args.models_dir / n / "config.json").is_file()]
+  if missing:
+    p.error(f"--models-dir {args.models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and DIR/fld as "
+            "`python -m dfm_jax.experiments.encode --save-models DIR` writes them")
   unknown = [d for d in args.dances + list(TRANSITION) if d not in library.dance_names()]
   if unknown:
     p.error(f"--dances: unknown {unknown}; known: {', '.join(library.dance_names())}")
@@ -79,26 +93,40 @@ def _save_figure(fig, path: pathlib.Path) -> pathlib.Path:
   return path
 
 
-def render_references(args, out: pathlib.Path) -> list[str]:
-  """Kinematic playback of each dance (no policy, no physics): the first thing to look at."""
+def demo_clips(args) -> tuple[list, tuple]:
+  """(the clips to show, the transition's pair of clips): the user's set with --motions (its first two clips, or the
+  library's pair for a set of one), else the library dances of --dances."""
+  clips = cli.load_motion_set(args, "[demo] ")
+  if clips is None:
+    clips = [library.build_clip(n) for n in args.dances]
+  elif args.tiny:
+    clips = clips[:1]
+  pair = tuple(clips[:2]) if args.motions and len(clips) >= 2 else tuple(library.build_clip(n) for n in TRANSITION)
+  return clips, pair
+
+
+def render_references(args, clips, out: pathlib.Path) -> list[str]:
+  """Kinematic playback of each clip (no policy, no physics): the first thing to look at."""
   paths = []
-  for name in args.dances:
-    clip = library.build_clip(name)
+  for clip in clips:
     frames = viz.render_clip(clip, fps=args.fps, size=args.size, duration_s=args.seconds)
-    paths.append(str(viz.write_gif(frames, out / f"reference_{name}.gif", fps=args.fps)))
+    paths.append(str(viz.write_gif(frames, out / f"reference_{clip.name}.gif", fps=args.fps)))
     print(f"[demo] {paths[-1]} ({len(frames)} frames)", flush=True)
   return paths
 
 
-def load_representation():
+def load_representation(models_dir: pathlib.Path | None = None):
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  if models_dir is not None:
+    return {name: rep.load_model(models_dir / name) for name in ("dfm", "fld")}
   return {name: rep.load_committed(name) for name in ("dfm", "fld")}
 
 
-def representation_figures(models, out: pathlib.Path) -> list[str]:
-  """Figs. 4-6 of the representation stage, drawn by the encode experiment's own plotting code."""
+def representation_figures(models, out: pathlib.Path, clip=None) -> list[str]:
+  """Figs. 4-6 of the representation stage, drawn by the encode experiment's own plotting code: Figs. 4-5 on `clip`
+  (default rear_leg_alternate), Fig. 6 on the library's head_bob at its five speeds."""
   from dfm_jax.experiments import encode  # pylint: disable=import-outside-toplevel
-  clip = library.build_clip("rear_leg_alternate")
+  clip = clip if clip is not None else library.build_clip("rear_leg_alternate")
   data = encode.frequency_vs_speed(models, library, "head_bob")
   return [str(encode.plot_reconstruction(models, clip, out)), str(encode.plot_latents(models, clip, out)),
           str(encode.plot_frequency_vs_speed(data, out))]
@@ -122,7 +150,7 @@ def plot_policy_tracking(result, clip_name: str, out: pathlib.Path) -> pathlib.P
   return _save_figure(fig, out / "fig4_policy_tracking.png")
 
 
-def plot_transition(result, switch_s: float, out: pathlib.Path) -> pathlib.Path:
+def plot_transition(result, switch_s: float, names: tuple[str, str], out: pathlib.Path) -> pathlib.Path:
   """Fig. 7: head pitch and yaw velocity through A -> B; reference switched hard vs DFM policy (latent blend)."""
   t = np.arange(result.qpos.shape[0]) / result.fps
   fig, axes = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True)
@@ -135,12 +163,12 @@ def plot_transition(result, switch_s: float, out: pathlib.Path) -> pathlib.Path:
     ax.axvspan(switch_s, t[-1], color="tab:red", alpha=0.08)
     ax.set_ylabel(f"{joint} [rad/s]")
   axes[0].legend(loc="upper right", fontsize=8)
-  axes[0].set_title(f"{TRANSITION[0]} (blue) -> {TRANSITION[1]} (red) at {switch_s:g} s")
+  axes[0].set_title(f"{names[0]} (blue) -> {names[1]} (red) at {switch_s:g} s")
   axes[-1].set_xlabel("time [s]")
   return _save_figure(fig, out / "fig7_transition.png")
 
 
-def policy_outputs(args, models, out: pathlib.Path) -> dict[str, list[str]]:
+def policy_outputs(args, models, clips, pair, out: pathlib.Path) -> dict[str, list[str]]:
   """The DFM policy (committed, or --policy) dancing each clip and a transition (videos), Figs. 4 and 7."""
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
@@ -156,10 +184,9 @@ def policy_outputs(args, models, out: pathlib.Path) -> dict[str, list[str]]:
   env_config = overrides.apply_all({"env": env_config.replace(noise_level=0.0)}, args.set)["env"]
   atomic.write_json(out / "config.json", {"env": env_config.to_json(), "overrides": args.set})
   steps = int(round(args.seconds * robot.MOTION_FPS))
-  clips = [library.build_clip(n) for n in args.dances]
   env = DanceEnv(env_config, build_reference_table(clips, env_config, models["dfm"]))
   videos, figures = [], []
-  for i, name in enumerate(args.dances):
+  for i, name in enumerate(c.name for c in clips):
     result = ro.rollout(env, policy, clip=i, num_steps=steps)
     frames = viz.render_rollout(result.qpos, result.q_ref, fps=args.fps, size=args.size,
                                 labels=("DFM policy", "reference"))
@@ -169,19 +196,18 @@ def policy_outputs(args, models, out: pathlib.Path) -> dict[str, list[str]]:
     if i == 0:
       figures.append(str(plot_policy_tracking(result, name, out)))
   switch_s = max(args.seconds / 2, 0.1)
-  table = ro.transition_table(models["dfm"], library.build_clip(TRANSITION[0]), library.build_clip(TRANSITION[1]),
-                              switch_s, duration_s=args.seconds + 0.02)
+  table = ro.transition_table(models["dfm"], pair[0], pair[1], switch_s, duration_s=args.seconds + 0.02)
   result = ro.rollout(DanceEnv(env_config, table), policy, clip=0, num_steps=steps)
   frames = viz.render_rollout(result.qpos, result.q_ref, fps=args.fps, size=args.size,
                               labels=("DFM policy", "reference (hard switch)"))
-  videos.append(str(viz.write_gif(frames, out / f"transition_{TRANSITION[0]}_to_{TRANSITION[1]}.gif",
-                                  fps=args.fps)))
-  figures.append(str(plot_transition(result, switch_s, out)))
+  videos.append(str(viz.write_gif(frames, out / f"transition_{pair[0].name}_to_{pair[1].name}.gif", fps=args.fps)))
+  figures.append(str(plot_transition(result, switch_s, (pair[0].name, pair[1].name), out)))
   return {"videos": videos, "figures": figures}
 
 
 def main(argv=None) -> dict:
   args = parse_args(argv)
+  clips, pair = demo_clips(args)  # A bad motion file ends the demo here, before its folder exists.
   try:
     backend = viz.gl.ensure_headless()
   except viz.gl.RenderUnavailable as e:
@@ -190,9 +216,9 @@ def main(argv=None) -> dict:
   out.mkdir(parents=True, exist_ok=True)
   start = time.perf_counter()
   print(f"[demo] output folder {out}; renderer {backend}", flush=True)
-  summary = {"videos": render_references(args, out), "figures": [], "skipped": []}
+  summary = {"videos": render_references(args, clips, out), "figures": [], "skipped": []}
   try:
-    models = load_representation()
+    models = load_representation(args.models_dir)
   except FileNotFoundError as err:
     models = None
     summary["skipped"].append({"what": "representation Figs. 4-6, and everything with the policy (it needs them)",
@@ -203,9 +229,9 @@ def main(argv=None) -> dict:
                                  "why": f"no committed DFM policy at {ro.committed_policy_dir('dfm')}",
                                  "command": ro.TRAIN_COMMAND})
   if models is not None:
-    summary["figures"] += representation_figures(models, out)
+    summary["figures"] += representation_figures(models, out, clips[0] if args.motions else None)
     try:
-      extra = policy_outputs(args, models, out)
+      extra = policy_outputs(args, models, clips, pair, out)
       summary["videos"] += extra["videos"]
       summary["figures"] += extra["figures"]
     except FileNotFoundError as err:

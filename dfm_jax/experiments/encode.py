@@ -63,13 +63,10 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--dance", default=None, help="dance for Fig. 4/5 (default: rear_leg_alternate)")
   p.add_argument("--speed-dance", default=None, help="dance for Fig. 6 (default: head_bob)")
   p.add_argument("--no-progress", action="store_true")
-  m = p.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
-  m.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
+  m = cli.add_motion_set(p)
   m.add_argument("--include-library", action="store_true", help="with --motions: train on the library as well")
   m.add_argument("--finetune", action="store_true",
                  help="with --motions: start from the committed models (or --models-dir) and train --iterations more")
-  m.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
-  m.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
   g = p.add_argument_group("PAEConfig overrides (defaults: DFM Table I)")
   g.add_argument("--iterations", type=int)
   g.add_argument("--window", type=int)
@@ -354,16 +351,7 @@ def plot_frequency_vs_speed(data: dict, out: pathlib.Path) -> pathlib.Path:
 
 def load_motions(args) -> list | None:
   """The user's motion set (before the run folder exists), or None without --motions; bad files exit 2."""
-  if not args.motions:
-    return None
-  from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel
-  try:
-    clips = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
-  except MotionError as e:
-    print(f"error: {e}", file=sys.stderr)
-    raise SystemExit(2) from None
-  print(f"[encode] motion set: {motion_set.describe(clips)}", flush=True)
-  return clips
+  return cli.load_motion_set(args, "[encode] ")
 
 
 def main(argv=None) -> dict:

@@ -277,10 +277,7 @@ def main(argv=None) -> int:
   parser.add_argument("--trained-clips", action="store_true",
                       help="evaluate each policy on the clips it was trained on (default: all 170 clips)")
   cli.add_out(parser, "evaluate")
-  m = parser.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
-  m.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
-  m.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
-  m.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
+  cli.add_motion_set(parser)
   args = parser.parse_args(argv)
   committed = [] if args.robot != robots.DEFAULT_ROBOT else [
       policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic") if (policy_lib.POLICIES_DIR / n).exists()]
@@ -301,14 +298,7 @@ def main(argv=None) -> int:
     parser.error("--motions evaluates the whole set: expected no --clips, --speeds or --trained-clips with it")
   if args.motions and args.robot != robots.DEFAULT_ROBOT:
     parser.error(f"--motions with --robot {args.robot}: motion sets are aibo clips; leave --robot out")
-  motions = None
-  if args.motions:
-    from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel
-    try:
-      motions = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
-    except MotionError as e:
-      cli.fail(str(e))
-    print(f"motion set: {motion_set.describe(motions)}", flush=True)
+  motions = cli.load_motion_set(args)
   if not folders:
     raise FileNotFoundError(f"No committed policies under {policy_lib.POLICIES_DIR}; train one with "
                             "python -m dfm_jax.experiments.train_dance and pass --policy DIR/policy")

@@ -107,13 +107,8 @@ def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
 def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
   """(clips, model, representation name) for --motions: the user's set (plus `clips` with --include-library) and the
   quality-gate warning, printed before anything compiles."""
-  from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel
-  try:
-    user = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
-  except MotionError as e:
-    print(f"error: {e}", file=sys.stderr)
-    raise SystemExit(2) from None
-  print(f"motion set: {motion_set.describe(user)}", flush=True)
+  from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
+  user = cli.load_motion_set(args)
   baseline = clips[::max(1, len(clips) // 10)][:10]
   if model is not None:
     base = float(np.mean(motion_set.reconstruction_mae(model, baseline)))
@@ -165,11 +160,8 @@ def main(argv=None) -> int:
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
-  m = parser.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
-  m.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
+  m = cli.add_motion_set(parser)
   m.add_argument("--include-library", action="store_true", help="with --motions: imitate the library as well")
-  m.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
-  m.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
   args = parser.parse_args(argv)
   if not args.motions and (args.include_library or args.csv_fps or args.extend):
     parser.error("--include-library, --csv-fps, --extend: only with --motions PATH...")
