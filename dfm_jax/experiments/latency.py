@@ -1,6 +1,6 @@
 """Latency of one controller step on one CPU core, encoder and decoder included.
 
-    python -m dfm_jax.experiments.latency                  # the committed bundle
+    python -m dfm_jax.experiments.latency --out runs/latency   # the committed bundle; writes DIR/summary.json
     python -m dfm_jax.experiments.latency --full-size-random  # paper-size PAE (Table I) + 3 x 256 MLP, untrained
 
 Reports median and p99 in ms for plain dancing steps (one encode) and transition steps (two encodes + blend).
@@ -18,7 +18,8 @@ import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from dfm_jax import policy_io, robot  # noqa: E402
+from dfm_jax import atomic, policy_io, robot  # noqa: E402
+from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.inference import bundle as bundle_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
@@ -37,7 +38,8 @@ def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
       c.play(names[(k // 100) % len(names)])
     c.step(reading)
     (switching if c.status.mode == "transition" else dancing).append(c.status.step_ms)
-  stat = lambda x: {"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)), "samples": len(x)}
+  stat = lambda x: ({"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)), "max_ms": float(np.max(x)),
+                     "samples": len(x)} if x else None)  # A short run may hold no step of one kind.
   return {"dancing": stat(dancing), "transition": stat(switching), "all": stat(dancing + switching)}
 
 
@@ -55,21 +57,26 @@ def full_size_random_bundle() -> bundle_lib.ControllerBundle:
 
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  cli.add_out(p, "latency")
   p.add_argument("--bundle", type=pathlib.Path, default=bundle_lib.COMMITTED_BUNDLE)
   p.add_argument("--full-size-random", action="store_true")
   p.add_argument("--steps", type=int, default=2000)
   p.add_argument("--cpu", type=int, default=None)
   args = p.parse_args(argv)
+  if args.steps < 1:
+    p.error(f"--steps {args.steps}: expected at least 1 control step")
   try:
     b = full_size_random_bundle() if args.full_size_random else bundle_lib.load_bundle(args.bundle)
   except FileNotFoundError as e:
-    print(f"error: {e}", file=sys.stderr)
-    return 2
+    cli.fail(str(e))
   core = min(os.sched_getaffinity(0)) if args.cpu is None else args.cpu
   os.sched_setaffinity(0, {core})
   result = measure(b, args.steps)
-  result["cpu_core"] = core
+  result.update(cpu_core=core, bundle="full-size random" if args.full_size_random else str(args.bundle),
+                steps=args.steps)
+  atomic.write_json(args.out / "summary.json", result)
   print(json.dumps(result, indent=1))
+  print(f"results: {args.out / 'summary.json'}")
   return 0
 
 

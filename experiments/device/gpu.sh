@@ -34,6 +34,21 @@ export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_triton_gemm_any=true"
 export JAX_COMPILATION_CACHE_DIR="${JAX_COMPILATION_CACHE_DIR-}"
 RUNS=runs/gpu; mkdir -p "$RUNS"
 START=$(date +%s); DEADLINE=${DEADLINE:-540}  # seconds after start by which every step must have ended
+# The tool returns files of at most 16 MB: of each run's checkpoints keep only the latest (enough to resume it in a
+# later call: carry runs/gpu back), and the PAE models only when the encode step wrote them.
+pack() {
+  local excludes=() c steps d models; echo "kept checkpoints:"
+  for c in $(find "$RUNS" -type d -name checkpoints); do
+    steps=$(ls -d "$c"/*/ 2>/dev/null | sort); [ -n "$steps" ] || continue
+    echo "  $(echo "$steps" | tail -1)"
+    for d in $(echo "$steps" | head -n -1); do excludes+=(--exclude="${d%/}"); done
+  done
+  models=$([ -d "$RUNS/encode" ] && echo dfm_jax/representation/models)
+  tar czf "$OUT/runs.tgz" "${excludes[@]}" "$RUNS" $models 2>/dev/null; ls -la "$OUT"
+}
+# A call cut off by the device tool's limit (which shrinks to the device time left, and may be under DEADLINE) still
+# brings back what its runs wrote so far: their last checkpoints, summaries and logs.
+trap 'echo "=== cut off ($(date -u +%H:%M:%S)): packing what the runs wrote"; pack; exit 124' TERM INT
 left() { local l=$(( DEADLINE - ($(date +%s) - START) )); echo $(( l > 1 ? l : 1 )); }
 step() { echo "=== $1 ($(date -u +%H:%M:%S))"; }
 for s in "$@"; do
@@ -99,13 +114,4 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
   esac
 done
 wait; for f in "$OUT"/*_chain.log; do [ -f "$f" ] && { echo "--- $f"; tail -12 "$f"; }; done
-# The tool returns files of at most 16 MB: of each run's checkpoints keep only the latest (enough to resume it in a
-# later call: carry runs/gpu back), and the PAE models only when the encode step wrote them.
-excludes=(); echo "kept checkpoints:"
-for c in $(find "$RUNS" -type d -name checkpoints); do
-  steps=$(ls -d "$c"/*/ 2>/dev/null | sort); [ -n "$steps" ] || continue
-  echo "  $(echo "$steps" | tail -1)"
-  for d in $(echo "$steps" | head -n -1); do excludes+=(--exclude="${d%/}"); done
-done
-models=$([ -d "$RUNS/encode" ] && echo dfm_jax/representation/models)
-tar czf "$OUT/runs.tgz" "${excludes[@]}" "$RUNS" $models 2>/dev/null; ls -la "$OUT"
+pack
