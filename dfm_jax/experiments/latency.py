@@ -25,22 +25,30 @@ from dfm_jax.inference import runtime  # noqa: E402
 
 
 def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
+  """Times `steps` controller steps, switching dance every 100 steps. The joint positions read follow the controller's
+  own targets (joint velocities read as 0: the step's cost does not depend on them), so every step runs the whole
+  pipeline: a constant reading would be taken for a dead sensor after a second and the controller would hold
+  (runtime's `frozen_steps`)."""
   c = runtime.DanceController(b)
   names = b.dance_names
-  reading = runtime.SensorReading(robot.HOME_QPOS.copy(), np.zeros(14), np.ones(4), np.array([0, 0, 9.81]),
-                                  np.zeros(3))
+  read = lambda q: runtime.SensorReading(q, np.zeros(14), np.ones(4), np.array([0, 0, 9.81]), np.zeros(3))
+  reading = read(robot.HOME_QPOS.copy())
   c.play(names[0])
   for _ in range(20):
-    c.step(reading)
-  dancing, switching = [], []
+    reading = read(c.step(reading))
+  times = {"dancing": [], "transition": []}
   for k in range(steps):
     if k % 100 == 0:
       c.play(names[(k // 100) % len(names)])
-    c.step(reading)
-    (switching if c.status.mode == "transition" else dancing).append(c.status.step_ms)
+    reading = read(c.step(reading))
+    if c.status.mode not in times:
+      raise RuntimeError(f"latency: step {k} ran in mode {c.status.mode!r} (faults {c.status.faults}), not the whole "
+                         "pipeline; its time would not be a control step's")
+    times[c.status.mode].append(c.status.step_ms)
   stat = lambda x: ({"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)), "max_ms": float(np.max(x)),
                      "samples": len(x)} if x else None)  # A short run may hold no step of one kind.
-  return {"dancing": stat(dancing), "transition": stat(switching), "all": stat(dancing + switching)}
+  return {"dancing": stat(times["dancing"]), "transition": stat(times["transition"]),
+          "all": stat(times["dancing"] + times["transition"])}
 
 
 def full_size_random_bundle() -> bundle_lib.ControllerBundle:
