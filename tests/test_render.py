@@ -79,3 +79,18 @@ def test_gif_round_trip(tmp_path, clip):
   assert not list(tmp_path.glob(".*.tmp"))
   with pytest.raises(ValueError, match="uint8"):
     viz.write_gif(frames.astype(np.float32), tmp_path / "bad.gif")
+
+
+def test_the_humanoid_renders_walking_along_its_path():
+  """Another robot's scene: a gait's full qpos (pelvis path + 18 joints) drawn in robots/mit_humanoid/scene.xml."""
+  from dfm_jax import robots  # pylint: disable=import-outside-toplevel
+  from dfm_jax.motion import humanoid_gaits  # pylint: disable=import-outside-toplevel
+  gait = humanoid_gaits.generate(robots.load_robot("mit_humanoid"), humanoid_gaits.gaits()[3], strides=1)
+  full = gait.full_qpos()
+  assert full.shape == (gait.num_frames, 7 + 18)
+  np.testing.assert_allclose(np.linalg.norm(full[:, 3:7], axis=1), 1.0, atol=1e-9)  # unit quaternions
+  frames = viz.render_rollout(full, None, fps=10, size=SIZE, labels=None, robot_name="mit_humanoid")
+  assert frames.shape[1:] == (SIZE[1], SIZE[0], 3) and frames.shape[0] >= 2 and frames.std() > 5
+  assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0.5  # it moved
+  with pytest.raises(ValueError, match="mit_humanoid's joint_names"):
+    viz.full_qpos(np.zeros((3, 14)), robot_name="mit_humanoid")

@@ -230,7 +230,7 @@ def render_beside_reference(result: dict, out: pathlib.Path, num_clips: int = 2,
   paths = []
   for i, clip in enumerate(result["clips"][:num_clips]):
     frames = viz.render_rollout(result["qpos"][i, :steps], result["q_ref"][i, :steps], fps=fps, size=size,
-                                labels=("policy", f"reference {clip.name}"))
+                                labels=("policy", f"reference {clip.name}"), robot_name=result["robot"])
     paths.append(str(viz.write_gif(frames, out / f"policy_{clip.name}_{clip.speed:g}x.gif", fps=fps)))
   return paths
 

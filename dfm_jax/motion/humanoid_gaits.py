@@ -20,6 +20,7 @@ import dataclasses
 import functools
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from dfm_jax import robots
 from dfm_jax.motion import processing
@@ -120,6 +121,12 @@ class GaitClip:
   @property
   def frames_per_stride(self) -> int:
     return int(round(self.gait.period * self.fps))
+
+  def full_qpos(self) -> np.ndarray:
+    """[T, 7 + J] MuJoCo qpos: the pelvis's path (position, yaw as the quaternion w, x, y, z) and the joints, e.g. to
+    render the gait walking rather than on the spot."""
+    quat = Rotation.from_euler("z", self.root_yaw[:, None]).as_quat()[:, [3, 0, 1, 2]]  # scipy's x, y, z, w -> w first
+    return np.concatenate([self.root_pos, quat, self.qpos], axis=1)
 
 
 def trunk_pose(gait: Gait, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

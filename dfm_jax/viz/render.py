@@ -1,9 +1,10 @@
-"""Headless rendering of aibo trajectories with `mujoco.Renderer`: a simulated rollout next to the reference pose
+"""Headless rendering of a robot's trajectories with `mujoco.Renderer`: a simulated rollout next to the reference pose
 played kinematically (qpos set, mj_forward, no physics), or a reference clip alone.
 
-Trajectories are full MuJoCo qpos [T, 21] (trunk position 3, quaternion 4, joints 14 in `robot.JOINT_NAMES` order)
-at the control rate (100 Hz); joint-only references [T, 14] get the trunk of the scene's `home` keyframe, i.e. the
-trunk is held at its standing height. Frames are uint8 RGB [F, H, W, 3], subsampled to the video frame rate.
+Trajectories are full MuJoCo qpos [T, 7 + J] (trunk position 3, quaternion 4, the J joints in the robot's
+`joint_names` order; aibo: J = 14) at the control rate (100 Hz); joint-only references [T, J] get the trunk of the
+scene's `home` keyframe, i.e. the trunk is held at its standing height. Frames are uint8 RGB [F, H, W, 3], subsampled
+to the video frame rate. `robot` names the robot (`robots/<name>/`, default aibo).
 """
 
 import dataclasses
@@ -11,14 +12,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import robot, robots
 from dfm_jax.viz import gl
 
 gl.select_backend()
 import mujoco  # noqa: E402  (after select_backend, which must run before the first mujoco import)
 
 ROOT_SIZE = 7  # free joint: position 3 + quaternion 4.
-FULL_QPOS_SIZE = ROOT_SIZE + robot.NUM_JOINTS  # 21
+FULL_QPOS_SIZE = ROOT_SIZE + robot.NUM_JOINTS  # aibo's 21
 GHOST_RGBA = (0.95, 0.45, 0.15, 0.35)  # translucent orange: the reference drawn over the simulated robot.
 
 
@@ -32,27 +33,37 @@ class Camera:
   track: bool = True  # Follow the trunk in x and y (a dancing robot drifts a little).
 
 
-def home_root() -> np.ndarray:
+# Per robot, a view that frames it whole (the aibo's is its scene.xml view; the humanoid stands about 1 m tall).
+CAMERAS = {"aibo": Camera(), "mit_humanoid": Camera(distance=2.4, azimuth=150.0, elevation=-12.0, lookat_height=0.55)}
+
+
+def default_camera(robot_name: str = robots.DEFAULT_ROBOT) -> Camera:
+  return CAMERAS.get(robot_name, Camera())
+
+
+def home_root(robot_name: str = robots.DEFAULT_ROBOT) -> np.ndarray:
   """[7] trunk position and quaternion of the scene's 'home' keyframe (standing height, level)."""
-  model = mujoco.MjModel.from_xml_path(str(robot.SCENE_XML))
+  scene = robots.load_robot(robot_name).scene
+  model = mujoco.MjModel.from_xml_path(str(scene))
   key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
   if key < 0:
-    raise ValueError(f"{robot.SCENE_XML}: no keyframe named 'home'; expected the standing pose")
+    raise ValueError(f"{scene}: no keyframe named 'home'; expected the standing pose")
   return np.array(model.key_qpos[key][:ROOT_SIZE])
 
 
-def full_qpos(qpos: np.ndarray, name: str = "qpos") -> np.ndarray:
-  """[T, 21] from [T, 21] (returned as is) or joint angles [T, 14] (trunk held at the home keyframe)."""
+def full_qpos(qpos: np.ndarray, name: str = "qpos", robot_name: str = robots.DEFAULT_ROBOT) -> np.ndarray:
+  """[T, 7 + J] from [T, 7 + J] (returned as is) or joint angles [T, J] (trunk held at the home keyframe)."""
   qpos = np.asarray(qpos, np.float64)
-  if qpos.ndim != 2 or qpos.shape[1] not in (robot.NUM_JOINTS, FULL_QPOS_SIZE):
-    raise ValueError(f"{name}: expected [T, {FULL_QPOS_SIZE}] full qpos or [T, {robot.NUM_JOINTS}] joint angles "
-                     f"in robot.JOINT_NAMES order, got shape {qpos.shape}")
+  joints = robots.load_robot(robot_name).num_joints
+  if qpos.ndim != 2 or qpos.shape[1] not in (joints, ROOT_SIZE + joints):
+    raise ValueError(f"{name}: expected [T, {ROOT_SIZE + joints}] full qpos or [T, {joints}] joint angles in "
+                     f"{robot_name}'s joint_names order, got shape {qpos.shape}")
   if not np.isfinite(qpos).all():
     bad = np.flatnonzero(~np.isfinite(qpos).all(axis=1))
     raise ValueError(f"{name}: {bad.size} frames hold NaN/inf (first at frame {bad[0]}); expected finite values")
-  if qpos.shape[1] == FULL_QPOS_SIZE:
+  if qpos.shape[1] == ROOT_SIZE + joints:
     return qpos
-  root = np.broadcast_to(home_root(), (qpos.shape[0], ROOT_SIZE))
+  root = np.broadcast_to(home_root(robot_name), (qpos.shape[0], ROOT_SIZE))
   return np.concatenate([root, qpos], axis=1)
 
 
@@ -65,19 +76,22 @@ def frame_indices(num_steps: int, source_fps: float, fps: float) -> np.ndarray:
 
 
 class SceneRenderer:
-  """One aibo scene and one offscreen renderer; use as a context manager (OSMesa complains at exit otherwise)."""
+  """One robot's scene and one offscreen renderer; use as a context manager (OSMesa complains at exit otherwise)."""
 
-  def __init__(self, width: int = 320, height: int = 240, camera: Camera = Camera(), effects: bool | None = None):
+  def __init__(self, width: int = 320, height: int = 240, camera: Camera | None = None, effects: bool | None = None,
+               robot_name: str = robots.DEFAULT_ROBOT):
     """`effects`: shadows and floor reflection; None turns them on with EGL and off with OSMesa, where they cost
-    ~3x per frame (320x240: ~30 ms plain vs ~90 ms, measured on the 2-core CPU machine)."""
+    ~3x per frame (320x240: ~30 ms plain vs ~90 ms, measured on the 2-core CPU machine). `camera` None: the robot's
+    default view."""
     self.backend = gl.ensure_headless()
-    self.model = mujoco.MjModel.from_xml_path(str(robot.SCENE_XML))
+    self.spec = robots.load_robot(robot_name)
+    self.model = mujoco.MjModel.from_xml_path(str(self.spec.scene))
     self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
     self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
     self._joint_adr = self._joint_addresses()
     self.data = mujoco.MjData(self.model)
     self.ghost = mujoco.MjData(self.model)
-    self.camera = camera
+    self.camera = default_camera(robot_name) if camera is None else camera
     self._cam = mujoco.MjvCamera()
     mujoco.mjv_defaultFreeCamera(self.model, self._cam)
     self._option = mujoco.MjvOption()
@@ -88,14 +102,15 @@ class SceneRenderer:
       self._renderer.scene.flags[flag] = effects
 
   def _joint_addresses(self) -> np.ndarray:
-    adr = []
-    for name in robot.JOINT_NAMES:
+    adr, scene, joints = [], self.spec.scene, self.spec.num_joints
+    for name in self.spec.joint_names:
       j = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
       if j < 0:
-        raise ValueError(f"{robot.SCENE_XML}: no joint named '{name}'; expected the contract of robot.py")
+        raise ValueError(f"{scene}: no joint named '{name}'; expected the joint_names of its robot.json")
       adr.append(self.model.jnt_qposadr[j])
-    if adr != list(range(ROOT_SIZE, FULL_QPOS_SIZE)):
-      raise ValueError(f"{robot.SCENE_XML}: joint qpos addresses {adr}; expected 7..20 in robot.JOINT_NAMES order")
+    if adr != list(range(ROOT_SIZE, ROOT_SIZE + joints)):
+      raise ValueError(f"{scene}: joint qpos addresses {adr}; expected {ROOT_SIZE}..{ROOT_SIZE + joints - 1} in "
+                       "joint_names order")
     return np.array(adr)
 
   def close(self) -> None:
@@ -121,7 +136,8 @@ class SceneRenderer:
     self._cam.lookat[:] = (xy[0], xy[1], c.lookat_height)
 
   def render(self, qpos: np.ndarray, ghost_qpos: np.ndarray | None = None) -> np.ndarray:
-    """[H, W, 3] uint8 of the robot at full qpos [21]; `ghost_qpos` [21] is drawn translucent in the same scene."""
+    """[H, W, 3] uint8 of the robot at full qpos [7 + J]; `ghost_qpos` [7 + J] is drawn translucent in the same
+    scene."""
     if self._renderer is None:
       raise RuntimeError("SceneRenderer.render: the renderer is closed")
     self._pose(self.data, qpos)
@@ -150,29 +166,32 @@ def _label(frame: np.ndarray, text: str) -> np.ndarray:
 
 def render_rollout(qpos_traj: np.ndarray, reference_qpos: np.ndarray | None = None, fps: float = 25.0,
                    size: tuple[int, int] = (320, 240), source_fps: float = robot.MOTION_FPS,
-                   camera: Camera = Camera(), layout: str = "side_by_side",
-                   labels: Sequence[str] | None = ("policy", "reference"), effects: bool | None = None) -> np.ndarray:
+                   camera: Camera | None = None, layout: str = "side_by_side",
+                   labels: Sequence[str] | None = ("policy", "reference"), effects: bool | None = None,
+                   robot_name: str = robots.DEFAULT_ROBOT) -> np.ndarray:
   """Video frames [F, H, W', 3] uint8 of a trajectory, optionally beside its reference.
 
   Args:
-    qpos_traj: [T, 21] full qpos (a simulated rollout) or [T, 14] joint angles (played with the trunk at home).
-    reference_qpos: None, or [T, 14] / [T, 21] reference played kinematically.
+    qpos_traj: [T, 7 + J] full qpos (a simulated rollout) or [T, J] joint angles (played with the trunk at home).
+    reference_qpos: None, or [T, J] / [T, 7 + J] reference played kinematically.
     fps: video frame rate; steps are subsampled from `source_fps` (the 100 Hz control rate).
     size: (width, height) of one panel.
     layout: 'side_by_side' (two panels, W' = 2W, each camera follows its robot) or 'overlay' (one panel, the
       reference drawn as a translucent orange ghost with the simulated trunk's pose, so only joints differ).
     labels: panel captions (policy, reference); None for none. A time stamp is added to the first.
     effects: shadows and reflections (see `SceneRenderer`).
+    camera: None for the robot's default view (`CAMERAS`).
+    robot_name: the robot (`robots/<name>/`) whose scene is drawn.
   """
   if layout not in ("side_by_side", "overlay"):
     raise ValueError(f"layout: found {layout!r}; expected 'side_by_side' or 'overlay'")
-  traj = full_qpos(qpos_traj, "qpos_traj")
-  ref = None if reference_qpos is None else full_qpos(reference_qpos, "reference_qpos")
+  traj = full_qpos(qpos_traj, "qpos_traj", robot_name)
+  ref = None if reference_qpos is None else full_qpos(reference_qpos, "reference_qpos", robot_name)
   if ref is not None and ref.shape[0] != traj.shape[0]:
     raise ValueError(f"reference_qpos: {ref.shape[0]} steps; expected as many as qpos_traj ({traj.shape[0]})")
   width, height = size
   frames = []
-  with SceneRenderer(width, height, camera, effects) as scene:
+  with SceneRenderer(width, height, camera, effects, robot_name) as scene:
     for t in frame_indices(traj.shape[0], source_fps, fps):
       if ref is not None and layout == "overlay":
         ghost = np.concatenate([traj[t, :ROOT_SIZE], ref[t, ROOT_SIZE:]])
@@ -188,8 +207,9 @@ def render_rollout(qpos_traj: np.ndarray, reference_qpos: np.ndarray | None = No
 
 
 def render_clip(clip, fps: float = 25.0, size: tuple[int, int] = (320, 240), duration_s: float | None = None,
-                camera: Camera = Camera(), label: str | None = "", effects: bool | None = None) -> np.ndarray:
-  """Frames of a MotionClip (or anything with qpos [T, 14] and fps) played kinematically, trunk at home height.
+                camera: Camera | None = None, label: str | None = "", effects: bool | None = None) -> np.ndarray:
+  """Frames of a MotionClip (or anything with qpos [T, J] and fps) played kinematically, trunk at home height, on the
+  clip's robot (`clip.robot`; aibo for anything without one).
 
   This needs no policy and no physics: it is what a designer looks at first. `label` '' captions the clip name.
   """
@@ -197,5 +217,6 @@ def render_clip(clip, fps: float = 25.0, size: tuple[int, int] = (320, 240), dur
   if duration_s is not None:
     qpos = qpos[:max(1, int(round(duration_s * clip.fps)))]
   caption = getattr(clip, "name", "reference") if label == "" else label
+  robot_name = getattr(getattr(clip, "robot", None), "name", robots.DEFAULT_ROBOT)
   return render_rollout(qpos, None, fps=fps, size=size, source_fps=clip.fps, camera=camera,
-                        labels=(caption,) if caption else None, effects=effects)
+                        labels=(caption,) if caption else None, effects=effects, robot_name=robot_name)
