@@ -61,7 +61,8 @@ def _eval_clips(clips: list, num: int | None) -> list[int]:
 def rollout(folder: pathlib.Path, clips: list, model, rep, clip_idx: np.ndarray, commands: np.ndarray) -> dict:
   """Deterministic rollouts of policy `folder`: env b plays clip clip_idx[b] from frame 0 under commands[b] [T, 3].
 
-  Returns q [B, T+1, 14], yaw_rate [B, T], head [B, T, 2] (heading frame) and fell [B]."""
+  Returns q [B, T+1, 14], qpos [B, T+1, 21] (trunk and joints, for videos), yaw_rate [B, T], head [B, T, 2]
+  (heading frame) and fell [B]."""
   policy, env_cfg, _ = policy_lib.load_policy(folder)
   num_steps = commands.shape[1]
   env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_steps, command_resample_mean_s=float("inf"))
@@ -80,10 +81,9 @@ def rollout(folder: pathlib.Path, clips: list, model, rep, clip_idx: np.ndarray,
       action, _ = jax.vmap(policy)(state.obs, jax.random.split(key, n))
       state = jax.vmap(env.step)(state, action)
       data = state.pipeline_state
-      return state, (data.qpos[:, 7:], jax.vmap(env.yaw_rate)(data), jax.vmap(env.head_orientation)(data),
-                     state.done)
+      return state, (data.qpos, jax.vmap(env.yaw_rate)(data), jax.vmap(env.head_orientation)(data), state.done)
 
-    q0 = state.pipeline_state.qpos[:, 7:]
+    q0 = state.pipeline_state.qpos
     _, (q, yaw, head, done) = jax.lax.scan(body, state, (jax.random.split(keys[0], num_steps),
                                                          jnp.swapaxes(cmds, 0, 1)))
     return q0, q, yaw, head, done
@@ -91,7 +91,8 @@ def rollout(folder: pathlib.Path, clips: list, model, rep, clip_idx: np.ndarray,
   q0, q, yaw, head, done = run(jax.random.split(jax.random.key(0), n), jnp.asarray(clip_idx, jnp.int32),
                                jnp.asarray(commands))
   sw = lambda x: np.swapaxes(np.asarray(x), 0, 1)
-  return {"q": np.concatenate([np.asarray(q0)[:, None], sw(q)], axis=1), "yaw_rate": sw(yaw), "head": sw(head),
+  qpos = np.concatenate([np.asarray(q0)[:, None], sw(q)], axis=1)
+  return {"q": qpos[..., 7:], "qpos": qpos, "yaw_rate": sw(yaw), "head": sw(head),
           "fell": np.asarray(done).any(axis=0), "task": env_cfg.task}
 
 
@@ -109,10 +110,12 @@ def _metrics(task: str, r: dict, q_ref: np.ndarray, commands: np.ndarray, settle
 
 
 def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out: pathlib.Path,
-             num_clips: int | None = None, inputs: tuple | None = None) -> dict[str, Any]:
-  """Sweep + schedule rollouts of `policy` and the imitation-only `baseline`; writes sweep.csv, figures and
-  returns the headline metrics (also in out/metrics.json). `inputs` = (clips, PAE model, representation API) the
-  policies were trained on; by default rebuilt from the policy's metadata (library clips, committed PAE)."""
+             num_clips: int | None = None, inputs: tuple | None = None, gif_seconds: float = 4.0,
+             gif_size: tuple[int, int] = (240, 180)) -> dict[str, Any]:
+  """Sweep + schedule rollouts of `policy` and the imitation-only `baseline`; writes sweep.csv, figures, a GIF of the
+  policy under the command schedule beside its reference (`gif_seconds` 0: none) and returns the headline metrics
+  (also in out/metrics.json). `inputs` = (clips, PAE model, representation API) the policies were trained on; by
+  default rebuilt from the policy's metadata (library clips, committed PAE)."""
   from dfm_jax.experiments import curriculum  # pylint: disable=import-outside-toplevel
   out.mkdir(parents=True, exist_ok=True)
   _, cur_cfg, meta = policy_lib.load_policy(policy)
@@ -135,7 +138,7 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
       continue
     r = rollout(folder, clips, model, rep, clip_idx, commands)
     results[name] = r
-    metrics[name] = _metrics(task, {k: v[sweep] for k, v in r.items() if k != "task"}, q_ref[sweep],
+    metrics[name] = _metrics(task, {k: v[sweep] for k, v in r.items() if k not in ("task", "qpos")}, q_ref[sweep],
                              commands[sweep], settle)
   rows = []
   for k, (i, cmd) in enumerate(zip(clip_idx[sweep], commands[sweep, 0])):
@@ -155,11 +158,32 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
   atomic.write_json(out / "metrics.json", headline)
   _plot(task, out, results, rows, commands[-1], q_ref[-1], cur_cfg.ctrl_dt,
         f"{clips[plot_clip].name}@{clips[plot_clip].speed:g}")
+  if gif_seconds > 0:
+    headline.update(_video(task, out, results["curriculum"]["qpos"][-1], q_ref[-1], clips[plot_clip].name,
+                           cur_cfg.ctrl_dt, gif_seconds, gif_size))
+    atomic.write_json(out / "metrics.json", headline)
   for name, m in metrics.items():
     unit = "rad/s" if task == "locomotion" else "rad"  # yaw rate, or head angle (SUMMARY_KEY).
     print(f"{name:>15}: {key} {m['tracking_rmse']:.3f} {unit}, imitation MAE {m['imitation_mae_rad']:.4f} rad, "
           f"falls {m['falls']}")
   return headline
+
+
+def _video(task, out, qpos, q_ref, dance, dt, seconds, size) -> dict[str, Any]:
+  """{'gif': path} of the policy under the command schedule (left) beside its reference (right), or {'gif_skipped':
+  the one line with the fix} without a GL library."""
+  from dfm_jax import viz  # pylint: disable=import-outside-toplevel  # rendering loads GL: only here.
+  try:
+    viz.gl.ensure_headless()
+  except viz.gl.RenderUnavailable as e:
+    return {"gif_skipped": str(e)}
+  steps = max(2, min(len(qpos), int(round(seconds / dt))))
+  fps = min(25.0, 1.0 / dt)
+  frames = viz.render_rollout(qpos[:steps], q_ref[:steps], fps=fps, size=size,
+                              labels=(f"{task} policy, scheduled command", f"reference {dance}"))
+  path = viz.write_gif(frames, out / f"{task}_{dance}.gif", fps=fps)
+  print(f"video: {path}")
+  return {"gif": str(path)}
 
 
 def _plot(task, out, results, rows, command, q_ref, dt, dance) -> None:
