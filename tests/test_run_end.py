@@ -125,8 +125,8 @@ def test_more_steps_asked_of_a_run_folder_train_it_on(tmp_path):
   from the last checkpoint); a total it has already trained leaves the folder as it is; any other change is refused."""
   env, ppo = train_dance.configs("deepmimic", "tiny", None)
   env, _ = train_lib.check_config(env, ppo)
-  config = lambda p: train_lib._run_config(env, p, train_dance.network_config("tiny"),  # pylint: disable=protected-access
-                                           ["a@1"], "")
+  run_config = train_lib._run_config  # pylint: disable=protected-access
+  config = lambda p: run_config(env, p, train_dance.network_config("tiny"), ["a@1"], "")
   prepare = train_lib._prepare_run_dir  # pylint: disable=protected-access
   assert prepare(tmp_path, config(ppo)) == 0
   saved = lambda: json.loads((tmp_path / "config.json").read_text())

@@ -29,7 +29,8 @@ def add_motion_set(parser):
   """`--motions PATH...`, `--csv-fps`, `--extend` (dfm_jax.motion.motion_set); returns their group, for the flags that
   an entry point adds to them."""
   group = parser.add_argument_group("a motion set of your own (dfm_jax.motion.motion_set)")
-  group.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH", help="folder(s) or .npz/.csv clip files")
+  group.add_argument("--motions", nargs="+", type=pathlib.Path, metavar="PATH",
+                     help="folder(s) or .npz/.csv clip files")
   group.add_argument("--csv-fps", type=float, help="frame rate of the set's .csv files")
   group.add_argument("--extend", choices=("tile", "hold", "mirror"), help="how clips under one window are extended")
   return group

@@ -6,12 +6,12 @@
 
 Always: the designer's reference dances played kinematically (GIF). With the committed representation models
 (dfm_jax/representation/models/): Figs. 4-6 of the representation (reconstruction, latents, frequency vs speed).
-With the committed DFM dance policy (dfm_jax/learning/policies/dfm/, or `--policy DIR`) as well: the policy dancing each clip beside its
-reference (GIF), a latent transition between two dances (GIF), Fig. 4 with the policy's joint angles and Fig. 7
-(head joint velocities through a transition). With --motions the videos and Figs. 4-5 show your clips instead of
-library dances (the transition: your first two clips), encoded by the PAE of --models-dir. Anything missing is listed under `skipped` in summary.json with the
-command that produces it. The policy runs in its own env config with noise off; `--set env.FIELD=VALUE` changes it
-after that, and the effective one is written to config.json.
+With the committed DFM dance policy (dfm_jax/learning/policies/dfm/, or `--policy DIR`) as well: the policy dancing
+each clip beside its reference (GIF), a latent transition between two dances (GIF), Fig. 4 with the policy's joint
+angles and Fig. 7 (head joint velocities through a transition). With --motions the videos and Figs. 4-5 show your
+clips instead of library dances (the transition: your first two clips), encoded by the PAE of --models-dir. Anything
+missing is listed under `skipped` in summary.json with the command that produces it. The policy runs in its own env
+config with noise off; `--set env.FIELD=VALUE` changes it after that, and the effective one is written to config.json.
 """
 
 import argparse

@@ -114,8 +114,8 @@ def check_args(args: argparse.Namespace) -> None:
     raise ValueError(f"--synthetic-dances {args.synthetic_dances}: expected >= 0")
   if args.models_dir is not None:
     if not (args.eval_only or getattr(args, "finetune", False)):
-      raise ValueError("--models-dir is read with --eval-only or --finetune only; add one of them (or use --save-models "
-                       "DIR to write models)")
+      raise ValueError("--models-dir is read with --eval-only or --finetune only; add one of them (or use "
+                       "--save-models DIR to write models)")
     missing = [str(args.models_dir / n) for n in MODELS if not (args.models_dir / n / "config.json").is_file()]
     if missing:
       raise ValueError(f"--models-dir {args.models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and "

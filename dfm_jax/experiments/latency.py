@@ -45,8 +45,8 @@ def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
       raise RuntimeError(f"latency: step {k} ran in mode {c.status.mode!r} (faults {c.status.faults}), not the whole "
                          "pipeline; its time would not be a control step's")
     times[c.status.mode].append(c.status.step_ms)
-  stat = lambda x: ({"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)), "max_ms": float(np.max(x)),
-                     "samples": len(x)} if x else None)  # A short run may hold no step of one kind.
+  stat = lambda x: ({"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)),
+                     "max_ms": float(np.max(x)), "samples": len(x)} if x else None)  # A short run may lack a kind.
   return {"dancing": stat(times["dancing"]), "transition": stat(times["transition"]),
           "all": stat(times["dancing"] + times["transition"])}
 

@@ -25,7 +25,8 @@ import sys
 
 from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
 xla_flags.set_defaults()
-os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")  # The physics in full float32, as MuJoCo Playground keeps it.
+# The physics in full float32, as MuJoCo Playground keeps it.
+os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -49,7 +50,8 @@ def configs(conditioning: str, mode: str, num_timesteps: int | None,
   lr)."""
   env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot)
   ppo = cfg_lib.PPOConfig()
-  if mode == "gpu":  # The fastest configuration measured to learn as well as FLD's 4096 envs (experiments/RESULTS.md, "PPO training").
+  # GPU: the fastest configuration measured to learn as well as FLD's 4096 envs (RESULTS.md, "PPO training").
+  if mode == "gpu":
     ppo = ppo.replace(num_timesteps=36_765_696, num_envs=8192, batch_size=2048, num_evals=18)
   elif mode == "cpu":
     env = env.replace(episode_length=200, fld_start_stride=50)
