@@ -45,7 +45,7 @@ TINY_TASK_AMPLITUDE = 0.1
 
 def configs(conditioning: str, mode: str, num_timesteps: int | None,
             robot: str = robots.DEFAULT_ROBOT) -> tuple[cfg_lib.DanceEnvConfig, cfg_lib.PPOConfig]:
-  """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': ~15 min on 2 cores; 'tiny': a learnable task
+  """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': 16-24 min on 2 cores; 'tiny': a learnable task
   in seconds for tests (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the
   lr)."""
   env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot)
@@ -178,8 +178,10 @@ def main(argv=None) -> int:
                  "DIR/dfm and DIR/fld as `python -m dfm_jax.experiments.encode --save-models DIR` writes them")
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
-    print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs, ~15 min on 2 "
-          "cores); the paper-scale run needs a GPU.")
+    # Measured: 16 min of training on the 2-core development machine, 24 min in all on a fresh 2-core one
+    # (experiments/RESULTS.md, "CPU scale").
+    print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs; 16-24 min on 2 "
+          "cores, more on a busy machine); the paper-scale run needs a GPU.")
 
   try:
     env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps, args.robot)
