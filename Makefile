@@ -4,11 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs
-# pytest-xdist workers for `make test`, each taking one xdist group at a time: a test file, or the files that share
-# the tiny lean task's programs (tests/conftest.py), so module fixtures stay shared. 2 matches CI's 2 cores, where it
-# cut the suite from about 30 to 24 minutes (experiments/HISTORY.md, "Test suite").
+# pytest-xdist workers for `make test`, each taking one test file at a time, so module fixtures stay shared. 2 matches
+# CI's 2 cores, where it cut the suite from about 30 to 24 minutes (experiments/HISTORY.md, "Test suite").
 TEST_WORKERS ?= 2
-PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 .PHONY: install system-deps notebooks test test-fast train-dance train-locomotion train-gaze bench motion demo clean \
 	check-motions encode-motions train-dance-motions evaluate-motions

@@ -41,21 +41,6 @@ def tiny_dfm_env():
   return tiny.tiny_env("dfm")
 
 
-# The files that train the tiny lean task (the chains, the lean fixture, notebook 04) in fresh processes, so that
-# they can share its compiled programs through the persistent cache: JAX lowers a program differently (other
-# private function names) once other programs were traced in the same process, so the cache shares programs only
-# between processes with the same history (experiments/RESULTS.md, "Test suite"). They run one
-# after another on one worker (`make test` uses --dist loadgroup), lest they compile the same programs at once.
-SHARE_PROGRAMS = ("test_curriculum.py", "test_notebooks.py")
-
-
-def pytest_collection_modifyitems(items):
-  """One xdist group per file, as --dist loadfile, except the files of SHARE_PROGRAMS: one group."""
-  for item in items:
-    name = item.path.name
-    item.add_marker(pytest.mark.xdist_group("share_programs" if name in SHARE_PROGRAMS else name))
-
-
 def _run_in_fresh_process(args: list[str], cwd, env: dict[str, str] | None = None,
                           timeout_s: float = 900) -> subprocess.CompletedProcess:
   """`python *args` in a fresh process with this environment (the suite's JAX settings and cache), updated by
