@@ -109,8 +109,10 @@ def test_extend_observation_keeps_the_policy():
 @pytest.fixture(scope="module")
 def locomotion_run(tmp_path_factory, run_in_fresh_process):
   out = tmp_path_factory.mktemp("loco")
+  # Without brax's in-training evaluator (a program of its own per stage; tests of train_dance cover it): the chain's
+  # gate and summaries read the training episodes.
   args = ["-m", "dfm_jax.experiments.locomotion", "--out", str(out), "--tiny", "--conditioning", "deepmimic",
-          "--eval-clips", "2"]
+          "--eval-clips", "2", "--set", "ppo.run_evals=false"]
   run_in_fresh_process(args, out)  # In a fresh process, as every run of the tiny lean task: see tests/conftest.py.
   first = json.loads((out / "summary.json").read_text())
   run_in_fresh_process(args, out)  # A finished run resumes as a no-op and re-evaluates.
@@ -140,7 +142,7 @@ def test_gaze_from_imitation_policy(locomotion_run, tmp_path, run_in_fresh_proce
   # Relative run and policy folders (orbax itself accepts only absolute paths).
   imitation = os.path.relpath(loco / "1_imitation" / "policy", tmp_path)
   run_in_fresh_process(["-m", "dfm_jax.experiments.gaze", "--out", "run", "--tiny", "--from-policy", imitation,
-                        "--eval-clips", "2"], tmp_path)
+                        "--eval-clips", "2", "--set", "ppo.run_evals=false"], tmp_path)
   summary = json.loads((tmp_path / "run" / "summary.json").read_text())
   assert not (tmp_path / "run" / "1_imitation").exists()
   saved = json.loads((tmp_path / "run" / "2_gaze" / "config.json").read_text())
