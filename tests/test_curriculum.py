@@ -131,6 +131,9 @@ def test_locomotion_chain_end_to_end_and_resume(locomotion_run):
   assert 0.0 < first["imitation_mae_rad"] < 1.0
   assert set(first["eval"]["policies"]) == {"curriculum", "imitation_only"}
   assert (out / "eval" / "fig8_yaw_rate.png").exists() and (out / "eval" / "sweep.csv").exists()
+  # The video of the policy under the command schedule, or the one line that says how to get it.
+  videos = list((out / "eval").glob("locomotion_*.gif"))
+  assert (len(videos) == 1 and "gif" in first["eval"]) or "apt-get install -y lib" in first["eval"]["gif_skipped"]
   # Resuming a finished run trains nothing more and evaluates the same policy to the same numbers.
   assert again["2_locomotion"]["env_steps"] == first["2_locomotion"]["env_steps"]
   assert again["yaw_rate_rmse"] == pytest.approx(first["yaw_rate_rmse"], rel=1e-6)
