@@ -48,3 +48,13 @@ def load_motion_set(args, prefix: str = "") -> list | None:
     fail(str(e))
   print(f"{prefix}motion set: {motion_set.describe(clips)}", flush=True)
   return clips
+
+
+def missing_models(models_dir, names) -> str | None:
+  """The error for `--models-dir DIR` when DIR lacks one of the PAE models `names` (as `encode --save-models DIR`
+  writes DIR/dfm and DIR/fld), else None."""
+  missing = [str(models_dir / n) for n in names if not (models_dir / n / "config.json").is_file()]
+  if not missing:
+    return None
+  return (f"--models-dir {models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and DIR/fld as "
+          "`python -m dfm_jax.experiments.encode --save-models DIR` writes them")

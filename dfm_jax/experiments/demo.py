@@ -65,11 +65,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error("--motions shows your clips: expected no --dances with it")
   if not args.motions and (args.csv_fps or args.extend):
     p.error("--csv-fps, --extend: only with --motions PATH...")
-  missing = [str(args.models_dir / n) for n in ("dfm", "fld")
-             if args.models_dir is not None and not (args.models_dir / n / "config.json").is_file()]
-  if missing:
-    p.error(f"--models-dir {args.models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and DIR/fld as "
-            "`python -m dfm_jax.experiments.encode --save-models DIR` writes them")
+  problem = args.models_dir is not None and cli.missing_models(args.models_dir, ("dfm", "fld"))
+  if problem:
+    p.error(problem)
   unknown = [d for d in args.dances + list(TRANSITION) if d not in library.dance_names()]
   if unknown:
     p.error(f"--dances: unknown {unknown}; known: {', '.join(library.dance_names())}")

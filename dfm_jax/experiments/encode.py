@@ -116,10 +116,9 @@ def check_args(args: argparse.Namespace) -> None:
     if not (args.eval_only or getattr(args, "finetune", False)):
       raise ValueError("--models-dir is read with --eval-only or --finetune only; add one of them (or use "
                        "--save-models DIR to write models)")
-    missing = [str(args.models_dir / n) for n in MODELS if not (args.models_dir / n / "config.json").is_file()]
-    if missing:
-      raise ValueError(f"--models-dir {args.models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and "
-                       "DIR/fld as written by --save-models DIR")
+    problem = cli.missing_models(args.models_dir, MODELS)
+    if problem:
+      raise ValueError(problem)
 
 
 PER_MODEL_FIELDS = ("forecast_steps", "forecast_sample_steps")  # Set per model below; `pae.` cannot set them.

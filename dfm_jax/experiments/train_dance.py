@@ -172,10 +172,10 @@ def main(argv=None) -> int:
   if args.robot != robots.DEFAULT_ROBOT and args.conditioning != "deepmimic" and args.models_dir is None:
     parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: the committed PAE is aibo's; pass "
                  f"--models-dir DIR from python -m dfm_jax.experiments.encode --robot {args.robot} --save-models DIR")
-  if args.models_dir is not None and args.conditioning != "deepmimic" and \
-      not (args.models_dir / args.conditioning / "config.json").is_file():
-    parser.error(f"--models-dir {args.models_dir}: no PAE model at {args.models_dir / args.conditioning}; expected "
-                 "DIR/dfm and DIR/fld as `python -m dfm_jax.experiments.encode --save-models DIR` writes them")
+  problem = (args.models_dir is not None and args.conditioning != "deepmimic"
+             and cli.missing_models(args.models_dir, (args.conditioning,)))
+  if problem:
+    parser.error(problem)
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
     # Measured: 16 min of training on the 2-core development machine, 24 min in all on a fresh 2-core one

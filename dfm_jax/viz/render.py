@@ -4,7 +4,7 @@ played kinematically (qpos set, mj_forward, no physics), or a reference clip alo
 Trajectories are full MuJoCo qpos [T, 7 + J] (trunk position 3, quaternion 4, the J joints in the robot's
 `joint_names` order; aibo: J = 14) at the control rate (100 Hz); joint-only references [T, J] get the trunk of the
 scene's `home` keyframe, i.e. the trunk is held at its standing height. Frames are uint8 RGB [F, H, W, 3], subsampled
-to the video frame rate. `robot` names the robot (`robots/<name>/`, default aibo).
+to the video frame rate. `robot_name` names the robot (`robots/<name>/`, default aibo).
 """
 
 import dataclasses
@@ -19,7 +19,6 @@ gl.select_backend()
 import mujoco  # noqa: E402  (after select_backend, which must run before the first mujoco import)
 
 ROOT_SIZE = 7  # free joint: position 3 + quaternion 4.
-FULL_QPOS_SIZE = ROOT_SIZE + robot.NUM_JOINTS  # aibo's 21
 GHOST_RGBA = (0.95, 0.45, 0.15, 0.35)  # translucent orange: the reference drawn over the simulated robot.
 
 
