@@ -10,7 +10,8 @@ single source; each robot's README gives every number's source, and each robot's
    "sim_dt": s, "ctrl_dt": s, "motion_fps": Hz,
    "trunk_body": str, "imu_site": str, "feet": [geom, ...], "fall_geoms": [geom, ...], "head_joints": [joint, ...],
    "joints": [{"name": str, "range": [lo, hi], "speed_limit": rad/s, "home": rad, "kp": N*m/rad, "kv": N*m*s/rad,
-               "mirror": joint, "mirror_sign": 1 | -1}, ...]}
+               "mirror": joint, "mirror_sign": 1 | -1}, ...],
+   "reward_scales": {term: scale, ...}}   (optional: where the robot's differ from DFM Table III's, which are aibo's)
 """
 
 import dataclasses
@@ -28,6 +29,7 @@ ROBOT_FILE = "robot.json"
 
 _TOP_FIELDS = ("name", "mjcf", "scene", "range_unit", "sim_dt", "ctrl_dt", "motion_fps", "trunk_body", "imu_site",
                "feet", "fall_geoms", "head_joints", "joints")
+_OPTIONAL_FIELDS = ("reward_scales",)
 _JOINT_FIELDS = ("name", "range", "speed_limit", "home", "kp", "kv", "mirror", "mirror_sign")
 _RANGE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 
@@ -61,6 +63,8 @@ class RobotSpec:
     sim_dt, ctrl_dt: physics and control periods in s (ctrl_dt is a whole number of sim_dt).
     motion_fps: frame rate of the reference motions.
     mjcf, scene: paths of the robot MJCF and of the scene the envs load.
+    reward_scales: (term, scale) pairs that replace DFM Table III's for this robot (`RewardScales.for_robot`): the
+      paper's torque cost, tuned for a 1.6 kg quadruped, would outweigh the imitation reward of a 25 kg biped.
   """
 
   name: str
@@ -83,6 +87,7 @@ class RobotSpec:
   motion_fps: float
   mjcf: pathlib.Path
   scene: pathlib.Path
+  reward_scales: tuple[tuple[str, float], ...] = ()
 
   @property
   def num_joints(self) -> int:
@@ -126,7 +131,7 @@ def _text(path, field, value) -> str:
   return value
 
 
-def _check_keys(path, where: str, obj: Any, fields: tuple[str, ...]) -> None:
+def _check_keys(path, where: str, obj: Any, fields: tuple[str, ...], optional: tuple[str, ...] = ()) -> None:
   if not isinstance(obj, dict):
     raise _fail(path, where or "(top level)", type(obj).__name__, f"expected an object with {', '.join(fields)}")
   prefix = f"{where}." if where else ""
@@ -134,8 +139,14 @@ def _check_keys(path, where: str, obj: Any, fields: tuple[str, ...]) -> None:
     if key not in obj:
       raise _fail(path, prefix + key, "nothing", "add it (see the robot.json layout in dfm_jax/robots.py)")
   for key in obj:
-    if key not in fields:
-      raise _fail(path, prefix + key, "an unknown field", f"remove it or use one of {', '.join(fields)}")
+    if key not in fields + optional:
+      raise _fail(path, prefix + key, "an unknown field", f"remove it or use one of {', '.join(fields + optional)}")
+
+
+def _reward_scales(path, value) -> tuple[tuple[str, float], ...]:
+  if not isinstance(value, dict) or not all(isinstance(k, str) and k for k in value):
+    raise _fail(path, "reward_scales", value, "expected an object of reward term -> scale, e.g. {\"torque\": -1e-05}")
+  return tuple((name, _number(path, f"reward_scales.{name}", scale)) for name, scale in value.items())
 
 
 def _parse_joints(path: pathlib.Path, joints: Any, scale: float) -> dict[str, np.ndarray | tuple]:
@@ -184,7 +195,7 @@ def _parse_joints(path: pathlib.Path, joints: Any, scale: float) -> dict[str, np
 
 def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
   """The spec from the decoded JSON of `path` (files are resolved beside it)."""
-  _check_keys(path, "", raw, _TOP_FIELDS)
+  _check_keys(path, "", raw, _TOP_FIELDS, _OPTIONAL_FIELDS)
   unit = raw["range_unit"]
   if unit not in _RANGE_UNITS:
     raise _fail(path, "range_unit", unit, f"expected one of {sorted(_RANGE_UNITS)}")
@@ -211,7 +222,8 @@ def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
       feet=_names(path, "feet", raw["feet"]), fall_geoms=_names(path, "fall_geoms", raw["fall_geoms"]),
       head_joints=head, trunk_body=_text(path, "trunk_body", raw["trunk_body"]),
       imu_site=_text(path, "imu_site", raw["imu_site"]), sim_dt=sim_dt, ctrl_dt=ctrl_dt,
-      motion_fps=_number(path, "motion_fps", raw["motion_fps"], positive=True), **files)
+      motion_fps=_number(path, "motion_fps", raw["motion_fps"], positive=True), **files,
+      reward_scales=_reward_scales(path, raw["reward_scales"]) if "reward_scales" in raw else ())
 
 
 DEFAULT_ROBOT = "aibo"  # The paper's robot; every stage takes it unless told otherwise.

@@ -9,7 +9,8 @@ from dfm_jax import policy_io, robot, robots
 from dfm_jax import representation as rep
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import reference
-from dfm_jax.learning.config import DanceEnvConfig
+from dfm_jax.learning import policy as policy_lib
+from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig, RewardScales
 from dfm_jax.motion import humanoid_gaits
 
 
@@ -50,6 +51,9 @@ def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys):
   from dfm_jax.experiments import evaluate, train_dance  # pylint: disable=import-outside-toplevel
   env_cfg, _ = train_dance.configs("deepmimic", "cpu", None, "mit_humanoid")
   assert env_cfg.robot == "mit_humanoid" and env_cfg.scene_xml == str(robots.load_robot("mit_humanoid").scene)
+  # FLD's humanoid costs, not Table III's (a 24 kg biped's torque cost would clip every step's reward to 0).
+  assert (env_cfg.reward_scales.torque, env_cfg.reward_scales.self_collision) == (-1e-5, -1.0)
+  assert train_dance.configs("deepmimic", "cpu", None)[0].reward_scales == RewardScales()
   clips, model, _, _ = train_dance.load_inputs("deepmimic", "cpu", "mit_humanoid")
   assert len(clips) == 10 and model is None and {c.qpos.shape for c in clips} == {(600, 18)}
   labels = [f"{c.name}@{c.speed:g}" for c in clips[:2]]
@@ -66,3 +70,18 @@ def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys):
   with pytest.raises(SystemExit):
     evaluate.main(["--robot", "mit_humanoid", "--out", str(tmp_path / "eval")])
   assert "no committed policies" in capsys.readouterr().err
+
+
+def test_a_saved_humanoid_policy_loads_with_its_18_actions(tmp_path):
+  config = DanceEnvConfig(robot="mit_humanoid", conditioning="deepmimic")
+  size = policy_io.observation_size("deepmimic", 8, spec=config.spec)
+  network = NetworkConfig(hidden=(8,))
+  nets = policy_lib.network_factory(network.hidden)(size, 18)
+  from brax.training.acme import running_statistics  # pylint: disable=import-outside-toplevel
+  params = (running_statistics.init_state(jax.ShapeDtypeStruct((size,), jnp.float32)),
+            nets.policy_network.init(jax.random.key(0)), nets.value_network.init(jax.random.key(1)))
+  folder = policy_lib.save_policy(tmp_path / "ckpt", 7, params, config, size, 18, True, {"robot": "mit_humanoid"},
+                                  network)
+  policy, loaded, meta = policy_lib.load_policy(folder)
+  action, _ = policy(jnp.zeros(size), jax.random.key(2))
+  assert action.shape == (18,) and loaded.robot == "mit_humanoid" and meta["step"] == 7

@@ -85,6 +85,8 @@ def _set(path: str, value):
     ("range_unit", "grad", "field 'range_unit'"),
     ("head_joints", ["neck"], "field 'head_joints'"),
     ("name", "dog", "expected 'aibo', the folder's name"),
+    ("reward_scales", {"torque": "small"}, "field 'reward_scales.torque': found 'small'; expected a finite number"),
+    ("reward_scales", [-1e-5], "field 'reward_scales'"),
 ])
 def test_bad_robot_json_names_file_field_and_fix(tmp_path, path, value, message):
   root = _edited_copy(tmp_path, _set(path, value) if path != "colour" else lambda raw: None)
@@ -105,3 +107,15 @@ def test_unknown_field_and_unknown_robot(tmp_path):
   (root / "aibo" / robots.ROBOT_FILE).write_text("{")
   with pytest.raises(robots.RobotSpecError, match="invalid JSON"):
     robots.load_robot("aibo", root)
+
+
+def test_reward_scales_replace_table_iii_and_unknown_terms_are_named(tmp_path):
+  from dfm_jax.learning import config  # pylint: disable=import-outside-toplevel
+  assert robots.load_robot("aibo").reward_scales == () and config.RewardScales.for_robot(
+      robots.load_robot("aibo")) == config.RewardScales()
+  root = _edited_copy(tmp_path, _set("reward_scales", {"torque": -1e-5}))
+  scales = config.RewardScales.for_robot(robots.load_robot("aibo", root))
+  assert scales == config.RewardScales(torque=-1e-5)
+  root = _edited_copy(tmp_path / "typo", _set("reward_scales", {"torqe": -1e-5}))
+  with pytest.raises(config.ConfigError, match=r"aibo/robot.json: field 'reward_scales.torqe': found an unknown"):
+    config.RewardScales.for_robot(robots.load_robot("aibo", root))

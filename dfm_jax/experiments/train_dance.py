@@ -48,7 +48,8 @@ def configs(conditioning: str, mode: str, num_timesteps: int | None,
   """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': 16-24 min on 2 cores; 'tiny': a learnable task
   in seconds for tests (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the
   lr)."""
-  env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot)
+  env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot,
+                               reward_scales=cfg_lib.RewardScales.for_robot(robots.load_robot(robot)))
   ppo = cfg_lib.PPOConfig()
   # GPU: the fastest configuration measured to learn as well as FLD's 4096 envs (RESULTS.md, "PPO training").
   if mode == "gpu":

@@ -50,6 +50,16 @@ class RewardScales:
     """Table III, gaze curriculum column."""
     return cls(head_orientation_tracking=0.7)
 
+  @classmethod
+  def for_robot(cls, spec: robots.RobotSpec) -> "RewardScales":
+    """Dance imitation's scales for `spec`: Table III's, with the robot's own where its robot.json gives them."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    for name, _ in spec.reward_scales:
+      if name not in known:
+        raise ConfigError(f"{spec.mjcf.parent / robots.ROBOT_FILE}: field 'reward_scales.{name}': found an unknown "
+                          f"reward term; expected one of {', '.join(sorted(known))}")
+    return dataclasses.replace(cls(), **dict(spec.reward_scales))
+
 
 @dataclasses.dataclass(frozen=True)
 class NoiseScales:

@@ -31,10 +31,12 @@ def network_factory(hidden: tuple[int, ...] = NetworkConfig.hidden,
 
 
 def save_policy(path: pathlib.Path, step: int, params: Any, env_config: DanceEnvConfig, observation_size: int,
-                normalize_observations: bool, meta: dict[str, Any],
+                action_size: int, normalize_observations: bool, meta: dict[str, Any],
                 network: NetworkConfig = NetworkConfig()) -> pathlib.Path:
-  """Writes `<path>/<step:012d>/` (orbax params, network config, env config, meta); returns that folder."""
-  config = ppo_checkpoint.network_config(observation_size=observation_size, action_size=14,
+  """Writes `<path>/<step:012d>/` (orbax params, network config, env config, meta); returns that folder.
+
+  `action_size` is the robot's joint count (aibo 14, the humanoid 18): `load_policy` rebuilds the network from it."""
+  config = ppo_checkpoint.network_config(observation_size=observation_size, action_size=action_size,
                                          normalize_observations=normalize_observations,
                                          network_factory=network_factory(network.hidden, network.init_noise_std))
   path = pathlib.Path(path).resolve()  # orbax writes only to absolute paths.

@@ -311,7 +311,7 @@ def train(run_dir: pathlib.Path, env_cfg: DanceEnvConfig, ppo: PPOConfig, table:
       row = logger.row(offset + step, metrics, epoch_compile_s[-1])
       # The row goes into the checkpoint first: a kill before metrics.csv is written loses no row (RunLogger).
       policy_lib.save_policy(run_dir / "checkpoints", offset + step, params, env_cfg, env.observation_size,
-                             ppo.normalize_observations, {**meta, ROW_KEY: row}, network)
+                             env.action_size, ppo.normalize_observations, {**meta, ROW_KEY: row}, network)
       logger.write(row)
       reason = stop_reason(epoch_walls, t_start, epochs, row["imitation_per_step"], time_limit_s, stop_at_imitation,
                            epoch_compile_s[-1])
