@@ -47,7 +47,7 @@ def test_humanoid_env_resets_and_steps():
     env_lib.DanceEnv(config.replace(task="gaze"), env.table)
 
 
-def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys):
+def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys, monkeypatch):
   from dfm_jax.experiments import evaluate, train_dance  # pylint: disable=import-outside-toplevel
   env_cfg, _ = train_dance.configs("deepmimic", "cpu", None, "mit_humanoid")
   assert env_cfg.robot == "mit_humanoid" and env_cfg.scene_xml == str(robots.load_robot("mit_humanoid").scene)
@@ -60,12 +60,22 @@ def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys):
   inputs = evaluate._inputs  # pylint: disable=protected-access
   again, _, _ = inputs({"clips": labels}, None, trained_clips=True, robot="mit_humanoid")
   np.testing.assert_array_equal(again[1].qpos, clips[1].qpos)
-  for argv, message in [(["--robot", "mit_humanoid"], "the committed PAE is aibo's"),
+  _, model, _, name = train_dance.load_inputs("dfm", "cpu", "mit_humanoid")  # the humanoid's committed PAE
+  assert model.config.state_dim == 18 and name == "committed:mit_humanoid/dfm"
+  _, again, _ = inputs({"clips": labels, "representation": name}, None, trained_clips=True, robot="mit_humanoid")
+  assert again.config == model.config  # evaluate finds the model a policy names.
+  for argv, message in [(["--robot", "mit_humanoid", "--conditioning", "fld", "--models-dir", str(tmp_path)],
+                         "no PAE model at"),
                         (["--robot", "mit_humanoid", "--tiny", "--conditioning", "deepmimic"], "synthetic clips"),
                         (["--robot", "mit_humanoid", "--models-dir", str(tmp_path / "nowhere")], "no PAE model at")]:
     with pytest.raises(SystemExit):
       train_dance.main(["--out", str(tmp_path / "run"), *argv])
     assert message in capsys.readouterr().err
+  from dfm_jax.representation import checkpoint  # pylint: disable=import-outside-toplevel
+  monkeypatch.setattr(checkpoint, "committed_dir", lambda robot: tmp_path / "none" / robot)
+  with pytest.raises(SystemExit):
+    train_dance.main(["--out", str(tmp_path / "run"), "--robot", "mit_humanoid"])
+  assert "no committed PAE at" in capsys.readouterr().err
   assert not (tmp_path / "run").exists()
   with pytest.raises(SystemExit):
     evaluate.main(["--robot", "mit_humanoid", "--out", str(tmp_path / "eval")])

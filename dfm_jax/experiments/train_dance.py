@@ -88,7 +88,7 @@ def apply_overrides(env: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network
 def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
                 models_dir: pathlib.Path | None = None):
   """(clips, PAE model or None, representation API or None, representation name). The PAE: `models_dir`/<conditioning>
-  as `encode --save-models DIR` writes it (representation name 'path:<folder>'), else aibo's committed one."""
+  as `encode --save-models DIR` writes it (representation name 'path:<folder>'), else the robot's committed one."""
   if mode == "tiny":
     clips = tiny.synthetic_clips(tiny.TINY_NUM_CLIPS, tiny.TINY_NUM_FRAMES, TINY_TASK_AMPLITUDE,
                                     TINY_TASK_OFFSET)
@@ -104,7 +104,8 @@ def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
   if models_dir is not None:
     return clips, rep.load_model(models_dir / conditioning), rep, f"path:{models_dir / conditioning}"
-  return clips, rep.load_committed(conditioning), rep, f"committed:{conditioning}"
+  name = conditioning if robot == robots.DEFAULT_ROBOT else f"{robot}/{conditioning}"
+  return clips, rep.load_committed(name), rep, f"committed:{name}"
 
 
 def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
@@ -170,9 +171,13 @@ def main(argv=None) -> int:
     parser.error("--include-library, --csv-fps, --extend: only with --motions PATH...")
   if args.robot != robots.DEFAULT_ROBOT and (args.tiny or args.motions):
     parser.error(f"--robot {args.robot}: --tiny's synthetic clips and --motions sets are aibo's; use its library")
-  if args.robot != robots.DEFAULT_ROBOT and args.conditioning != "deepmimic" and args.models_dir is None:
-    parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: the committed PAE is aibo's; pass "
-                 f"--models-dir DIR from python -m dfm_jax.experiments.encode --robot {args.robot} --save-models DIR")
+  if args.conditioning != "deepmimic" and args.models_dir is None:
+    from dfm_jax.representation import checkpoint  # pylint: disable=import-outside-toplevel
+    committed = checkpoint.committed_dir(args.robot)
+    if not (committed / args.conditioning / "config.json").is_file():
+      parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: no committed PAE at "
+                   f"{committed / args.conditioning}; pass --models-dir DIR from python -m "
+                   f"dfm_jax.experiments.encode --robot {args.robot} --save-models DIR")
   problem = (args.models_dir is not None and args.conditioning != "deepmimic"
              and cli.missing_models(args.models_dir, (args.conditioning,)))
   if problem:

@@ -106,15 +106,26 @@ def _checked_tree(source: pathlib.Path, flat: dict, config: PAEConfig) -> dict:
   return {"variables": tree["variables"], "state_mean": tree["state_mean"], "state_std": tree["state_std"]}
 
 
-def load_committed(name: str) -> PAEModel:
-  """The trained 'dfm' (N=0) or 'fld' (N=100) model committed under representation/models/."""
+def committed_dir(robot: str = "aibo") -> pathlib.Path:
+  """Where a robot's committed 'dfm' and 'fld' models live: representation/models/ for aibo (the paper's robot),
+  representation/models/<robot>/ for the others."""
+  return MODELS_DIR if robot == "aibo" else MODELS_DIR / robot
+
+
+def load_committed(name: str, robot: str = "aibo") -> PAEModel:
+  """The trained 'dfm' (N=0) or 'fld' (N=100) model committed for `robot`; `name` may also read '<robot>/<name>'
+  (a policy's representation 'committed:mit_humanoid/dfm')."""
+  if "/" in name:
+    robot, name = name.split("/", 1)
   if name not in COMMITTED:
     raise ValueError(f"load_committed: name must be one of {COMMITTED}, got {name!r}")
-  path = MODELS_DIR / name
+  folder = committed_dir(robot)
+  path = folder / name
   if not (path / _CONFIG).exists():
+    flag = "" if robot == "aibo" else f" --robot {robot}"
     raise FileNotFoundError(
         f"No committed {name!r} PAE model at {path}. Create both with (GPU, a few minutes): "
-        f"python -m dfm_jax.experiments.encode --out runs/encode --save-models {MODELS_DIR}")
+        f"python -m dfm_jax.experiments.encode{flag} --out runs/encode --save-models {folder}")
   return load_model(path)
 
 

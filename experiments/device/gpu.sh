@@ -103,14 +103,18 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
          wait; tail -12 "$OUT/bench_env.log" 2>/dev/null
          for f in ${MODES:-dfm fld deepmimic}; do echo "--- $f"; tail -4 "$OUT/train_$f.log"; done
          for f in ${TASKS:-locomotion gaze}; do echo "--- $f"; tail -6 "$OUT/$f.log"; done ;;
-    humanoid)  # Table IV row 2: the MIT Humanoid's PAE (DFM and FLD) from its gait library, then its DFM and FLD
-         # policies at once, each to the call's deadline (no end-of-run evaluation here: evaluate them on a CPU).
-         timeout $(left) python3 -m dfm_jax.experiments.encode --robot mit_humanoid --out "$RUNS/encode_h" \
-           --save-models "$RUNS/encode_h/models" --no-progress ${HENCODE_ARGS:-} > "$OUT/encode_h.log" 2>&1
-         tail -25 "$OUT/encode_h.log"
+    humanoid)  # Table IV row 2: the MIT Humanoid's DFM and FLD policies at once, each to the call's deadline (no
+         # end-of-run evaluation here: evaluate them on a CPU), from its committed PAE models, or with HENCODE=1 from
+         # a PAE trained first on its gait library.
+         models=()
+         if [ "${HENCODE:-0}" = 1 ]; then
+           timeout $(left) python3 -m dfm_jax.experiments.encode --robot mit_humanoid --out "$RUNS/encode_h" \
+             --save-models "$RUNS/encode_h/models" --no-progress ${HENCODE_ARGS:-} > "$OUT/encode_h.log" 2>&1
+           tail -25 "$OUT/encode_h.log"; models=(--models-dir "$RUNS/encode_h/models")
+         fi
          for mode in ${MODES:-dfm fld}; do
            timeout $(left) python3 -m dfm_jax.experiments.train_dance --robot mit_humanoid --conditioning "$mode" \
-             --models-dir "$RUNS/encode_h/models" --out "$RUNS/train_h_$mode" --no-eval \
+             "${models[@]}" --out "$RUNS/train_h_$mode" --no-eval \
              --time-limit $(( $(left) - ${HMARGIN:-30} )) ${HTRAIN_ARGS:-} > "$OUT/train_h_$mode.log" 2>&1 &
          done
          wait; for mode in ${MODES:-dfm fld}; do echo "--- $mode"; tail -8 "$OUT/train_h_$mode.log"; done ;;
