@@ -110,3 +110,32 @@ def test_tiny_harder_benchmark_runs(tmp_path):
   assert "tempo_ramp" not in groups["hard_switch"] and s["num_switches"] == 6
   assert (tmp_path / "fig7_aperiodic_switch.png").stat().st_size > 0
   assert (tmp_path / "per_scenario.csv").read_text().count("\n") == 1 + 12 + 6 + 12
+
+
+def test_reference_sequences_of_a_motion_set_play_each_clip_at_its_own_length():
+  """A user's 148-frame loop wraps at 148 and a 120-frame one-shot holds its last frame, not the table's 195."""
+  from dfm_jax.experiments import untrained
+  from dfm_jax.learning import tiny
+  from dfm_jax.learning.config import DanceEnvConfig
+  from dfm_jax.learning.reference import build_reference_table
+  loop, hold, full = tiny.synthetic_clips(3, 195)
+  clips = [tiny.SyntheticClip("short_loop", loop.qpos[:148], loop.qvel[:148], loop=True),
+           tiny.SyntheticClip("short_hold", hold.qpos[:120], hold.qvel[:120], loop=False), full]
+  model = untrained.tiny_pae()
+  table = build_reference_table(clips, DanceEnvConfig(), model)
+  refs = tr.reference_sequences(model, table, [(0, 1, 170)], 300, robot.CTRL_DT)
+  np.testing.assert_allclose(refs["q_ref"][0, 160], clips[0].qpos[160 - 148], atol=1e-6)  # A loops at its length.
+  np.testing.assert_allclose(refs["q_ref"][0, 300], clips[1].qpos[119], atol=1e-6)  # B (frame 130) holds frame 119.
+  assert refs["frame"][0, 160] == 12 and refs["frame"][0, 300] == 119
+
+
+def test_motions_flag_refuses_what_it_cannot_do(tmp_path, capsys):
+  from dfm_jax.motion import io, library
+  for extra in (["--harder"], ["--tiny"]):
+    with pytest.raises(SystemExit):
+      tr.parse_args(["--out", str(tmp_path / "o"), "--motions", str(tmp_path), *extra])
+    assert "--motions: with the plain switch benchmark only" in capsys.readouterr().err
+  io.save_npz(library.build_clip("bounce"), tmp_path / "bounce.npz")
+  with pytest.raises(SystemExit):
+    tr.main(["--out", str(tmp_path / "o"), "--motions", str(tmp_path / "bounce.npz")])
+  assert "a switch needs two" in capsys.readouterr().err and not (tmp_path / "o").exists()

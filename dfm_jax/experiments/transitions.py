@@ -4,6 +4,12 @@
     python -m dfm_jax.experiments.transitions --out runs/tr-tiny --tiny --pairs 2 --seconds-after 0.6
     python -m dfm_jax.experiments.transitions --out runs/transitions-noisy --set env.noise_level=1
     python -m dfm_jax.experiments.transitions --out runs/tr-harder --harder --pairs 200 --policy A --policy B
+    python -m dfm_jax.experiments.transitions --out runs/tr-mine --motions my_clips/ --pae DIR/dfm --policy P
+
+With `--motions PATH...` the pairs are drawn from a motion set of your own (dfm_jax.motion.motion_set) instead of the
+34 dances: clips of any length, each played from its start, a loop wrapping at its own length and a non-looping clip
+holding its last frame; pass the PAE and policy trained on the set (`encode --motions ... --save-models DIR`,
+`train_dance --motions ... --models-dir DIR`).
 
 Each pair (A, B, t_s): A plays from its start; at t_s the command switches to B, which starts at its beginning.
 Conditions, all run in MJX (batched over pairs, jitted, noise off):
@@ -74,7 +80,11 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                  help="override any DanceEnvConfig field of the evaluation envs (after noise off), e.g. "
                       "env.noise_level=1 env.tilt_limit_rad=1.0 (section: env)")
+  cli.add_motion_set(p)
   args = p.parse_args(argv)
+  if args.motions and (args.harder or args.tiny):
+    p.error("--motions: with the plain switch benchmark only (--harder plays the library's tracks, --tiny synthetic "
+            "dances)")
   if args.pairs is None:
     args.pairs = 200 if args.harder else 32
   if args.pairs < 1:
@@ -149,7 +159,8 @@ def reference_sequences(model, table, pairs, num_steps: int, dt: float) -> dict[
   from dfm_jax.representation.types import Latents  # pylint: disable=import-outside-toplevel
   n = table.num_frames
   loop = np.asarray(table.loop)
-  fidx = lambda clip, t: np.where(loop[clip], np.mod(t, n), np.minimum(t, n - 1))
+  length = np.full(len(loop), n) if table.length is None else np.asarray(table.length)  # a motion set's own lengths
+  fidx = lambda clip, t: np.where(loop[clip], np.mod(t, length[clip]), np.minimum(t, length[clip] - 1))
   k = np.arange(num_steps + 1)
   a = np.array([p[0] for p in pairs])[:, None]
   b = np.array([p[1] for p in pairs])[:, None]
@@ -243,6 +254,8 @@ def _load(args):
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
   from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   names = ("head_bob", "side_sway", "bounce") if args.tiny else library.dance_names()
+  if args.motions:
+    names = tuple(c.name for c in args.clips)
   pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy[0] if args.policy else None, names)
   if args.tiny:
     from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
@@ -259,6 +272,9 @@ def _load(args):
 
 def main(argv=None) -> int:
   args = parse_args(argv)
+  args.clips = cli.load_motion_set(args)  # None without --motions; a bad file ends here, naming file and field.
+  if args.clips is not None and len(args.clips) < 2:
+    cli.fail(f"--motions: found {len(args.clips)} clip; a switch needs two (add clips to the set)")
   try:
     pieces, names, deepmimic, note = _load(args)
   except (FileNotFoundError, readers.FileFormatError) as e:
@@ -287,7 +303,8 @@ def main(argv=None) -> int:
       "env": cfg.to_json(), "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set,
       "pairs": args.pairs, "seed": args.seed, "switch_range_s": list(args.switch_range),
       "seconds_after": args.seconds_after, "window_s": WINDOW_S})
-  table = build_reference_table([library.build_clip(n, 1.0, 6.0) for n in names], cfg, pieces.model)
+  clips = args.clips or [library.build_clip(n, 1.0, 6.0) for n in names]
+  table = build_reference_table(clips, cfg, pieces.model)
   env = DanceEnv(cfg, table)
   pairs = draw_pairs(names, args.pairs, args.seed, args.switch_range, dt)
   refs = reference_sequences(pieces.model, table, pairs, num_steps, dt)
