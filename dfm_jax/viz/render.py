@@ -8,6 +8,7 @@ to the video frame rate. `robot_name` names the robot (`robots/<name>/`, default
 """
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,6 +43,12 @@ def default_camera(robot_name: str = robots.DEFAULT_ROBOT) -> Camera:
 
 def home_root(robot_name: str = robots.DEFAULT_ROBOT) -> np.ndarray:
   """[7] trunk position and quaternion of the scene's 'home' keyframe (standing height, level)."""
+  return _home_root(robot_name).copy()
+
+
+@functools.lru_cache(maxsize=None)
+def _home_root(robot_name: str) -> np.ndarray:
+  # Parsing the scene takes tens of ms; every render of joint angles needs its root, and the scene never changes.
   scene = robots.load_robot(robot_name).scene
   model = mujoco.MjModel.from_xml_path(str(scene))
   key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
