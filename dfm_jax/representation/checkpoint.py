@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
-from dfm_jax import readers
+from dfm_jax import readers, robots
 from dfm_jax.representation import pae
 from dfm_jax.representation.types import PAEConfig, PAEModel
 
@@ -106,13 +106,13 @@ def _checked_tree(source: pathlib.Path, flat: dict, config: PAEConfig) -> dict:
   return {"variables": tree["variables"], "state_mean": tree["state_mean"], "state_std": tree["state_std"]}
 
 
-def committed_dir(robot: str = "aibo") -> pathlib.Path:
+def committed_dir(robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   """Where a robot's committed 'dfm' and 'fld' models live: representation/models/ for aibo (the paper's robot),
   representation/models/<robot>/ for the others."""
-  return MODELS_DIR if robot == "aibo" else MODELS_DIR / robot
+  return MODELS_DIR if robot == robots.DEFAULT_ROBOT else MODELS_DIR / robot
 
 
-def load_committed(name: str, robot: str = "aibo") -> PAEModel:
+def load_committed(name: str, robot: str = robots.DEFAULT_ROBOT) -> PAEModel:
   """The trained 'dfm' (N=0) or 'fld' (N=100) model committed for `robot`; `name` may also read '<robot>/<name>'
   (a policy's representation 'committed:mit_humanoid/dfm')."""
   if "/" in name:
@@ -122,7 +122,7 @@ def load_committed(name: str, robot: str = "aibo") -> PAEModel:
   folder = committed_dir(robot)
   path = folder / name
   if not (path / _CONFIG).exists():
-    flag = "" if robot == "aibo" else f" --robot {robot}"
+    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
     raise FileNotFoundError(
         f"No committed {name!r} PAE model at {path}. Create both with (GPU, a few minutes): "
         f"python -m dfm_jax.experiments.encode{flag} --out runs/encode --save-models {folder}")
