@@ -64,7 +64,7 @@ class RobotSpec:
     motion_fps: frame rate of the reference motions.
     mjcf, scene: paths of the robot MJCF and of the scene the envs load.
     reward_scales: (term, scale) pairs that replace DFM Table III's for this robot (`RewardScales.for_robot`): the
-      paper's torque cost, tuned for a 1.6 kg quadruped, would outweigh the imitation reward of a 25 kg biped.
+      paper's torque cost, tuned for a 1.6 kg quadruped, would outweigh the imitation reward of a 24 kg biped.
   """
 
   name: str

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dfm_jax import policy_io, robot, robots
+from dfm_jax import policy_io, readers, robot, robots
 from dfm_jax import representation as rep
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import reference
@@ -95,3 +95,8 @@ def test_a_saved_humanoid_policy_loads_with_its_18_actions(tmp_path):
   policy, loaded, meta = policy_lib.load_policy(folder)
   action, _ = policy(jnp.zeros(size), jax.random.key(2))
   assert action.shape == (18,) and loaded.robot == "mit_humanoid" and meta["step"] == 7
+  network_file = folder / "ppo_network_config.json"  # as a humanoid folder saved with aibo's 14 actions read
+  network_file.write_text(network_file.read_text().replace('"action_size": 18', '"action_size": 14'))
+  with pytest.raises(readers.FileFormatError, match=r"ppo_network_config.json: field 'action_size': found 14; "
+                                                    r"expected 18, the joints of robot 'mit_humanoid'"):
+    policy_lib.load_policy(folder)

@@ -39,5 +39,7 @@ def test_encode_cli_on_the_humanoid(tmp_path):
   assert np.isfinite(summary["dfm_recon_mae_rad"]) and summary["figure_dance"] == "walk_0.6"
   config = json.loads((tmp_path / "run" / "config.json").read_text())
   assert config["dfm"]["state_dim"] == config["fld"]["state_dim"] == 18
-  with pytest.raises(SystemExit):  # the committed models are aibo's.
-    encode.parse_args(["--out", str(tmp_path / "x"), "--robot", "mit_humanoid", "--eval-only"])
+  args = encode.parse_args(["--out", str(tmp_path / "x"), "--robot", "mit_humanoid", "--eval-only"])
+  models, info = encode.obtain_models(args, None, None, tmp_path / "x")  # the humanoid's committed models
+  assert {m.config.state_dim for m in models.values()} == {18}
+  assert info["fld"]["source"] == "committed:mit_humanoid/fld"

@@ -123,10 +123,14 @@ def test_reference_sequences_of_a_motion_set_play_each_clip_at_its_own_length():
            tiny.SyntheticClip("short_hold", hold.qpos[:120], hold.qvel[:120], loop=False), full]
   model = untrained.tiny_pae()
   table = build_reference_table(clips, DanceEnvConfig(), model)
-  refs = tr.reference_sequences(model, table, [(0, 1, 170)], 300, robot.CTRL_DT)
-  np.testing.assert_allclose(refs["q_ref"][0, 160], clips[0].qpos[160 - 148], atol=1e-6)  # A loops at its length.
-  np.testing.assert_allclose(refs["q_ref"][0, 300], clips[1].qpos[119], atol=1e-6)  # B (frame 130) holds frame 119.
-  assert refs["frame"][0, 160] == 12 and refs["frame"][0, 300] == 119
+  refs = tr.reference_sequences(model, table, [(0, 1, 280)], 300, robot.CTRL_DT)
+  # Step 250 is past the table's 195 frames: A's own loop gives frame 250 - 148 = 102 (a wrap at 195 would give 55).
+  np.testing.assert_allclose(refs["q_ref"][0, 250], clips[0].qpos[102], atol=1e-6)
+  np.testing.assert_allclose(refs["q_ref"][0, 300], clips[1].qpos[20], atol=1e-6)  # B from its start at the switch.
+  assert refs["frame"][0, 250] == 102 and refs["frame"][0, 300] == 20
+  refs = tr.reference_sequences(model, table, [(2, 1, 10)], 300, robot.CTRL_DT)
+  np.testing.assert_allclose(refs["q_ref"][0, 300], clips[1].qpos[119], atol=1e-6)  # B (frame 290) holds its last.
+  assert refs["frame"][0, 300] == 119
 
 
 def test_motions_flag_refuses_what_it_cannot_do(tmp_path, capsys):
@@ -135,6 +139,9 @@ def test_motions_flag_refuses_what_it_cannot_do(tmp_path, capsys):
     with pytest.raises(SystemExit):
       tr.parse_args(["--out", str(tmp_path / "o"), "--motions", str(tmp_path), *extra])
     assert "--motions: with the plain switch benchmark only" in capsys.readouterr().err
+  with pytest.raises(SystemExit):
+    tr.parse_args(["--out", str(tmp_path / "o"), "--extend", "hold"])
+  assert "only with --motions" in capsys.readouterr().err
   io.save_npz(library.build_clip("bounce"), tmp_path / "bounce.npz")
   with pytest.raises(SystemExit):
     tr.main(["--out", str(tmp_path / "o"), "--motions", str(tmp_path / "bounce.npz")])

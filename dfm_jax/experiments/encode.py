@@ -94,10 +94,8 @@ def parse_args(argv=None) -> argparse.Namespace:
       p.error(f"{', '.join(given)}: only with --motions PATH...")
   if args.finetune and args.eval_only:
     p.error("--finetune trains; --eval-only loads without training: expected one of them")
-  if args.robot != robots.DEFAULT_ROBOT and (args.synthetic_dances or args.motions or
-                                             ((args.eval_only or args.finetune) and not args.models_dir)):
-    p.error(f"--robot {args.robot}: --synthetic-dances, --motions and the committed models are aibo's; use its gait "
-            "library and, with --eval-only, --models-dir")
+  if args.robot != robots.DEFAULT_ROBOT and (args.synthetic_dances or args.motions):
+    p.error(f"--robot {args.robot}: --synthetic-dances and --motions are aibo's; use its gait library")
   try:
     model_configs(args)  # A typo in --set fails here, before the run folder exists.
     check_args(args)
@@ -173,8 +171,9 @@ def obtain_models(args, configs, clips, out: pathlib.Path) -> tuple[dict, dict]:
   models, info = {}, {}
   for name in MODELS:
     if args.eval_only or getattr(args, "finetune", False):
-      models[name] = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(name)
-      info[name] = {"source": str(args.models_dir / name) if args.models_dir else f"committed:{name}"}
+      committed = name if args.robot == robots.DEFAULT_ROBOT else f"{args.robot}/{name}"
+      models[name] = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(committed)
+      info[name] = {"source": str(args.models_dir / name) if args.models_dir else f"committed:{committed}"}
       if args.eval_only:
         continue
     init = models.get(name)

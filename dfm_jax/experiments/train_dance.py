@@ -153,7 +153,7 @@ def main(argv=None) -> int:
                       help="robots/<name>/: the env's robot and its motion library")
   parser.add_argument("--models-dir", type=pathlib.Path, default=None,
                       help="the PAE of DIR/<conditioning> for dfm/fld, as `encode --save-models DIR` writes it (a "
-                           "motion set's or another robot's); default: aibo's committed models")
+                           "motion set's or another robot's); default: the robot's committed models")
   parser.add_argument("--tiny", action="store_true", help="synthetic clips, tiny untrained PAE (tests)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
   parser.add_argument("--num-timesteps", type=int, default=None)
@@ -171,7 +171,7 @@ def main(argv=None) -> int:
     parser.error("--include-library, --csv-fps, --extend: only with --motions PATH...")
   if args.robot != robots.DEFAULT_ROBOT and (args.tiny or args.motions):
     parser.error(f"--robot {args.robot}: --tiny's synthetic clips and --motions sets are aibo's; use its library")
-  if args.conditioning != "deepmimic" and args.models_dir is None:
+  if args.conditioning != "deepmimic" and args.models_dir is None and not args.tiny:
     from dfm_jax.representation import checkpoint  # pylint: disable=import-outside-toplevel
     committed = checkpoint.committed_dir(args.robot)
     if not (committed / args.conditioning / "config.json").is_file():

@@ -82,6 +82,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                       "env.noise_level=1 env.tilt_limit_rad=1.0 (section: env)")
   cli.add_motion_set(p)
   args = p.parse_args(argv)
+  if not args.motions and (args.csv_fps or args.extend):
+    p.error("--csv-fps, --extend: only with --motions PATH...")
   if args.motions and (args.harder or args.tiny):
     p.error("--motions: with the plain switch benchmark only (--harder plays the library's tracks, --tiny synthetic "
             "dances)")
@@ -302,7 +304,9 @@ def main(argv=None) -> int:
   atomic.write_json(args.out / "config.json", {
       "env": cfg.to_json(), "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set,
       "pairs": args.pairs, "seed": args.seed, "switch_range_s": list(args.switch_range),
-      "seconds_after": args.seconds_after, "window_s": WINDOW_S})
+      "seconds_after": args.seconds_after, "window_s": WINDOW_S,
+      "motions": [str(m) for m in args.motions or []], "pae": str(args.pae or "committed"),
+      "policy": str(args.policy[0] if args.policy else "committed")})
   clips = args.clips or [library.build_clip(n, 1.0, 6.0) for n in names]
   table = build_reference_table(clips, cfg, pieces.model)
   env = DanceEnv(cfg, table)

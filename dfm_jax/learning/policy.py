@@ -64,6 +64,10 @@ def load_policy(folder: pathlib.Path, deterministic: bool = True):
                                           source=str(folder / ENV_CONFIG_FILE))
   except TypeError as e:
     raise readers.fail(folder / ENV_CONFIG_FILE, "<root>", str(e), "the fields DanceEnvConfig.to_json writes") from None
+  actions, joints = readers.read_json(folder / "ppo_network_config.json").get("action_size"), env_config.spec.num_joints
+  if actions != joints:  # Else the first call fails deep in flax; humanoid folders saved before action_size was kept.
+    raise readers.fail(folder / "ppo_network_config.json", "action_size", actions,
+                       f"{joints}, the joints of robot {env_config.robot!r} (its params have {2 * joints} outputs)")
   try:
     policy = ppo_checkpoint.load_policy(folder, deterministic=deterministic)
   except (KeyError, TypeError, ValueError, OSError) as e:

@@ -43,7 +43,7 @@ pack() {
     echo "  $(echo "$steps" | tail -1)"
     for d in $(echo "$steps" | head -n -1); do excludes+=(--exclude="${d%/}"); done
   done
-  models=$([ -d "$RUNS/encode" ] && echo dfm_jax/representation/models)
+  models=$([ -d "$RUNS/encode" ] && echo dfm_jax/representation/models/dfm dfm_jax/representation/models/fld)
   tar czf "$OUT/runs.tgz" "${excludes[@]}" "$RUNS" $models 2>/dev/null
   # Over the tool's 16 MB a file: 15 MB parts (`cat runs.tgz.part* | tar xz` here); it brings back about 64 MB in all.
   if [ "$(stat -c %s "$OUT/runs.tgz")" -gt 15728640 ]; then
