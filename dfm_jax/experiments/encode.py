@@ -171,7 +171,7 @@ def obtain_models(args, configs, clips, out: pathlib.Path) -> tuple[dict, dict]:
   models, info = {}, {}
   for name in MODELS:
     if args.eval_only or getattr(args, "finetune", False):
-      committed = name if args.robot == robots.DEFAULT_ROBOT else f"{args.robot}/{name}"
+      committed = rep.committed_name(name, args.robot)
       models[name] = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(committed)
       info[name] = {"source": str(args.models_dir / name) if args.models_dir else f"committed:{committed}"}
       if args.eval_only:

@@ -104,7 +104,7 @@ def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
   if models_dir is not None:
     return clips, rep.load_model(models_dir / conditioning), rep, f"path:{models_dir / conditioning}"
-  name = conditioning if robot == robots.DEFAULT_ROBOT else f"{robot}/{conditioning}"
+  name = rep.committed_name(conditioning, robot)
   return clips, rep.load_committed(name), rep, f"committed:{name}"
 
 

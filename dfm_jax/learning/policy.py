@@ -55,16 +55,18 @@ def load_policy(folder: pathlib.Path, deterministic: bool = True):
   for name in (ENV_CONFIG_FILE, META_FILE, "ppo_network_config.json"):
     if not (folder / name).exists():
       raise FileNotFoundError(f"{folder}: missing '{name}'; expected a policy folder written by save_policy")
+  docs = {}
   for name in (META_FILE, "ppo_network_config.json", ENV_CONFIG_FILE):  # Damaged JSON is named before brax reads it.
-    if not isinstance(readers.read_json(folder / name), dict):
+    docs[name] = readers.read_json(folder / name)
+    if not isinstance(docs[name], dict):
       raise readers.fail(folder / name, "<root>", "a JSON value that is not an object", "a JSON object")
-  meta = readers.read_json(folder / META_FILE)
+  meta = docs[META_FILE]
   try:
-    env_config = DanceEnvConfig.from_json(readers.read_json(folder / ENV_CONFIG_FILE),
+    env_config = DanceEnvConfig.from_json(docs[ENV_CONFIG_FILE],
                                           source=str(folder / ENV_CONFIG_FILE))
   except TypeError as e:
     raise readers.fail(folder / ENV_CONFIG_FILE, "<root>", str(e), "the fields DanceEnvConfig.to_json writes") from None
-  actions, joints = readers.read_json(folder / "ppo_network_config.json").get("action_size"), env_config.spec.num_joints
+  actions, joints = docs["ppo_network_config.json"].get("action_size"), env_config.spec.num_joints
   if actions != joints:  # Else the first call fails deep in flax; humanoid folders saved before action_size was kept.
     raise readers.fail(folder / "ppo_network_config.json", "action_size", actions,
                        f"{joints}, the joints of robot {env_config.robot!r} (its params have {2 * joints} outputs)")

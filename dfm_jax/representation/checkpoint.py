@@ -112,6 +112,12 @@ def committed_dir(robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   return MODELS_DIR if robot == robots.DEFAULT_ROBOT else MODELS_DIR / robot
 
 
+def committed_name(name: str, robot: str = robots.DEFAULT_ROBOT) -> str:
+  """The name `load_committed` takes for a robot's 'dfm' or 'fld' model, as run records keep it: 'dfm' for aibo,
+  'mit_humanoid/dfm' for the humanoid."""
+  return name if robot == robots.DEFAULT_ROBOT else f"{robot}/{name}"
+
+
 def load_committed(name: str, robot: str = robots.DEFAULT_ROBOT) -> PAEModel:
   """The trained 'dfm' (N=0) or 'fld' (N=100) model committed for `robot`; `name` may also read '<robot>/<name>'
   (a policy's representation 'committed:mit_humanoid/dfm')."""
