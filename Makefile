@@ -7,7 +7,7 @@ OUT ?= runs
 # pytest-xdist workers for `make test`, each taking one test file at a time, so module fixtures stay shared. 2 matches
 # CI's 2 cores, where it cut the suite from about 30 to 24 minutes (experiments/HISTORY.md, "Test suite").
 TEST_WORKERS ?= 2
-PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+PYTEST = JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 .PHONY: install system-deps notebooks test test-fast train-dance train-locomotion train-gaze bench motion demo clean \
 	check-motions encode-motions train-dance-motions evaluate-motions

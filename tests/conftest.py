@@ -16,9 +16,10 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # start, which inherit this environment): one precision everywhere, so identical programs share the compilation cache.
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 # The suite is bound by XLA's CPU compilation, not by running: LLVM without its optimisation passes compiles the tiny
-# env's reset and step in about 60 % of the time and runs them about 1.7 times slower (experiments/RESULTS.md, "Test
-# suite"). Appended, so subprocesses that add flags of their own keep it; DFM_JAX_TEST_XLA_OPT=1 turns it off.
-TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+# env's reset and step in about 60 % of the time and runs them about 1.7 times slower, and XLA's older loop emitters
+# instead of its fusion emitters halve that again (experiments/RESULTS.md, "Test suite"). Appended, so subprocesses
+# that add flags of their own keep them; DFM_JAX_TEST_XLA_OPT=1 turns them off.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 if os.environ.get("DFM_JAX_TEST_XLA_OPT") != "1" and TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):
   os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 # The entry points' own flags (dfm_jax/xla_flags.py), here too: the programs of the tests and of the entry points
@@ -32,6 +33,19 @@ _CACHE = pathlib.Path(os.environ.get("DFM_JAX_CACHE", pathlib.Path(__file__).res
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))  # entry points that tests start as subprocesses
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+# The files that compile most (CI's --durations, about 100-1000 s each on 2 cores), most expensive first: started
+# first, so that no worker is left with one of them while the other has finished (Makefile: --no-loadscope-reorder
+# keeps this order; other files follow in collection order).
+HEAVY_FILES = ("test_curriculum.py", "test_notebooks.py", "test_multidevice.py", "test_train_dance.py",
+               "test_env.py", "test_live_reference.py", "test_transitions.py", "test_demo.py", "test_bench_ppo.py",
+               "test_run_end.py", "test_bench_physics.py")
+
+
+def pytest_collection_modifyitems(items):
+  rank = {name: i for i, name in enumerate(HEAVY_FILES)}
+  items.sort(key=lambda item: rank.get(item.path.name, len(HEAVY_FILES)))  # stable: a file keeps its tests' order
 
 
 @pytest.fixture(scope="session")

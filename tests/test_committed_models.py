@@ -36,17 +36,20 @@ def _committed_policy_folders():
 @pytest.mark.parametrize("folder", _committed_policy_folders(), ids=lambda p: p.name if p.parent.name == "policies"
                          else f"{p.parent.name}/{p.name}")
 def test_committed_policies_load_and_act(folder):
-  """Every committed policy loads without training code, names library clips, and acts on its observation size; the
-  dance policies are the paper-scale ones, trained on every dance at every speed."""
+  """Every committed policy loads without training code, names its robot's library clips, and acts on its observation
+  size; the dance policies are the paper-scale ones, trained on every clip of the robot's library."""
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
-  from dfm_jax.learning import env as env_lib  # pylint: disable=import-outside-toplevel
+  from dfm_jax import motion, policy_io  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
   policy, env_cfg, meta = policy_lib.load_policy(folder)
-  assert len(library.clips_from_labels(meta["clips"])) == len(meta["clips"]) > 0
+  assert folder.parent == policy_lib.committed_dir(env_cfg.robot), folder  # where evaluate --robot looks
+  clips_lib = motion.library_for(env_cfg.robot)
+  assert len(clips_lib.clips_from_labels(meta["clips"])) == len(meta["clips"]) > 0
   if env_cfg.task == "imitation":
-    all_labels = [f"{name}@{speed:g}" for name in library.dance_names() for speed in library.SPEEDS]
-    assert sorted(meta["clips"]) == sorted(all_labels) and len(all_labels) == 170, folder
-  obs_size = env_lib.observation_size(env_cfg.conditioning, 8, env_cfg.task)
+    speeds = library.SPEEDS if env_cfg.robot == "aibo" else (1.0,)  # the humanoid's gaits span their own speeds
+    all_labels = [f"{name}@{speed:g}" for name in clips_lib.dance_names() for speed in speeds]
+    assert sorted(meta["clips"]) == sorted(all_labels), folder
+  obs_size = policy_io.observation_size(env_cfg.conditioning, 8, env_cfg.task, env_cfg.spec)
   action, _ = policy(jnp.zeros(obs_size), jax.random.key(0))
-  assert action.shape == (14,) and bool(jnp.all(jnp.abs(action) <= 1.0))
+  assert action.shape == (env_cfg.spec.num_joints,) and bool(jnp.all(jnp.abs(action) <= 1.0))

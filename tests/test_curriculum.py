@@ -1,6 +1,6 @@
 """Curricula (issue #5): commands in the env, the gaze measure in the heading frame, the imitation -> curriculum
-parameter transfer, and both entry points end to end at the tiny size (locomotion chains all stages and is resumed;
-gaze starts from locomotion's stage-1 policy)."""
+parameter transfer, and both entry points end to end at the tiny size (locomotion chains all stages; gaze starts from
+locomotion's stage-1 policy)."""
 
 import json
 import os
@@ -114,14 +114,13 @@ def locomotion_run(tmp_path_factory, run_in_fresh_process):
   args = ["-m", "dfm_jax.experiments.locomotion", "--out", str(out), "--tiny", "--conditioning", "deepmimic",
           "--eval-clips", "2", "--set", "ppo.run_evals=false"]
   run_in_fresh_process(args, out)  # In a fresh process, as every run of the tiny lean task: see tests/conftest.py.
-  first = json.loads((out / "summary.json").read_text())
-  run_in_fresh_process(args, out)  # A finished run resumes as a no-op and re-evaluates.
-  return out, first, json.loads((out / "summary.json").read_text())
+  # (Re-running a finished chain: test_run_end.py, on a folder written there, without training.)
+  return out, json.loads((out / "summary.json").read_text())
 
 
 @pytest.mark.slow
-def test_locomotion_chain_end_to_end_and_resume(locomotion_run):
-  out, first, again = locomotion_run
+def test_locomotion_chain_end_to_end(locomotion_run):
+  out, first = locomotion_run
   for stage in ("1_imitation", "2_locomotion"):
     assert (out / stage / "policy" / policy_lib.META_FILE).exists() and (out / stage / "metrics.csv").exists()
   assert first["1_imitation"]["env_steps"] > 0 and first["2_locomotion"]["env_steps"] > 0
@@ -134,14 +133,11 @@ def test_locomotion_chain_end_to_end_and_resume(locomotion_run):
   # The video of the policy under the command schedule, or the one line that says how to get it.
   videos = list((out / "eval").glob("locomotion_*.gif"))
   assert (len(videos) == 1 and "gif" in first["eval"]) or "apt-get install -y lib" in first["eval"]["gif_skipped"]
-  # Resuming a finished run trains nothing more and evaluates the same policy to the same numbers.
-  assert again["2_locomotion"]["env_steps"] == first["2_locomotion"]["env_steps"]
-  assert again["yaw_rate_rmse"] == pytest.approx(first["yaw_rate_rmse"], rel=1e-6)
 
 
 @pytest.mark.slow
 def test_gaze_from_imitation_policy(locomotion_run, tmp_path, run_in_fresh_process):
-  loco, _, _ = locomotion_run
+  loco, _ = locomotion_run
   # Relative run and policy folders (orbax itself accepts only absolute paths).
   imitation = os.path.relpath(loco / "1_imitation" / "policy", tmp_path)
   run_in_fresh_process(["-m", "dfm_jax.experiments.gaze", "--out", "run", "--tiny", "--from-policy", imitation,

@@ -77,9 +77,11 @@ def test_train_dance_and_evaluate_take_the_robot(tmp_path, capsys, monkeypatch):
     train_dance.main(["--out", str(tmp_path / "run"), "--robot", "mit_humanoid"])
   assert "no committed PAE at" in capsys.readouterr().err
   assert not (tmp_path / "run").exists()
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  monkeypatch.setattr(policy_lib, "committed_dir", lambda robot: tmp_path / "none" / robot)
   with pytest.raises(SystemExit):
     evaluate.main(["--robot", "mit_humanoid", "--out", str(tmp_path / "eval")])
-  assert "no committed policies" in capsys.readouterr().err
+  assert "no committed policies under" in capsys.readouterr().err
 
 
 def test_a_saved_humanoid_policy_loads_with_its_18_actions(tmp_path):

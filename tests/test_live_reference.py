@@ -118,7 +118,7 @@ def test_tiny_training_with_switches_and_tempo(tiny_live, tmp_path):
   _, model, live, _, _ = tiny_live
   env_cfg, ppo = train_dance.configs("dfm", "tiny", 3_200)
   env_cfg = env_cfg.replace(**LIVE)
-  ppo = ppo.replace(num_evals=2)
+  ppo = ppo.replace(num_evals=2, run_evals=False)  # training's own episode metrics: no evaluator to compile
   table = reference.build_reference_table(tiny.tiny_clips(), env_cfg, model=model)
   summary = train_lib.train(tmp_path / "run", env_cfg, ppo, table, ["a", "b"], "tiny-untrained",
                             network=train_dance.network_config("tiny"), live=live, print_fn=lambda _: None)

@@ -119,3 +119,16 @@ def test_reward_scales_replace_table_iii_and_unknown_terms_are_named(tmp_path):
   root = _edited_copy(tmp_path / "typo", _set("reward_scales", {"torqe": -1e-5}))
   with pytest.raises(config.ConfigError, match=r"aibo/robot.json: field 'reward_scales.torqe': found an unknown"):
     config.RewardScales.for_robot(robots.load_robot("aibo", root))
+
+
+def test_every_config_for_a_robot_trains_with_its_reward_scales():
+  from dfm_jax.learning import config  # pylint: disable=import-outside-toplevel
+  humanoid = config.DanceEnvConfig(robot="mit_humanoid")  # as bench_env or a notebook builds it, not only train_dance
+  assert humanoid.reward_scales == config.RewardScales(torque=-1e-5, joint_acceleration=-2.5e-7, self_collision=-1.0)
+  assert humanoid.replace(robot="aibo").reward_scales == config.RewardScales()  # the new robot's, not the old one's
+  explicit = config.RewardScales(torque=-0.5)
+  assert config.DanceEnvConfig(robot="mit_humanoid", reward_scales=explicit).reward_scales == explicit
+  assert config.DanceEnvConfig.from_json(humanoid.to_json()) == humanoid
+  walking = config.curriculum_env_config(humanoid, "locomotion").reward_scales
+  assert (walking.yaw_rate_tracking, walking.torque) == (1.0, -1e-5)  # Table III column 2 over the robot's costs
+  assert config.curriculum_env_config(config.DanceEnvConfig(), "gaze").reward_scales == config.RewardScales.gaze()

@@ -1,14 +1,12 @@
-"""The end of a `train_dance --tiny` run (the same tiny task as tests/test_train_dance.py): the policy is evaluated on
-its clips (Table IV MAE in rad, falls) with a GIF beside the reference in RUN/eval/, and re-running the finished run
-says so and leaves every file of its folder as it was."""
+"""Ending and re-running runs without training: a finished folder is left as it was, a larger total trains on, and the
+CLI's defaults (--clips names dances, --out a fresh folder). The end of a real tiny run (its evaluation and GIF, and
+re-running it) is tested on test_train_dance.py's run, which trains once for all of these."""
 
-import csv
 import json
 import re
 import types
 
 import pytest
-from PIL import Image
 
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import train as train_lib
@@ -16,45 +14,8 @@ from dfm_jax.learning import train as train_lib
 ARGS = ["--tiny", "--conditioning", "deepmimic"]
 
 
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-  out = tmp_path_factory.mktemp("tiny_run")
-  assert train_dance.main(["--out", str(out), *ARGS]) == 0
-  return out
-
-
 def _files(folder):
   return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-@pytest.mark.slow
-def test_run_ends_with_an_evaluation_and_a_video(finished_run):
-  summary = json.loads((finished_run / "eval" / "summary.json").read_text())
-  trained = json.loads((finished_run / "summary.json").read_text())
-  assert trained["complete"]
-  assert 0.0 < summary["mae_rad"]["deepmimic"] < 1.0 and summary["falls"]["deepmimic"] >= 0
-  with (finished_run / "eval" / "mae.csv").open() as f:
-    rows = list(csv.DictReader(f))
-  assert len(rows) == summary["num_clips"]["deepmimic"] == len(json.loads((finished_run / "config.json").read_text())
-                                                                ["clips"])
-  assert "rad" in (finished_run / "eval" / "mae.md").read_text()
-  if summary.get("gifs_skipped"):  # No GL library: the one line with the fix instead of the video.
-    assert "apt-get install -y lib" in summary["gifs_skipped"] and not summary["gifs"]
-  else:
-    assert len(summary["gifs"]) == 1
-    with Image.open(summary["gifs"][0]) as gif:
-      assert gif.n_frames >= 2 and gif.size == (2 * 64, 48)  # policy | reference
-
-
-@pytest.mark.slow
-def test_rerunning_a_finished_run_leaves_its_folder_untouched(finished_run, capsys):
-  before = _files(finished_run)
-  capsys.readouterr()
-  assert train_dance.main(["--out", str(finished_run), *ARGS]) == 0
-  printed = capsys.readouterr().out
-  assert "already finished" in printed and "tracking MAE" in printed
-  assert _files(finished_run) == before
-  assert train_lib.finished_summary(finished_run)["env_steps"] > 0
 
 
 def test_clips_name_dances_and_a_count_takes_the_first_dances():

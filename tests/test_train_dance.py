@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from dfm_jax.experiments import evaluate, train_dance
 from dfm_jax.learning import lean_ppo
@@ -123,6 +124,42 @@ def test_a_diverged_epoch_stops_with_the_last_good_checkpoint_and_exports_nothin
   assert "Traceback" not in err
   assert [int(p.name) for p in (out / "checkpoints").iterdir()] == [step]
   assert not (out / "policy").exists() and not (out / "summary.json").exists()
+
+
+def _files(folder):
+  return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.slow
+def test_run_ends_with_an_evaluation_and_a_video(tiny_train_run):
+  finished_run = tiny_train_run[0]
+  summary = json.loads((finished_run / "eval" / "summary.json").read_text())
+  trained = json.loads((finished_run / "summary.json").read_text())
+  assert trained["complete"]
+  assert 0.0 < summary["mae_rad"]["deepmimic"] < 1.0 and summary["falls"]["deepmimic"] >= 0
+  with (finished_run / "eval" / "mae.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  assert len(rows) == summary["num_clips"]["deepmimic"] == len(json.loads((finished_run / "config.json").read_text())
+                                                                ["clips"])
+  assert "rad" in (finished_run / "eval" / "mae.md").read_text()
+  if summary.get("gifs_skipped"):  # No GL library: the one line with the fix instead of the video.
+    assert "apt-get install -y lib" in summary["gifs_skipped"] and not summary["gifs"]
+  else:
+    assert len(summary["gifs"]) == 1
+    with Image.open(summary["gifs"][0]) as gif:
+      assert gif.n_frames >= 2 and gif.size == (2 * 64, 48)  # policy | reference
+
+
+@pytest.mark.slow
+def test_rerunning_a_finished_run_leaves_its_folder_untouched(tiny_train_run, capsys):
+  finished_run = tiny_train_run[0]
+  before = _files(finished_run)
+  capsys.readouterr()
+  assert train_dance.main(["--out", str(finished_run), *TINY]) == 0
+  printed = capsys.readouterr().out
+  assert "already finished" in printed and "tracking MAE" in printed
+  assert _files(finished_run) == before
+  assert train_lib.finished_summary(finished_run)["env_steps"] > 0
 
 
 @pytest.mark.parametrize("assignment,match", [

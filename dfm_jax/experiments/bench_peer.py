@@ -197,7 +197,7 @@ def dance_sets(impl: str, num_envs: int, num_evals: int, extra: list[str]) -> li
   return sets + extra
 
 
-def bench_dance(impl: str, num_envs: int, physics_steps: int, num_timesteps: int, num_evals: int, tiny: bool,
+def bench_dance(impl: str, num_envs: int, physics_steps: int, num_timesteps: int, num_evals: int, tiny_sizes: bool,
                 extra: list[str], run_dir: pathlib.Path) -> dict:
   sets = dance_sets(impl, num_envs, num_evals, extra)
   env_sets = [s for s in sets if s.startswith("env.")]
@@ -211,7 +211,8 @@ def bench_dance(impl: str, num_envs: int, physics_steps: int, num_timesteps: int
             **physics_figures(env.mjx_model, config.n_substeps, data, num_envs, physics_steps)}
   del data, env, table
 
-  argv = ["--out", str(run_dir), "--num-timesteps", str(num_timesteps), "--set", *sets] + (["--tiny"] if tiny else [])
+  argv = ["--out", str(run_dir), "--num-timesteps", str(num_timesteps), "--set", *sets]
+  argv += ["--tiny"] if tiny_sizes else []
   if train_dance.main(argv) != 0:
     raise RuntimeError(f"train_dance {' '.join(argv)} failed")
   summary = json.loads((run_dir / "summary.json").read_text())

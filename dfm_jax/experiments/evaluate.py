@@ -270,7 +270,7 @@ def main(argv=None) -> int:
   parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(PLOT),
                       help="the robot whose policies are evaluated (each --policy must be trained for it)")
   parser.add_argument("--policy", type=pathlib.Path, action="append",
-                      help="policy folder (repeatable); default: committed dfm, fld, deepmimic (aibo's)")
+                      help="policy folder (repeatable); default: the robot's committed dfm, fld (and aibo's deepmimic)")
   parser.add_argument("--clips", nargs="+", default=None, metavar="DANCE",
                       help="dances to evaluate (at every speed of --speeds), or a count N: the first N dances")
   parser.add_argument("--speeds", nargs="+", type=float, default=None, help="playback speeds (default: all)")
@@ -279,12 +279,13 @@ def main(argv=None) -> int:
   cli.add_out(parser, "evaluate")
   cli.add_motion_set(parser)
   args = parser.parse_args(argv)
-  committed = [] if args.robot != robots.DEFAULT_ROBOT else [
-      policy_lib.POLICIES_DIR / n for n in ("dfm", "fld", "deepmimic") if (policy_lib.POLICIES_DIR / n).exists()]
+  committed_dir = policy_lib.committed_dir(args.robot)
+  committed = [committed_dir / n for n in ("dfm", "fld", "deepmimic")
+               if (committed_dir / n / policy_lib.META_FILE).exists()]
   folders = args.policy or committed
   if not folders and args.robot != robots.DEFAULT_ROBOT:
-    parser.error(f"--robot {args.robot}: no committed policies; pass --policy DIR/policy from train_dance --robot "
-                 f"{args.robot}")
+    parser.error(f"--robot {args.robot}: no committed policies under {committed_dir}; pass --policy DIR/policy from "
+                 f"train_dance --robot {args.robot}")
   for folder in folders:
     saved = json.loads((folder / policy_lib.ENV_CONFIG_FILE).read_text()) if folder.is_dir() else {}
     trained_for = saved.get("robot", robots.DEFAULT_ROBOT)

@@ -45,11 +45,10 @@ TINY_TASK_AMPLITUDE = 0.1
 
 def configs(conditioning: str, mode: str, num_timesteps: int | None,
             robot: str = robots.DEFAULT_ROBOT) -> tuple[cfg_lib.DanceEnvConfig, cfg_lib.PPOConfig]:
-  """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': 16-24 min on 2 cores; 'tiny': a learnable task
+  """'gpu': FLD's PPO at 8192 envs, 36.8 M steps in 17 epochs; 'cpu': about 23 min on 2 cores; 'tiny': a learnable task
   in seconds for tests (fixed lr, no adaptive KL: on 16 envs the first epoch's KL estimate is noise and collapses the
   lr)."""
-  env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot,
-                               reward_scales=cfg_lib.RewardScales.for_robot(robots.load_robot(robot)))
+  env = cfg_lib.DanceEnvConfig(conditioning=conditioning, robot=robot)
   ppo = cfg_lib.PPOConfig()
   # GPU: the fastest configuration measured to learn as well as FLD's 4096 envs (RESULTS.md, "PPO training").
   if mode == "gpu":
@@ -184,10 +183,9 @@ def main(argv=None) -> int:
     parser.error(problem)
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
   if mode == "cpu" and not args.cpu:
-    # Measured: 16 min of training on the 2-core development machine, 24 min in all on a fresh 2-core one
-    # (experiments/RESULTS.md, "CPU scale").
-    print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs; 16-24 min on 2 "
-          "cores, more on a busy machine); the paper-scale run needs a GPU.")
+    # Measured on 2 idle cores, cold compilation cache: 23 min in all (experiments/RESULTS.md, "CPU scale").
+    print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs; about 23 min on 2 "
+          "idle cores, more on a busy machine); the paper-scale run needs a GPU.")
 
   try:
     env_cfg, ppo = configs(args.conditioning, mode, args.num_timesteps, args.robot)

@@ -41,14 +41,14 @@ class RewardScales:
   feet_air_time: float = 0.0  # sum_feet (t_air - 0.2) at touch-down
 
   @classmethod
-  def locomotion(cls) -> "RewardScales":
-    """Table III, locomotion curriculum column."""
-    return cls(yaw_rate_tracking=1.0, foot_slip=-0.15, feet_air_time=2.0)
+  def locomotion(cls, base: "RewardScales | None" = None) -> "RewardScales":
+    """Table III, locomotion curriculum column: its task terms over `base`'s (default Table III's) other scales."""
+    return dataclasses.replace(base or cls(), yaw_rate_tracking=1.0, foot_slip=-0.15, feet_air_time=2.0)
 
   @classmethod
-  def gaze(cls) -> "RewardScales":
-    """Table III, gaze curriculum column."""
-    return cls(head_orientation_tracking=0.7)
+  def gaze(cls, base: "RewardScales | None" = None) -> "RewardScales":
+    """Table III, gaze curriculum column: its task term over `base`'s (default Table III's) other scales."""
+    return dataclasses.replace(base or cls(), head_orientation_tracking=0.7)
 
   @classmethod
   def for_robot(cls, spec: robots.RobotSpec) -> "RewardScales":
@@ -86,7 +86,9 @@ class DanceEnvConfig:
   # head can leave the dance's reference by at most 0.25 rad: too little for a 0.5 rad gaze command, so the gaze
   # curriculum sets GAZE_HEAD_ACTION_GAIN.
   head_action_gain: float = 1.0
-  reward_scales: RewardScales = RewardScales()
+  # None: Table III's, with the robot's own where its robot.json gives them (RewardScales.for_robot); so every
+  # path that builds a config for a robot trains it with that robot's costs.
+  reward_scales: RewardScales | None = None
   reward_dt_scaling: bool = True  # Multiply scaled terms by ctrl_dt as legged_gym / FLD do.
   only_positive_rewards: bool = True  # Clip the step total at 0 as FLD (legged_gym) does.
   noise: NoiseScales = NoiseScales()
@@ -145,6 +147,8 @@ class DanceEnvConfig:
 
   def __post_init__(self):
     spec = robots.load_robot(self.robot)  # A RobotSpecError names the robots known.
+    if self.reward_scales is None:
+      object.__setattr__(self, "reward_scales", RewardScales.for_robot(spec))
     for name, value in (("ctrl_dt", spec.ctrl_dt), ("sim_dt", spec.sim_dt), ("scene_xml", str(spec.scene))):
       if not getattr(self, name):
         object.__setattr__(self, name, value)
@@ -228,9 +232,10 @@ class DanceEnvConfig:
     return COMMAND_SIZE[self.task]
 
   def replace(self, **changes) -> "DanceEnvConfig":
-    """The config with `changes`; a new robot brings its own timing and scene unless `changes` set them."""
+    """The config with `changes`; a new robot brings its own timing, scene and reward scales unless `changes` set
+    them."""
     if changes.get("robot", self.robot) != self.robot:
-      changes = {"ctrl_dt": 0.0, "sim_dt": 0.0, "scene_xml": "", **changes}
+      changes = {"ctrl_dt": 0.0, "sim_dt": 0.0, "scene_xml": "", "reward_scales": None, **changes}
     return dataclasses.replace(self, **changes)
 
   def to_json(self) -> dict[str, Any]:
@@ -308,7 +313,7 @@ def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfi
   scales = {"locomotion": RewardScales.locomotion, "gaze": RewardScales.gaze}
   if task not in scales:
     raise ConfigError(f"curriculum_env_config: task {task!r}; expected one of {sorted(scales)}")
-  config = imitation.replace(task=task, reward_scales=scales[task]())
+  config = imitation.replace(task=task, reward_scales=scales[task](RewardScales.for_robot(imitation.spec)))
   return config.replace(head_action_gain=GAZE_HEAD_ACTION_GAIN) if task == "gaze" else config
 
 

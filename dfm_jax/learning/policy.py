@@ -14,12 +14,18 @@ import numpy as np
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
-from dfm_jax import readers
+from dfm_jax import readers, robots
 from dfm_jax.learning.config import DanceEnvConfig, NetworkConfig
 
 ENV_CONFIG_FILE = "dance_env_config.json"
 META_FILE = "policy_meta.json"
 POLICIES_DIR = pathlib.Path(__file__).resolve().parent / "policies"
+
+
+def committed_dir(robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
+  """Where a robot's committed policy folders live: policies/<name>/ for aibo (the paper's robot),
+  policies/<robot>/<name>/ for the others (as the representation's committed models)."""
+  return POLICIES_DIR if robot == robots.DEFAULT_ROBOT else POLICIES_DIR / robot
 
 
 def network_factory(hidden: tuple[int, ...] = NetworkConfig.hidden,
