@@ -50,6 +50,7 @@ def test_committed_policies_load_and_act(folder):
     speeds = library.SPEEDS if env_cfg.robot == "aibo" else (1.0,)  # the humanoid's gaits span their own speeds
     all_labels = [f"{name}@{speed:g}" for name in clips_lib.dance_names() for speed in speeds]
     assert sorted(meta["clips"]) == sorted(all_labels), folder
+    assert len(all_labels) == {"aibo": 170, "mit_humanoid": 42}[env_cfg.robot]
   obs_size = policy_io.observation_size(env_cfg.conditioning, 8, env_cfg.task, env_cfg.spec)
   action, _ = policy(jnp.zeros(obs_size), jax.random.key(0))
   assert action.shape == (env_cfg.spec.num_joints,) and bool(jnp.all(jnp.abs(action) <= 1.0))

@@ -123,6 +123,6 @@ def test_tiny_training_with_switches_and_tempo(tiny_live, tmp_path):
   summary = train_lib.train(tmp_path / "run", env_cfg, ppo, table, ["a", "b"], "tiny-untrained",
                             network=train_dance.network_config("tiny"), live=live, print_fn=lambda _: None)
   assert summary["complete"] and summary["env_steps"] >= 3_200, summary
-  metrics = {"imitation_reward": summary["imitation_reward"], "episode_length": summary["episode_length"],
-             **summary.get("eval_after", {})}
+  assert "eval_after" not in summary  # no evaluator: the figures are the training episodes' own
+  metrics = {"imitation_reward": summary["imitation_reward"], "episode_length": summary["episode_length"]}
   assert all(np.isfinite(v) for v in metrics.values()) and 0 < summary["imitation_reward"], metrics

@@ -70,8 +70,12 @@ def test_committed_policies_configs_load_with_the_values_they_trained_with():
   folders = sorted(p.parent for p in policy_lib.POLICIES_DIR.rglob(policy_lib.ENV_CONFIG_FILE))
   assert folders
   for folder in folders:
-    env = cfg_lib.DanceEnvConfig.from_json(json.loads((folder / policy_lib.ENV_CONFIG_FILE).read_text()))
-    assert env.physics_impl == "jax" and env.reset_pool_refill == "step" and env.reset_pool_size == 0, folder
+    saved_env = json.loads((folder / policy_lib.ENV_CONFIG_FILE).read_text())
+    env = cfg_lib.DanceEnvConfig.from_json(saved_env)
+    # A field the file lacks (saved before it existed) loads as what that policy trained with, not today's default.
+    want = {**cfg_lib.LEGACY_ENV_DEFAULTS, "reset_pool_size": 0, **saved_env}
+    assert (env.physics_impl, env.reset_pool_refill, env.reset_pool_size) == (
+        "jax", want["reset_pool_refill"], want["reset_pool_size"]), folder
     if (folder / "train_config.json").exists():
       saved = json.loads((folder / "train_config.json").read_text())
       ppo = cfg_lib.PPOConfig.from_json(saved["ppo"], str(folder))

@@ -47,7 +47,7 @@ def test_raw_reward_terms_are_named_raw_in_the_metrics():
 
 
 def test_rerunning_a_finished_folder_changes_nothing_without_compiling(tmp_path, capsys):
-  """The same check as above on a finished folder written here (config as train_dance writes it, a complete summary
+  """Re-running a finished run (as test_train_dance.py checks on its real run) on a finished folder written here (config as train_dance writes it, a complete summary
   and its evaluation), so that it runs in seconds: train_dance returns before building the env."""
   env, ppo = train_dance.configs("deepmimic", "tiny", None)
   env, _ = train_lib.check_config(env, ppo)  # The config as train() saves it (physics and reset pool resolved).

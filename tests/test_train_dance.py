@@ -1,7 +1,8 @@
 """train_dance --tiny end to end on CPU, in this process (`tiny_train_run`: its programs compile once and every test
 of the run shares them): a run killed after one epoch, whose metrics row was then lost and metrics.csv torn, resumes
 at its checkpoint with every row and ends at the planned total; PPO learns the tiny task; the exported policy loads
-without training code and rolls out in evaluate. Then the CLI's refusals (exit 2, `error: ...`, no run folder) and
+without training code and rolls out in evaluate; the finished run ends with its evaluation (MAE in rad, falls) and a
+GIF beside the reference, and running it again leaves its folder untouched. Then the CLI's refusals (exit 2, `error: ...`, no run folder) and
 its stop on a diverged epoch (the last good checkpoint kept, nothing exported).
 
 The task (train_dance.TINY_TASK_OFFSET): hold knees +0.2 rad and head +0.3 rad off the home pose, with small sines

@@ -135,24 +135,25 @@ def ensure_go1_meshes() -> dict:
           "menagerie_meshes": sorted(names - set(missing))}
 
 
-def peer_ppo_config(impl: str, num_envs: int, num_timesteps: int, num_evals: int, tiny: bool):
+def peer_ppo_config(impl: str, num_envs: int, num_timesteps: int, num_evals: int, tiny_sizes: bool):
   """Playground's own PPO config for the Go1 joystick, with the env count and a shorter run; --tiny shrinks the
   batch so that a CPU test runs in minutes."""
   from mujoco_playground.config import locomotion_params  # pylint: disable=import-outside-toplevel
   rl = locomotion_params.brax_ppo_config(PEER_ENV, impl)
   rl.num_envs, rl.num_timesteps, rl.num_evals = num_envs, num_timesteps, num_evals
-  if tiny:
+  if tiny_sizes:
     rl.batch_size, rl.num_minibatches, rl.unroll_length, rl.num_updates_per_batch = num_envs, 2, 4, 1
     rl.episode_length, rl.num_eval_envs = 20, 4
   return rl
 
 
-def bench_go1(impl: str, num_envs: int, physics_steps: int, num_timesteps: int, num_evals: int, tiny: bool) -> dict:
+def bench_go1(impl: str, num_envs: int, physics_steps: int, num_timesteps: int, num_evals: int,
+              tiny_sizes: bool) -> dict:
   from brax.training.agents.ppo import networks as ppo_networks  # pylint: disable=import-outside-toplevel
   from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
   from mujoco_playground import registry, wrapper  # pylint: disable=import-outside-toplevel
   meshes = ensure_go1_meshes()
-  rl = peer_ppo_config(impl, num_envs, num_timesteps, num_evals, tiny)
+  rl = peer_ppo_config(impl, num_envs, num_timesteps, num_evals, tiny_sizes)
   num_eval_envs = rl.get("num_eval_envs", 128)  # train_jax_ppo.py's default.
   env_overrides = {"impl": impl}
   default_naconmax = registry.get_default_config(PEER_ENV).get("naconmax")

@@ -155,8 +155,9 @@ class DanceEnvConfig:
     folder = pathlib.Path(self.scene_xml).parent
     if folder.parent == robots.ROBOTS_DIR and folder.name != self.robot:  # e.g. dataclasses.replace(robot=...)
       raise ConfigError(f"DanceEnvConfig.scene_xml: found robot {folder.name!r}'s scene {self.scene_xml} for robot "
-                       f"{self.robot!r}; expected its own: build DanceEnvConfig(robot={self.robot!r}), or set "
-                       "ctrl_dt, sim_dt and scene_xml with it")
+                       f"{self.robot!r}; expected its own: build DanceEnvConfig(robot={self.robot!r}) or use its "
+                       "replace(robot=...), which bring the robot's timing, scene and reward scales, or set ctrl_dt, "
+                       "sim_dt, scene_xml and reward_scales with it")
     if self.conditioning not in CONDITIONINGS:
       raise ConfigError(f"DanceEnvConfig.conditioning: found {self.conditioning!r}; expected one of {CONDITIONINGS}")
     if self.task not in TASKS:
@@ -308,8 +309,9 @@ GAZE_HEAD_ACTION_GAIN = 2.4
 
 
 def curriculum_env_config(imitation: DanceEnvConfig, task: str) -> DanceEnvConfig:
-  """The curriculum stage's env: the imitation env with `task`'s command and Table III curriculum scales; gaze also
-  widens the head's action scale (GAZE_HEAD_ACTION_GAIN)."""
+  """The curriculum stage's env: the imitation env with `task`'s command and the Table III curriculum column's task
+  terms over the robot's own costs (`RewardScales.for_robot`); gaze also widens the head's action scale
+  (GAZE_HEAD_ACTION_GAIN)."""
   scales = {"locomotion": RewardScales.locomotion, "gaze": RewardScales.gaze}
   if task not in scales:
     raise ConfigError(f"curriculum_env_config: task {task!r}; expected one of {sorted(scales)}")
