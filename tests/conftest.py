@@ -39,8 +39,8 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 # first, so that no worker is left with one of them while the other has finished (Makefile: --no-loadscope-reorder
 # keeps this order; other files follow in collection order).
 HEAVY_FILES = ("test_curriculum.py", "test_notebooks.py", "test_multidevice.py", "test_train_dance.py",
-               "test_env.py", "test_live_reference.py", "test_transitions.py", "test_demo.py", "test_bench_ppo.py",
-               "test_bench_physics.py")
+               "test_env.py", "test_live_reference.py", "test_transitions_experiment.py", "test_demo.py",
+               "test_bench_ppo.py", "test_humanoid_env.py", "test_bench_physics.py")
 
 
 def pytest_collection_modifyitems(items):

@@ -102,3 +102,22 @@ def test_a_saved_humanoid_policy_loads_with_its_18_actions(tmp_path):
   with pytest.raises(readers.FileFormatError, match=r"ppo_network_config.json: field 'action_size': found 14; "
                                                     r"expected 18, the joints of robot 'mit_humanoid'"):
     policy_lib.load_policy(folder)
+
+
+@pytest.mark.slow
+def test_the_humanoid_trains_with_the_dogs_command_at_a_cpu_size(tmp_path):
+  """`train_dance --robot mit_humanoid` on CPU (its 10-gait configuration, cut to a few iterations of 8 envs): the run
+  completes and its policy loads for the humanoid, with its 18 joints and its own reward costs."""
+  import json  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
+  out = tmp_path / "run"
+  assert train_dance.main(["--out", str(out), "--robot", "mit_humanoid", "--conditioning", "deepmimic", "--no-eval",
+                           "--num-timesteps", "480", "--set", "ppo.num_envs=8", "ppo.batch_size=4",
+                           "ppo.num_minibatches=2", "ppo.unroll_length=10", "ppo.num_updates_per_batch=1",
+                           "ppo.num_evals=2", "env.episode_length=20", "network.hidden=16,16"]) == 0
+  summary = json.loads((out / "summary.json").read_text())
+  assert summary["complete"] and summary["env_steps"] >= 480 and np.isfinite(summary["imitation_reward"]), summary
+  policy, cfg, meta = policy_lib.load_policy(out / "policy")
+  assert cfg.robot == "mit_humanoid" and cfg.reward_scales.torque == -1e-5 and len(meta["clips"]) == 10
+  action, _ = policy(jnp.zeros(policy_io.observation_size("deepmimic", 8, spec=cfg.spec)), jax.random.key(0))
+  assert action.shape == (18,)
