@@ -212,7 +212,8 @@ def bench_dance(impl: str, num_envs: int, physics_steps: int, num_timesteps: int
             **physics_figures(env.mjx_model, config.n_substeps, data, num_envs, physics_steps)}
   del data, env, table
 
-  argv = ["--out", str(run_dir), "--num-timesteps", str(num_timesteps), "--set", *sets]
+  # No end-of-run evaluation of the 170 clips: Playground's run has none, and it is outside every figure here.
+  argv = ["--out", str(run_dir), "--num-timesteps", str(num_timesteps), "--no-eval", "--set", *sets]
   argv += ["--tiny"] if tiny_sizes else []
   if train_dance.main(argv) != 0:
     raise RuntimeError(f"train_dance {' '.join(argv)} failed")
