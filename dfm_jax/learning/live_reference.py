@@ -27,6 +27,11 @@ from dfm_jax.representation import pae
 from dfm_jax.representation.types import Latents, PAEModel
 
 TRANSITION_S = latent_blend.TRANSITION_S  # = inference.runtime.TRANSITION_S (the paper's 0.5 s).
+# Each env step encodes two windows and decodes one, inside programs traced at "highest" for the physics. At full
+# float32 that is about 33 us per env step on an H100 at 8192 envs, against 4.4 us at TF32 and 2 us for the rest of a
+# PPO step; TF32 moves the reconstruction by 1.3e-5 rad (experiments/RESULTS.md, "PAE training and the encoder").
+# CPUs ignore it.
+PAE_PRECISION = "tensorfloat32"
 
 
 @flax.struct.dataclass
@@ -144,10 +149,11 @@ def advance(ref: LiveReference, state: LiveState, dt: float) -> LiveState:
   prev_window = jnp.concatenate([state.prev_window[1:], sample_pose(ref, state.prev_dance, prev_tau)[0][None]])
   since = state.since_switch + 1
   alpha = jnp.clip(since * dt / TRANSITION_S + 1e-9, 0.0, 1.0)
-  both = pae.encode(ref.model, jnp.stack([prev_window, window]))
-  blended = latent_blend.blend(both[0], both[1], alpha)
-  latents = jax.tree.map(lambda x, y: jnp.where(state.blending, x, y), blended, both[1])
-  q_star = pae.decode(ref.model, latents)[-1]
+  with jax.default_matmul_precision(PAE_PRECISION):
+    both = pae.encode(ref.model, jnp.stack([prev_window, window]))
+    blended = latent_blend.blend(both[0], both[1], alpha)
+    latents = jax.tree.map(lambda x, y: jnp.where(state.blending, x, y), blended, both[1])
+    q_star = pae.decode(ref.model, latents)[-1]
   return state.replace(tau=tau, prev_tau=prev_tau, window=window, prev_window=prev_window, since_switch=since,
                        blending=state.blending & (alpha < 1.0), latents=latents, q_star=q_star)
 
