@@ -7,15 +7,12 @@ import re
 import types
 
 import pytest
+import folder_state
 
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import train as train_lib
 
 ARGS = ["--tiny", "--conditioning", "deepmimic"]
-
-
-def _files(folder):
-  return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 def test_clips_name_dances_and_a_count_takes_the_first_dances():
@@ -62,11 +59,11 @@ def test_rerunning_a_finished_folder_changes_nothing_without_compiling(tmp_path,
   (tmp_path / "eval").mkdir()
   (tmp_path / "eval" / "summary.json").write_text(json.dumps({"mae_rad": {"deepmimic": 0.05}, "falls": {
       "deepmimic": 0}, "num_clips": {"deepmimic": 2}, "gifs": []}))
-  before = _files(tmp_path)
+  before = folder_state.snapshot(tmp_path)
   assert train_dance.main(["--out", str(tmp_path), *ARGS]) == 0
   printed = capsys.readouterr().out
   assert "already finished" in printed and "tracking MAE 0.0500 rad" in printed
-  assert _files(tmp_path) == before
+  assert folder_state.snapshot(tmp_path) == before
 
 
 def test_rerunning_a_finished_curriculum_changes_nothing(tmp_path, capsys):
@@ -74,11 +71,11 @@ def test_rerunning_a_finished_curriculum_changes_nothing(tmp_path, capsys):
   (tmp_path / "2_gaze").mkdir()
   (tmp_path / "2_gaze" / "summary.json").write_text(json.dumps({"env_steps": 12_800, "complete": True}))
   (tmp_path / "summary.json").write_text(json.dumps({"head_angle_rmse_rad": 0.12, "imitation_mae_rad": 0.07}))
-  before = _files(tmp_path)
+  before = folder_state.snapshot(tmp_path)
   assert curriculum.main("gaze", ["--out", str(tmp_path), "--tiny"]) == 0
   printed = capsys.readouterr().out
   assert "already finished" in printed and "head_angle_rmse_rad 0.120 rad" in printed
-  assert _files(tmp_path) == before
+  assert folder_state.snapshot(tmp_path) == before
 
 
 def test_more_steps_asked_of_a_run_folder_train_it_on(tmp_path):

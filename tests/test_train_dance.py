@@ -15,6 +15,7 @@ import json
 import numpy as np
 import pytest
 from PIL import Image
+import folder_state
 
 from dfm_jax.experiments import evaluate, train_dance
 from dfm_jax.learning import lean_ppo
@@ -127,10 +128,6 @@ def test_a_diverged_epoch_stops_with_the_last_good_checkpoint_and_exports_nothin
   assert not (out / "policy").exists() and not (out / "summary.json").exists()
 
 
-def _files(folder):
-  return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
 @pytest.mark.slow
 def test_run_ends_with_an_evaluation_and_a_video(tiny_train_run):
   finished_run = tiny_train_run[0]
@@ -154,12 +151,12 @@ def test_run_ends_with_an_evaluation_and_a_video(tiny_train_run):
 @pytest.mark.slow
 def test_rerunning_a_finished_run_leaves_its_folder_untouched(tiny_train_run, capsys):
   finished_run = tiny_train_run[0]
-  before = _files(finished_run)
+  before = folder_state.snapshot(finished_run)
   capsys.readouterr()
   assert train_dance.main(["--out", str(finished_run), *TINY]) == 0
   printed = capsys.readouterr().out
   assert "already finished" in printed and "tracking MAE" in printed
-  assert _files(finished_run) == before
+  assert folder_state.snapshot(finished_run) == before
   assert train_lib.finished_summary(finished_run)["env_steps"] > 0
 
 
