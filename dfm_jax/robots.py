@@ -229,6 +229,12 @@ def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
 DEFAULT_ROBOT = "aibo"  # The paper's robot; every stage takes it unless told otherwise.
 
 
+def known_robots(robots_dir: str | pathlib.Path | None = None) -> list[str]:
+  """The names of the robots with a robot.json under `robots_dir` (default `robots/`)."""
+  root = pathlib.Path(robots_dir) if robots_dir is not None else ROBOTS_DIR
+  return sorted(p.parent.name for p in root.glob(f"*/{ROBOT_FILE}"))
+
+
 @functools.lru_cache(maxsize=None)
 def load_robot(name: str = DEFAULT_ROBOT, robots_dir: str | pathlib.Path | None = None) -> RobotSpec:
   """The spec in `<robots_dir>/<name>/robot.json` (default `robots/` of the repo, or $DFM_ROBOTS_DIR), read once
@@ -236,8 +242,7 @@ def load_robot(name: str = DEFAULT_ROBOT, robots_dir: str | pathlib.Path | None 
   root = pathlib.Path(robots_dir) if robots_dir is not None else ROBOTS_DIR
   path = root / name / ROBOT_FILE
   if not path.is_file():
-    known = sorted(p.parent.name for p in root.glob(f"*/{ROBOT_FILE}"))
-    raise RobotSpecError(f"{path}: field 'robot': found no robot '{name}'; expected one of {known}")
+    raise RobotSpecError(f"{path}: field 'robot': found no robot '{name}'; expected one of {known_robots(root)}")
   try:
     raw = json.loads(path.read_text())
   except json.JSONDecodeError as err:

@@ -106,18 +106,22 @@ def test_a_saved_humanoid_policy_loads_with_its_18_actions(tmp_path):
 
 @pytest.mark.slow
 def test_the_humanoid_trains_with_the_dogs_command_at_a_cpu_size(tmp_path):
-  """`train_dance --robot mit_humanoid` on CPU (its 10-gait configuration, cut to a few iterations of 8 envs): the run
-  completes and its policy loads for the humanoid, with its 18 joints and its own reward costs."""
+  """`train_dance --robot mit_humanoid` on CPU (its 10-gait configuration, cut to a few iterations of 8 envs) with a
+  user's motion set beside the library: the run completes and its policy loads for the humanoid, with its 18 joints,
+  its own reward costs and the user's clips (of other lengths than the library's)."""
   import json  # pylint: disable=import-outside-toplevel
   from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
-  out = tmp_path / "run"
+  from test_humanoid_motions import humanoid_user_folder  # pylint: disable=import-outside-toplevel
+  out, motions = tmp_path / "run", humanoid_user_folder(tmp_path / "motions")
   assert train_dance.main(["--out", str(out), "--robot", "mit_humanoid", "--conditioning", "deepmimic", "--no-eval",
+                           "--motions", str(motions), "--csv-fps", "100", "--include-library",
                            "--num-timesteps", "480", "--set", "ppo.num_envs=8", "ppo.batch_size=4",
                            "ppo.num_minibatches=2", "ppo.unroll_length=10", "ppo.num_updates_per_batch=1",
                            "ppo.num_evals=2", "env.episode_length=20", "network.hidden=16,16"]) == 0
   summary = json.loads((out / "summary.json").read_text())
   assert summary["complete"] and summary["env_steps"] >= 480 and np.isfinite(summary["imitation_reward"]), summary
   policy, cfg, meta = policy_lib.load_policy(out / "policy")
-  assert cfg.robot == "mit_humanoid" and cfg.reward_scales.torque == -1e-5 and len(meta["clips"]) == 10
+  assert cfg.robot == "mit_humanoid" and cfg.reward_scales.torque == -1e-5 and len(meta["clips"]) == 2 + 10
+  assert [c.partition("@")[0] for c in meta["clips"][:2]] == ["jog_start", "my_walk"]
   action, _ = policy(jnp.zeros(policy_io.observation_size("deepmimic", 8, spec=cfg.spec)), jax.random.key(0))
   assert action.shape == (18,)

@@ -49,7 +49,7 @@ def test_bad_sets_are_refused_with_the_path(tmp_path):
   with pytest.raises(MotionError, match="nope: field 'file': found no such file or folder"):
     motion_set.load_motion_set([tmp_path / "nope"])
   io.save_npz(library.build_clip("bounce"), tmp_path / "bounce.npz")
-  with pytest.raises(MotionError, match="named like library dances"):
+  with pytest.raises(MotionError, match="named like library clips"):
     motion_set.load_motion_set(tmp_path / "bounce.npz", include_library=True)
   with pytest.raises(MotionError, match="csv_fps"):
     motion_set.load_motion_set(tmp_path / "bounce.npz", csv_fps=30.0)

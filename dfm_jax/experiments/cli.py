@@ -37,13 +37,14 @@ def add_motion_set(parser):
 
 
 def load_motion_set(args, prefix: str = "") -> list | None:
-  """The clips of `--motions` (None without it), described on one line; a bad file ends the entry point with its
-  MotionError (file, field and fix) before anything is written."""
+  """The clips of `--motions` (None without it) for the entry point's `--robot` (aibo without one), described on one
+  line; a bad file ends the entry point with its MotionError (file, field and fix) before anything is written."""
   if not args.motions:
     return None
   from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel  # only with --motions
   try:
-    clips = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend)
+    clips = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend,
+                                       robot=getattr(args, "robot", None) or "aibo")
   except MotionError as e:
     fail(str(e))
   print(f"{prefix}motion set: {motion_set.describe(clips)}", flush=True)

@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 from dfm_jax import atomic, overrides, robots  # noqa: E402
 from dfm_jax import representation as rep  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
+from dfm_jax.representation import data as rep_data  # noqa: E402
 from dfm_jax.representation import synthetic  # noqa: E402
 
 MODELS = ("dfm", "fld")
@@ -94,8 +95,8 @@ def parse_args(argv=None) -> argparse.Namespace:
       p.error(f"{', '.join(given)}: only with --motions PATH...")
   if args.finetune and args.eval_only:
     p.error("--finetune trains; --eval-only loads without training: expected one of them")
-  if args.robot != robots.DEFAULT_ROBOT and (args.synthetic_dances or args.motions):
-    p.error(f"--robot {args.robot}: --synthetic-dances and --motions are aibo's; use its gait library")
+  if args.robot != robots.DEFAULT_ROBOT and args.synthetic_dances:
+    p.error(f"--robot {args.robot}: --synthetic-dances are aibo's; use its gait library")
   try:
     model_configs(args)  # A typo in --set fails here, before the run folder exists.
     check_args(args)
@@ -369,16 +370,19 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   dance = _pick_dance(names, args.dance, fig_default)  # Before training, so a typo costs nothing.
   speed_dance = _pick_dance(names, args.speed_dance, speed_default)
   user_clips = load_motions(args)
-  out = args.out.absolute()
-  out.mkdir(parents=True, exist_ok=True)
-  print(f"[encode] run folder: {out}", flush=True)
   configs = model_configs(args)
-  if not args.eval_only:
-    atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
   clips = library.all_clips()
   if user_clips is not None:
     baseline = pick_clips(clips, BASELINE_CLIPS)
     clips = user_clips + (list(clips) if args.include_library else [])
+  if not args.eval_only:  # A clip too short for a model fails here, before the run folder exists.
+    for name in MODELS:
+      rep_data.check_trainable(clips, configs[name], f"{name.upper()} model")
+  out = args.out.absolute()
+  out.mkdir(parents=True, exist_ok=True)
+  print(f"[encode] run folder: {out}", flush=True)
+  if not args.eval_only:
+    atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
   models, info = obtain_models(args, configs, clips, out)
   if args.save_models is not None:
     for name, model in models.items():

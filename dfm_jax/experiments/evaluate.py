@@ -101,7 +101,7 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   policy, env_cfg, meta = policy_lib.load_policy(folder)
   clips, model, rep = _inputs(meta, num_clips, trained_clips, motions, dances, speeds, env_cfg.robot)
   if motions is not None and model is not None:
-    _quality_gate(model, clips)
+    _quality_gate(model, clips, env_cfg.robot)
   num_frames = max(c.qpos.shape[0] for c in clips)
   # Every rollout starts at frame 0, so FLD's held-latent reference is needed for that start only (the training
   # grid of starts would decode a whole clip per start and clip: over an hour for 170 clips on CPU).
@@ -146,11 +146,12 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
           "fell": fell, "mask": mask, "conditioning": env_cfg.conditioning, "robot": env_cfg.robot}
 
 
-def _quality_gate(model, clips: list) -> None:
-  """Prints the motion set's reconstruction error against the library's, before any rollout compiles."""
+def _quality_gate(model, clips: list, robot: str) -> None:
+  """Prints the motion set's reconstruction error against the robot's library's, before any rollout compiles."""
   from dfm_jax.experiments.encode import BASELINE_CLIPS, pick_clips  # pylint: disable=import-outside-toplevel
-  from dfm_jax.motion import library, motion_set  # pylint: disable=import-outside-toplevel
-  base = float(np.mean(motion_set.reconstruction_mae(model, pick_clips(library.all_clips(), BASELINE_CLIPS))))
+  from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
+  library = motion.library_for(robot).all_clips()
+  base = float(np.mean(motion_set.reconstruction_mae(model, pick_clips(library, BASELINE_CLIPS))))
   maes = motion_set.reconstruction_mae(model, clips)
   print(motion_set.quality_warning([c.name for c in clips], maes, base)
         or f"      motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f})", flush=True)
@@ -297,8 +298,6 @@ def main(argv=None) -> int:
     parser.error("--csv-fps, --extend: only with --motions PATH...")
   if args.motions and (args.clips or args.trained_clips or args.speeds):
     parser.error("--motions evaluates the whole set: expected no --clips, --speeds or --trained-clips with it")
-  if args.motions and args.robot != robots.DEFAULT_ROBOT:
-    parser.error(f"--motions with --robot {args.robot}: motion sets are aibo clips; leave --robot out")
   motions = cli.load_motion_set(args)
   if not folders:
     raise FileNotFoundError(f"No committed policies under {policy_lib.POLICIES_DIR}; train one with "

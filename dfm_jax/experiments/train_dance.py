@@ -168,8 +168,8 @@ def main(argv=None) -> int:
   args = parser.parse_args(argv)
   if not args.motions and (args.include_library or args.csv_fps or args.extend):
     parser.error("--include-library, --csv-fps, --extend: only with --motions PATH...")
-  if args.robot != robots.DEFAULT_ROBOT and (args.tiny or args.motions):
-    parser.error(f"--robot {args.robot}: --tiny's synthetic clips and --motions sets are aibo's; use its library")
+  if args.robot != robots.DEFAULT_ROBOT and args.tiny:
+    parser.error(f"--robot {args.robot}: --tiny's synthetic clips are aibo's; use its library")
   if args.conditioning != "deepmimic" and args.models_dir is None and not args.tiny:
     from dfm_jax.representation import checkpoint  # pylint: disable=import-outside-toplevel
     committed = checkpoint.committed_dir(args.robot)

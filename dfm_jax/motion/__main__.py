@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import tqdm
 
-from dfm_jax import robot
+from dfm_jax import robots
 
-from dfm_jax.motion import io, library, processing
+from dfm_jax.motion import LIBRARIES, io, library, processing
 from dfm_jax.motion.clip import SPEEDS, WINDOW, MotionError, check_clip, speed_report
 
 
@@ -96,10 +96,11 @@ def _hints(raw) -> list[str]:
   out = []
   if not speed_report(raw).ok:
     out.append("--fix-speed slows the clip to fit the servos")
-  if raw.num_frames * robot.MOTION_FPS / raw.fps < WINDOW:
+  fps = raw.robot.motion_fps
+  if raw.num_frames * fps / raw.fps < WINDOW:
     out.append("a looping clip is tiled to one window when prepared (--out)" if raw.loop else
                "--extend hold|mirror (or --loop, if it loops) makes a short clip one window long")
-  if not np.isclose(raw.fps, robot.MOTION_FPS) or out:
+  if not np.isclose(raw.fps, fps) or out:
     out.append("--out FILE.npz (one file) or --out-dir DIR writes the prepared 100 Hz clip")
   return out
 
@@ -108,7 +109,8 @@ def _check_one(path: pathlib.Path, args) -> bool:
   """Checks (and with --fix-speed/--extend/--out, prepares and re-checks) one file; True if it passed."""
   notes = []
   try:
-    raw = io.read(path, fps=args.fps, loop=args.loop, degrees=args.degrees, notes=notes)
+    raw = io.read(path, fps=args.fps, loop=args.loop, degrees=args.degrees, notes=notes,
+                  spec=robots.load_robot(args.robot))
   except MotionError as e:
     print(f"{path}: INVALID: {e}")
     return False
@@ -204,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "all pass (or were fixed and written), 1 if any fails, 2 for a usage error")
   p.add_argument("files", nargs="+", metavar="FILE", help=".npz/.csv files, or folders of them")
   p.add_argument("--fps", type=float, help="frame rate of .csv files (required for .csv; refused for .npz)")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES),
+                 help="the robot the clips are for: its joints, limits and servo speeds (robots/<name>/robot.json)")
   p.add_argument("--loop", action=argparse.BooleanOptionalAction, default=None,
                  help="the clip loops (--loop) or not (--no-loop), overriding a .npz's loop field; CSV default: no")
   p.add_argument("--degrees", action="store_true", help=".csv angles are in degrees (refused for .npz)")

@@ -10,7 +10,8 @@ differences, with a note. `.csv`: a header row of joint names, then one row of r
 degrees=True); the frame rate must be given.
 
 `read*` returns the clip as stored (source rate) and notes; `load*` also runs `processing.prepare` (100 Hz,
-optional slow-down, short-clip extension).
+optional slow-down, short-clip extension). Every reader takes the robot the clip is for (`spec`, a
+`robots.RobotSpec`; aibo when None): its joint names order the columns and its limits check the clip.
 """
 
 import csv
@@ -22,7 +23,7 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.lib import format as npy_format
 
-from dfm_jax import robot
+from dfm_jax import robot, robots
 from dfm_jax.motion import processing
 from dfm_jax.motion.clip import (WINDOW, MotionClip, MotionError, fail, finite_difference_velocity,
                                  velocity_consistent, velocity_mismatch)
@@ -147,16 +148,19 @@ def _array(data, field: str, src: str, dtype) -> np.ndarray:
   return arr.astype(np.float64)
 
 
-def _order_columns(names, arrays: Iterable[np.ndarray | None], src: str) -> list[np.ndarray | None]:
-  """Reorders columns from the file's joint order to robot.JOINT_NAMES, or explains what is wrong with the names."""
+def _order_columns(names, arrays: Iterable[np.ndarray | None], src: str,
+                   spec: robots.RobotSpec) -> list[np.ndarray | None]:
+  """Reorders columns from the file's joint order to the robot's, or explains what is wrong with the names."""
   names = [str(n).strip() for n in names]
-  missing = [n for n in robot.JOINT_NAMES if n not in names]
-  unknown = [n for n in names if n not in robot.JOINT_NAMES]
+  missing = [n for n in spec.joint_names if n not in names]
+  unknown = [n for n in names if n not in spec.joint_names]
   dupes = sorted({n for n in names if names.count(n) > 1})
   if missing or unknown or dupes:
+    other = [r for r in robots.known_robots() if r != spec.name and set(names) == set(robots.load_robot(r).joint_names)]
     raise fail(src, "joint_names", f"missing {missing}, unknown {unknown}, duplicated {dupes}",
-               f"each of the {robot.NUM_JOINTS} robot joints {list(robot.JOINT_NAMES)} exactly once")
-  order = [names.index(n) for n in robot.JOINT_NAMES]
+               f"these are the {other[0]} joints: pass --robot {other[0]} (robot='{other[0]}')" if other else
+               f"each of the {spec.num_joints} {spec.name} joints {list(spec.joint_names)} exactly once")
+  order = [names.index(n) for n in spec.joint_names]
   return [None if a is None else a[:, order] for a in arrays]
 
 
@@ -170,17 +174,17 @@ def _check_rate(src: str, fps: float, frames: int, flag: str) -> None:
 
 
 def _build(src: str, name: str, fps: float, qpos: np.ndarray, qvel: np.ndarray | None, loop: bool,
-           speed: float, notes: list[str]) -> MotionClip:
+           speed: float, notes: list[str], spec: robots.RobotSpec) -> MotionClip:
   """The clip as stored, validated; a qvel that disagrees with its own qpos is replaced (with a note)."""
   for field, arr in (("qpos", qpos), ("qvel", qvel)):
     if arr is None:
       continue
-    if arr.ndim != 2 or arr.shape[1] != robot.NUM_JOINTS or arr.shape[0] < 2:
-      raise fail(src, field, f"shape {arr.shape}", f"[frames, {robot.NUM_JOINTS}] with at least 2 frames")
+    if arr.ndim != 2 or arr.shape[1] != spec.num_joints or arr.shape[0] < 2:
+      raise fail(src, field, f"shape {arr.shape}", f"[frames, {spec.num_joints}] with at least 2 frames")
   derived = finite_difference_velocity(qpos, fps, loop) if np.isfinite(qpos).all() else np.zeros_like(qpos)
   try:
-    clip = MotionClip(name=name, joint_names=robot.JOINT_NAMES, fps=fps, qpos=qpos,
-                      qvel=derived if qvel is None else qvel, loop=loop, speed=speed)
+    clip = MotionClip(name=name, joint_names=spec.joint_names, fps=fps, qpos=qpos,
+                      qvel=derived if qvel is None else qvel, loop=loop, speed=speed, robot=spec)
   except MotionError as e:
     raise _in_file(src, e) from None
   if qvel is not None and not velocity_consistent(clip):
@@ -199,8 +203,10 @@ def _in_file(src: str, e: MotionError) -> MotionError:
   return MotionError(msg if msg.startswith(src) else f"{src}: {msg}")
 
 
-def read_npz(path: PathLike, loop: bool | None = None, notes: list[str] | None = None) -> MotionClip:
+def read_npz(path: PathLike, loop: bool | None = None, notes: list[str] | None = None,
+             spec: robots.RobotSpec | None = None) -> MotionClip:
   """The clip as stored (its own fps); loop=None keeps the file's loop field, True/False overrides it."""
+  spec = spec or robots.load_robot()
   path = pathlib.Path(path)
   src = str(path)
   notes = [] if notes is None else notes
@@ -233,15 +239,16 @@ def read_npz(path: PathLike, loop: bool | None = None, notes: list[str] | None =
     raise fail(src, "qpos", f"{qpos.shape[1]} columns", f"one per joint name ({names.shape[0]})")
   if qvel is not None and qvel.shape != qpos.shape:
     raise fail(src, "qvel", f"shape {qvel.shape}", f"the shape of qpos {qpos.shape}")
-  qpos, qvel = _order_columns(names, (qpos, qvel), src)
+  qpos, qvel = _order_columns(names, (qpos, qvel), src, spec)
   if loop is not None and loop != stored_loop:
     qvel = None  # the file's velocities at the ends assume its own loop flag.
-  return _build(src, name, fps, qpos, qvel, stored_loop if loop is None else loop, speed, notes)
+  return _build(src, name, fps, qpos, qvel, stored_loop if loop is None else loop, speed, notes, spec)
 
 
 def read_csv(path: PathLike, fps: float | None, name: str | None = None, loop: bool = False, degrees: bool = False,
-             notes: list[str] | None = None) -> MotionClip:
+             notes: list[str] | None = None, spec: robots.RobotSpec | None = None) -> MotionClip:
   """A header-plus-rows CSV of joint angles recorded at `fps` (required: CSV carries no frame rate), as stored."""
+  spec = spec or robots.load_robot()
   path = pathlib.Path(path)
   src = str(path)
   notes = [] if notes is None else notes
@@ -284,18 +291,18 @@ def read_csv(path: PathLike, fps: float | None, name: str | None = None, loop: b
         raise fail(src, f"row {i + 2}, column '{header[j].strip()}'", repr(cell[:40]), "a number") from None
   if degrees:
     values = np.deg2rad(values)
-  (qpos,) = _order_columns(header, (values,), src)
-  return _build(src, name or path.stem, float(fps), qpos, None, bool(loop), 1.0, notes)
+  (qpos,) = _order_columns(header, (values,), src, spec)
+  return _build(src, name or path.stem, float(fps), qpos, None, bool(loop), 1.0, notes, spec)
 
 
 def read(path: PathLike, fps: float | None = None, loop: bool | None = None, degrees: bool = False,
-         notes: list[str] | None = None) -> MotionClip:
+         notes: list[str] | None = None, spec: robots.RobotSpec | None = None) -> MotionClip:
   """Dispatches on the suffix. Options that a format does not use are refused, not ignored: a .npz carries its own
   fps and radians, so fps and degrees are errors there; loop applies to both (None: the file's, or False for CSV)."""
   path = pathlib.Path(path)
   suffix = path.suffix.lower()
   if suffix == ".csv":
-    return read_csv(path, fps, loop=bool(loop), degrees=degrees, notes=notes)
+    return read_csv(path, fps, loop=bool(loop), degrees=degrees, notes=notes, spec=spec)
   if suffix == ".npz":
     if fps is not None:
       raise fail(str(path), "fps", f"fps={fps:g} given (--fps), but a .npz carries its own frame rate",
@@ -303,16 +310,17 @@ def read(path: PathLike, fps: float | None = None, loop: bool | None = None, deg
     if degrees:
       raise fail(str(path), "degrees", "degrees=True given (--degrees), but a .npz stores radians",
                  "no degrees option for .npz files")
-    return read_npz(path, loop=loop, notes=notes)
+    return read_npz(path, loop=loop, notes=notes, spec=spec)
   raise fail(str(path), "file", f"suffix {path.suffix!r}", "'.npz' or '.csv'")
 
 
 def load(path: PathLike, fps: float | None = None, loop: bool | None = None, degrees: bool = False,
          target_fps: float | None = robot.MOTION_FPS, min_frames: int = WINDOW, fix_speed: bool = False,
-         extend: str | None = None, notes: list[str] | None = None) -> MotionClip:
+         extend: str | None = None, notes: list[str] | None = None,
+         spec: robots.RobotSpec | None = None) -> MotionClip:
   """`read`, then `processing.prepare`: resampled to target_fps (None keeps the file's rate), optionally slowed to
   fit the servos, and a clip under min_frames extended (extend: None tiles loops only, or 'tile'/'hold'/'mirror')."""
-  clip = read(path, fps=fps, loop=loop, degrees=degrees, notes=notes)
+  clip = read(path, fps=fps, loop=loop, degrees=degrees, notes=notes, spec=spec)
   try:
     return processing.prepare(clip, fps=target_fps or clip.fps, min_frames=min_frames, fix_speed=fix_speed,
                               extend_mode=extend)

@@ -9,8 +9,9 @@ import os
 import pathlib
 from collections.abc import Sequence
 
-from dfm_jax.motion import io, library, processing
-from dfm_jax.motion.clip import SPEEDS, WINDOW, MotionClip, fail
+from dfm_jax import robots
+from dfm_jax.motion import io, library_for, processing
+from dfm_jax.motion.clip import WINDOW, MotionClip, fail
 
 SUFFIXES = (".npz", ".csv")
 
@@ -40,13 +41,14 @@ def motion_files(paths: str | os.PathLike | Sequence[str | os.PathLike]) -> list
 
 
 def load_motion_set(paths: str | os.PathLike | Sequence[str | os.PathLike] | None, include_library: bool = False,
-                    speeds: Sequence[float] = (1.0,), library_speeds: Sequence[float] = SPEEDS,
+                    speeds: Sequence[float] = (1.0,), library_speeds: Sequence[float] | None = None,
                     library_duration_s: float = 6.0, csv_fps: float | None = None, fix_speed: bool = False,
                     extend: str | None = None, min_frames: int = WINDOW,
-                    notes: list[str] | None = None) -> list[MotionClip]:
-  """Loads a user's clips (each at every factor in `speeds`) and, with include_library, the 34 dances at
-  `library_speeds`. Names are unique: a user clip is named after its file stem (plus `_x<speed>` when several
-  speeds are asked), and one that clashes with a library dance is refused.
+                    notes: list[str] | None = None, robot: str = robots.DEFAULT_ROBOT) -> list[MotionClip]:
+  """Loads a user's clips for `robot` (each at every factor in `speeds`) and, with include_library, the robot's
+  library (aibo: the 34 dances at `library_speeds`, default its five; mit_humanoid: its 42 gaits as generated).
+  Names are unique: a user clip is named after its file stem (plus `_x<speed>` when several speeds are asked), and
+  one that clashes with a library clip is refused.
 
   Args:
     paths: folder(s) or .npz/.csv files; None or [] with include_library=True gives the library alone.
@@ -54,6 +56,8 @@ def load_motion_set(paths: str | os.PathLike | Sequence[str | os.PathLike] | Non
     csv_fps: the frame rate of every .csv file (CSV carries none); refused if the set has no .csv.
     fix_speed, extend: as `io.load` (slow clips that are too fast for the servos; extend short ones).
   """
+  spec = robots.load_robot(robot)  # A RobotSpecError names the robots known.
+  library = library_for(robot)
   files = motion_files(paths) if paths or not include_library else []
   if csv_fps is not None and not any(f.suffix.lower() == ".csv" for f in files):
     raise fail("motion set", "csv_fps", f"{csv_fps:g} given but the set has no .csv files", "no csv_fps")
@@ -62,7 +66,7 @@ def load_motion_set(paths: str | os.PathLike | Sequence[str | os.PathLike] | Non
   clips = []
   for f in files:
     base = io.load(f, fps=csv_fps if f.suffix.lower() == ".csv" else None, fix_speed=fix_speed, extend=extend,
-                   min_frames=min_frames, notes=notes)
+                   min_frames=min_frames, notes=notes, spec=spec)
     for s in speeds:
       name = f.stem if len(speeds) == 1 else f"{f.stem}_x{s:g}"
       clip = base if s == 1.0 else processing.extend(processing.with_derived_velocity(
@@ -75,8 +79,9 @@ def load_motion_set(paths: str | os.PathLike | Sequence[str | os.PathLike] | Non
   if include_library:
     clash = sorted(set(names) & set(library.dance_names()))
     if clash:
-      raise fail("motion set", "paths", f"files named like library dances: {clash}", "other file names")
-    clips.extend(library.all_clips(speeds=tuple(library_speeds), duration_s=library_duration_s))
+      raise fail("motion set", "paths", f"files named like library clips: {clash}", "other file names")
+    lib_speeds = {} if library_speeds is None else {"speeds": tuple(library_speeds)}
+    clips.extend(library.all_clips(**lib_speeds, duration_s=library_duration_s))
   return clips
 
 

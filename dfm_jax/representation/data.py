@@ -42,6 +42,25 @@ def _held_out(num_frames: int, config: PAEConfig) -> int:
   return int(round(config.val_fraction * num_frames))
 
 
+def training_ends(num_frames: int, loop: bool, config: PAEConfig) -> int:
+  """How many window-end positions of a clip train: a window ending at t needs frames up to t + N; a looping clip
+  wraps, a non-looping one must stop at T - 1; the last `val_fraction` are held out."""
+  ends = num_frames if loop else num_frames - config.forecast_steps
+  return min(ends, num_frames - _held_out(num_frames, config))
+
+
+def check_trainable(clips: Sequence[ClipLike], config: PAEConfig, model: str = "the PAE") -> None:
+  """Raises a ValueError naming every clip that leaves no training window for `config`, and the fix."""
+  short = [(c.name, c.qpos.shape[0]) for c in clips if training_ends(c.qpos.shape[0], bool(c.loop), config) < 1]
+  if short:
+    need = next(n for n in range(config.window, 100_000) if training_ends(n, False, config) >= 1)
+    raise ValueError(f"{model}: clips {', '.join(f'{n!r} ({t} frames)' for n, t in short)}: field 'qpos': no "
+                     f"training window for H={config.window}, N={config.forecast_steps} forecast steps, "
+                     f"val_fraction={config.val_fraction}; expected a non-looping clip of at least {need} frames: "
+                     "a longer recording, the file's loop flag if it loops, or fewer forecast steps for FLD "
+                     "(encode --fld-forecast-steps, when training rather than fine-tuning)")
+
+
 def build_bank(clips: Sequence[ClipLike], config: PAEConfig, mean: np.ndarray, std: np.ndarray) -> WindowBank:
   """Pads and z-scores the clips; the last `val_fraction` of window ends of each clip are left out of training."""
   if not clips:
@@ -53,9 +72,7 @@ def build_bank(clips: Sequence[ClipLike], config: PAEConfig, mean: np.ndarray, s
     qpos = encoding.check_clip(clip.qpos, config.window, config.state_dim, f"clip {clip.name!r}.qpos")
     num = qpos.shape[0]
     frames[k, :num] = (qpos - mean) / std
-    # A window ending at t needs frames up to t + N; a looping clip wraps, a non-looping one must stop at T - 1.
-    ends = num if clip.loop else num - config.forecast_steps
-    ends = min(ends, num - _held_out(num, config))
+    ends = training_ends(num, bool(clip.loop), config)
     if ends < 1:
       raise ValueError(f"clip {clip.name!r}: {num} frames leave no training window for H={config.window}, "
                        f"N={config.forecast_steps}, val_fraction={config.val_fraction} (loop={clip.loop})")
