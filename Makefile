@@ -55,25 +55,26 @@ train-dance: $(STAMP)  ## the main job: train the DFM dance policy (small CPU co
 	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(OUT)/train-dance
 
 # Your own motion set: MOTIONS is a folder (or files) of .npz/.csv clips; MOTION_FLAGS e.g. "--extend hold
-# --csv-fps 60" for encode and train_dance, CHECK_FLAGS for check.
+# --csv-fps 60" for encode and train_dance, CHECK_FLAGS for check; ROBOT=mit_humanoid for the humanoid's clips.
 MOTIONS ?=
 MOTION_FLAGS ?=
 CHECK_FLAGS ?=
+ROBOT ?= aibo
 MOTIONS_OUT = $(OUT)/motions
 
 check-motions: $(STAMP)  ## check every clip of MOTIONS=DIR (CHECK_FLAGS e.g. "--fix-speed --out-dir fixed/")
-	$(BIN)/python -m dfm_jax.motion check $(MOTIONS) $(CHECK_FLAGS)
+	$(BIN)/python -m dfm_jax.motion check --robot $(ROBOT) $(MOTIONS) $(CHECK_FLAGS)
 
 encode-motions: $(STAMP)  ## fine-tune the PAEs on MOTIONS=DIR plus the library; models in $(OUT)/motions/models
-	$(BIN)/python -m dfm_jax.experiments.encode --out $(MOTIONS_OUT)/encode --motions $(MOTIONS) --include-library \
+	$(BIN)/python -m dfm_jax.experiments.encode --robot $(ROBOT) --out $(MOTIONS_OUT)/encode --motions $(MOTIONS) --include-library \
 		--finetune --save-models $(MOTIONS_OUT)/models $(MOTION_FLAGS)
 
 train-dance-motions: $(STAMP)  ## imitate MOTIONS=DIR plus the library with the PAE from encode-motions
-	$(BIN)/python -m dfm_jax.experiments.train_dance --out $(MOTIONS_OUT)/train-dance --motions $(MOTIONS) \
+	$(BIN)/python -m dfm_jax.experiments.train_dance --robot $(ROBOT) --out $(MOTIONS_OUT)/train-dance --motions $(MOTIONS) \
 		--include-library --models-dir $(MOTIONS_OUT)/models $(MOTION_FLAGS)
 
 evaluate-motions: $(STAMP)  ## tracking MAE of the train-dance-motions policy on MOTIONS=DIR
-	$(BIN)/python -m dfm_jax.experiments.evaluate --policy $(MOTIONS_OUT)/train-dance/policy --motions $(MOTIONS) \
+	$(BIN)/python -m dfm_jax.experiments.evaluate --robot $(ROBOT) --policy $(MOTIONS_OUT)/train-dance/policy --motions $(MOTIONS) \
 		--out $(MOTIONS_OUT)/evaluate $(MOTION_FLAGS)
 
 train-locomotion: $(STAMP)  ## imitate -> locomotion curriculum -> evaluation (small CPU config when no GPU)
