@@ -71,3 +71,18 @@ def test_a_clip_too_short_for_fld_is_refused_before_the_run_folder(folder, tmp_p
   err = capsys.readouterr().err
   assert e.value.code == 2 and "FLD model: clips 'short' (100 frames)" in err and "at least 101 frames" in err
   assert not (tmp_path / "run").exists()
+  # Fine-tuning keeps the loaded model's N (100): fewer forecast steps asked for do not let the clip through.
+  with pytest.raises(SystemExit):
+    encode.main(["--out", str(tmp_path / "run"), "--robot", "mit_humanoid", "--motions", str(tmp_path / "set"),
+                 "--finetune", "--fld-forecast-steps", "10", "--iterations", "2", "--no-progress"])
+  assert "N=100 forecast steps" in capsys.readouterr().err and not (tmp_path / "run").exists()
+
+
+def test_evaluate_gates_a_humanoid_set_against_the_humanoid_library(folder, capsys):
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import evaluate  # pylint: disable=import-outside-toplevel
+  clips = motion_set.load_motion_set(folder, csv_fps=100.0, robot="mit_humanoid")
+  evaluate._quality_gate(rep.load_committed(rep.committed_name("dfm", "mit_humanoid")), clips, "mit_humanoid")
+  out = capsys.readouterr().out
+  assert "motion set reconstruction MAE" in out or "--robot mit_humanoid --motions" in out
+  assert set(robots.known_robots()) >= {"aibo", "mit_humanoid"}

@@ -166,21 +166,37 @@ FINETUNE_FIELDS = ("iterations", "batch_size", "learning_rate", "weight_decay", 
                    "checkpoint_every")  # What --finetune may change; the architecture is the loaded model's.
 
 
+def loaded_models(args) -> dict:
+  """The models --eval-only and --finetune start from (--models-dir, else the robot's committed ones), by name, with
+  where each came from; {} when training from scratch."""
+  if not (args.eval_only or getattr(args, "finetune", False)):
+    return {}
+  out = {}
+  for name in MODELS:
+    committed = rep.committed_name(name, args.robot)
+    model = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(committed)
+    out[name] = (model, str(args.models_dir / name) if args.models_dir else f"committed:{committed}")
+  return out
+
+
+def training_config(config: rep.PAEConfig, init) -> rep.PAEConfig:
+  """What a model trains with: `config`, or with --finetune the loaded model's own config (its architecture, N and
+  window) with only FINETUNE_FIELDS taken from `config`."""
+  return config if init is None else init.config.replace(**{f: getattr(config, f) for f in FINETUNE_FIELDS})
+
+
 def obtain_models(args, configs, clips, out: pathlib.Path) -> tuple[dict, dict]:
   """Trains (resuming from OUT/train/<name>; with --finetune from the loaded model) or loads each model. Returns
   (models, training info)."""
   models, info = {}, {}
+  for name, (model, source) in loaded_models(args).items():
+    models[name], info[name] = model, {"source": source}
   for name in MODELS:
-    if args.eval_only or getattr(args, "finetune", False):
-      committed = rep.committed_name(name, args.robot)
-      models[name] = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(committed)
-      info[name] = {"source": str(args.models_dir / name) if args.models_dir else f"committed:{committed}"}
-      if args.eval_only:
-        continue
+    if args.eval_only:
+      continue
     init = models.get(name)
-    config = configs[name]
+    config = training_config(configs[name], init)
     if init is not None:
-      config = init.config.replace(**{f: getattr(config, f) for f in FINETUNE_FIELDS})
       info[name]["finetuned_from"] = info[name].pop("source")
     start = time.perf_counter()
     result = rep.train(config, clips, out / "train" / name, progress=not args.no_progress,
@@ -214,14 +230,14 @@ def evaluate(models: dict, clips) -> list[dict]:
   return rows
 
 
-def motion_set_gate(models: dict, rows: list[dict], baseline: list) -> dict:
+def motion_set_gate(models: dict, rows: list[dict], baseline: list, robot: str = robots.DEFAULT_ROBOT) -> dict:
   """The quality gate on a user's set: each clip's DFM reconstruction MAE against the model's on library clips."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
   base = float(np.mean(motion_set.reconstruction_mae(models["dfm"], baseline)))
   names, maes = [r["clip"] for r in rows], [r["dfm_mae_rad"] for r in rows]
   return {"baseline_dfm_mae_rad": base, "factor": motion_set.GATE_FACTOR,
           "flagged": [n for n, m in zip(names, maes) if m > motion_set.GATE_FACTOR * base],
-          "warning": motion_set.quality_warning(names, maes, base)}
+          "warning": motion_set.quality_warning(names, maes, base, robot=robot)}
 
 
 def pick_clips(clips: list, count: int | None) -> list:
@@ -376,8 +392,13 @@ def run(args: argparse.Namespace, argv=None) -> dict:
     baseline = pick_clips(clips, BASELINE_CLIPS)
     clips = user_clips + (list(clips) if args.include_library else [])
   if not args.eval_only:  # A clip too short for a model fails here, before the run folder exists.
+    loaded = loaded_models(args)
     for name in MODELS:
-      rep_data.check_trainable(clips, configs[name], f"{name.upper()} model")
+      init = loaded[name][0] if name in loaded else None
+      fix = ("a longer recording, or the file's loop flag if it loops" if init is not None else
+             "a longer recording, the file's loop flag if it loops, or a shorter --window (and for FLD fewer "
+             "--fld-forecast-steps)")
+      rep_data.check_trainable(clips, training_config(configs[name], init), f"{name.upper()} model", fix)
   out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
   print(f"[encode] run folder: {out}", flush=True)
@@ -392,7 +413,7 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   rows = evaluate(models, eval_clips)
   eval_s = time.perf_counter() - start
   write_tables(rows, out)
-  gate = None if user_clips is None else motion_set_gate(models, rows, baseline)
+  gate = None if user_clips is None else motion_set_gate(models, rows, baseline, args.robot)
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)
   spec = robots.load_robot(args.robot)

@@ -153,7 +153,7 @@ def _quality_gate(model, clips: list, robot: str) -> None:
   library = motion.library_for(robot).all_clips()
   base = float(np.mean(motion_set.reconstruction_mae(model, pick_clips(library, BASELINE_CLIPS))))
   maes = motion_set.reconstruction_mae(model, clips)
-  print(motion_set.quality_warning([c.name for c in clips], maes, base)
+  print(motion_set.quality_warning([c.name for c in clips], maes, base, robot=robot)
         or f"      motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f})", flush=True)
 
 

@@ -668,7 +668,8 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   _plot_fig7(args.out, shown_results, pairs, names, dt, index=shown, filename="fig7_aperiodic_switch.png")
   atomic.write_csv(args.out / "per_scenario.csv", rows)
   atomic.write_json(args.out / "summary.json", summary)
-  print(json.dumps({c: {g: {k: v[k] for k in ("falls", "velocity_peak_head", "tracking_mae")} for g, v in gs.items()}
+  shown_keys = {"falls": "falls", "velocity_peak_head": "peak_head_velocity_rad_s", "tracking_mae": "tracking_mae_rad"}
+  print(json.dumps({c: {g: {label: v[k] for k, label in shown_keys.items()} for g, v in gs.items()}
                     for c, gs in summary["groups"].items()}, indent=1))
   return 0
 

@@ -156,12 +156,24 @@ def _order_columns(names, arrays: Iterable[np.ndarray | None], src: str,
   unknown = [n for n in names if n not in spec.joint_names]
   dupes = sorted({n for n in names if names.count(n) > 1})
   if missing or unknown or dupes:
-    other = [r for r in robots.known_robots() if r != spec.name and set(names) == set(robots.load_robot(r).joint_names)]
+    other = _robot_with_joints(names, spec.name)
     raise fail(src, "joint_names", f"missing {missing}, unknown {unknown}, duplicated {dupes}",
-               f"these are the {other[0]} joints: pass --robot {other[0]} (robot='{other[0]}')" if other else
+               f"the {spec.num_joints} {spec.name} joints, each once; these are the {other} joints: pass --robot "
+               f"{other} where the command takes it (robot='{other}' in Python)" if other else
                f"each of the {spec.num_joints} {spec.name} joints {list(spec.joint_names)} exactly once")
   order = [names.index(n) for n in spec.joint_names]
   return [None if a is None else a[:, order] for a in arrays]
+
+
+def _robot_with_joints(names, current: str) -> str | None:
+  """Another known robot whose joints are exactly `names` (a clip made for it), or None."""
+  for name in robots.known_robots():
+    try:
+      if name != current and set(names) == set(robots.load_robot(name).joint_names):
+        return name
+    except robots.RobotSpecError:  # A broken robot.json elsewhere must not replace this file's error.
+      continue
+  return None
 
 
 def _check_rate(src: str, fps: float, frames: int, flag: str) -> None:
@@ -329,18 +341,20 @@ def load(path: PathLike, fps: float | None = None, loop: bool | None = None, deg
 
 
 def load_npz(path: PathLike, target_fps: float | None = robot.MOTION_FPS, min_frames: int = WINDOW,
-             fix_speed: bool = False, loop: bool | None = None, extend: str | None = None) -> MotionClip:
+             fix_speed: bool = False, loop: bool | None = None, extend: str | None = None,
+             spec: robots.RobotSpec | None = None) -> MotionClip:
   """Loads and validates a clip; resamples to target_fps (None keeps the file's rate); tiles a short loop."""
   if pathlib.Path(path).suffix.lower() != ".npz":
     raise fail(str(path), "file", f"suffix {pathlib.Path(path).suffix!r}", "'.npz' (use io.load for other files)")
-  return load(path, loop=loop, target_fps=target_fps, min_frames=min_frames, fix_speed=fix_speed, extend=extend)
+  return load(path, loop=loop, target_fps=target_fps, min_frames=min_frames, fix_speed=fix_speed, extend=extend,
+              spec=spec)
 
 
 def load_csv(path: PathLike, fps: float | None, name: str | None = None, loop: bool = False,
              target_fps: float | None = robot.MOTION_FPS, min_frames: int = WINDOW, degrees: bool = False,
-             fix_speed: bool = False, extend: str | None = None) -> MotionClip:
+             fix_speed: bool = False, extend: str | None = None, spec: robots.RobotSpec | None = None) -> MotionClip:
   """Imports a header-plus-rows CSV of joint angles recorded at `fps` (required: CSV carries no frame rate)."""
-  clip = read_csv(path, fps, name=name, loop=loop, degrees=degrees)
+  clip = read_csv(path, fps, name=name, loop=loop, degrees=degrees, spec=spec)
   try:
     return processing.prepare(clip, fps=target_fps or clip.fps, min_frames=min_frames, fix_speed=fix_speed,
                               extend_mode=extend)

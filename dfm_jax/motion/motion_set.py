@@ -110,13 +110,14 @@ def reconstruction_mae(model, clips: Sequence[MotionClip]) -> list[float]:
 
 
 def quality_warning(names: Sequence[str], maes: Sequence[float], baseline_mae: float,
-                    factor: float = GATE_FACTOR) -> str | None:
+                    factor: float = GATE_FACTOR, robot: str = robots.DEFAULT_ROBOT) -> str | None:
   """A warning naming every clip reconstructed more than factor x baseline_mae, or None if there is none."""
   bad = [(n, m) for n, m in zip(names, maes) if m > factor * baseline_mae]
   if not bad:
     return None
   listed = ", ".join(f"{n} {m:.3f} rad ({m / baseline_mae:.1f}x)" for n, m in bad)
+  flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
   return (f"warning: the representation reconstructs {len(bad)} of {len(names)} clips more than {factor:g}x worse "
           f"than its own training clips ({baseline_mae:.3f} rad): {listed}. A policy conditioned on its latents can "
-          "only follow the reconstruction; fine-tune it first (encode --motions ... --finetune) or train it on the "
-          "set (encode --motions ... --include-library)")
+          f"only follow the reconstruction; fine-tune it first (encode{flag} --motions ... --finetune) or train it on "
+          f"the set (encode{flag} --motions ... --include-library)")

@@ -49,16 +49,20 @@ def training_ends(num_frames: int, loop: bool, config: PAEConfig) -> int:
   return min(ends, num_frames - _held_out(num_frames, config))
 
 
-def check_trainable(clips: Sequence[ClipLike], config: PAEConfig, model: str = "the PAE") -> None:
-  """Raises a ValueError naming every clip that leaves no training window for `config`, and the fix."""
-  short = [(c.name, c.qpos.shape[0]) for c in clips if training_ends(c.qpos.shape[0], bool(c.loop), config) < 1]
+def check_trainable(clips: Sequence[ClipLike], config: PAEConfig, model: str = "the PAE",
+                    fix: str = "a longer recording, or the file's loop flag if it loops") -> None:
+  """Raises a ValueError naming every clip that is shorter than one window or leaves no training window for
+  `config`, and the fix."""
+  def trains(c):
+    num = c.qpos.shape[0]
+    return num >= config.window and training_ends(num, bool(c.loop), config) >= 1
+  short = [(c.name, c.qpos.shape[0]) for c in clips if not trains(c)]
   if short:
     need = next(n for n in range(config.window, 100_000) if training_ends(n, False, config) >= 1)
     raise ValueError(f"{model}: clips {', '.join(f'{n!r} ({t} frames)' for n, t in short)}: field 'qpos': no "
                      f"training window for H={config.window}, N={config.forecast_steps} forecast steps, "
-                     f"val_fraction={config.val_fraction}; expected a non-looping clip of at least {need} frames: "
-                     "a longer recording, the file's loop flag if it loops, or fewer forecast steps for FLD "
-                     "(encode --fld-forecast-steps, when training rather than fine-tuning)")
+                     f"val_fraction={config.val_fraction}; expected at least {need} frames for a non-looping clip "
+                     f"({config.window} for a looping one): {fix}")
 
 
 def build_bank(clips: Sequence[ClipLike], config: PAEConfig, mean: np.ndarray, std: np.ndarray) -> WindowBank:

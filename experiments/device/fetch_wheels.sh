@@ -8,9 +8,10 @@ PLAT=(--no-deps --only-binary=:all: --python-version 3.12 --implementation cp --
       --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64
       --platform manylinux2014_x86_64 --platform manylinux1_x86_64)
 mkdir -p .whl
-for w in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0 brax==0.14.2 trimesh jaxopt ml-collections tensorboardx \
-         glfw websockets; do
-  python3 -m pip download -q "${PLAT[@]}" -d .whl "$w" 2>&1 | grep -v "^WARNING: Location" || true
+# The versions that ran on the GPU image (2026-12-23). A failed download stops the script (pipefail).
+for w in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0 brax==0.14.2 trimesh==5.2.5 jaxopt==0.8.5 \
+         ml-collections==1.1.0 tensorboardx==2.6.5 glfw==2.11.1 websockets==17.4; do
+  python3 -m pip download -q "${PLAT[@]}" -d .whl "$w" 2>&1 | { grep -v "^WARNING: Location" || true; }
 done
 # mujoco-mjx's wheel carries 6.5 MB of meshes for MJX's own tests; without them the wheels and the working tree fit
 # the 64 MiB a device call carries (experiments/device/README.md).
@@ -31,7 +32,7 @@ PY
 du -sh .whl
 if [ "${1:-}" = peer ]; then
   mkdir -p .whlpeer/slim && python3 -m pip download -q "${PLAT[@]}" -d .whlpeer playground==0.2.0 2>&1 \
-    | grep -v "^WARNING: Location" || true
+    | { grep -v "^WARNING: Location" || true; }
   # Playground unpacked, less its images, notebooks and meshes (bench_peer writes stand-ins for the Go1 meshes).
   d=$(mktemp -d); python3 -m zipfile -e .whlpeer/playground-0.2.0-py3-none-any.whl "$d"
   find "$d" \( -name "*.png" -o -name "*.ipynb" -o -name "*.obj" \) -delete
