@@ -15,7 +15,9 @@ def test_tiny_demo_writes_videos_and_figures(tmp_path):
   if gl.default_backend() == "osmesa" and not gl.osmesa_available():
     pytest.skip("OSMesa is not installed (apt-get install -y libosmesa6)")
   from dfm_jax.experiments import demo  # pylint: disable=import-outside-toplevel
-  demo.main(["--tiny", "--out", str(tmp_path)])
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  # --policy as a user passes their own run's folder (here the committed one, which is also the default).
+  demo.main(["--tiny", "--policy", str(policy_lib.committed_dir() / "dfm"), "--out", str(tmp_path)])
   summary = json.loads((tmp_path / "summary.json").read_text())
   assert summary["skipped"] == [], summary["skipped"]
   assert any("policy_" in v for v in summary["videos"]) and len(summary["figures"]) >= 4
@@ -49,7 +51,8 @@ def test_demo_shows_a_motion_set_and_refuses_bad_input(tmp_path, capsys):
   assert [c.name for c in demo.demo_clips(one)[1]] == list(demo.TRANSITION)  # A set of one: the library's pair.
   for argv, message in [(["--motions", str(folder), "--dances", "head_bob"], "expected no --dances"),
                         (["--extend", "hold"], "only with --motions"),
-                        (["--models-dir", str(tmp_path / "nowhere")], "no PAE model at")]:
+                        (["--models-dir", str(tmp_path / "nowhere")], "no PAE model at"),
+                        (["--policy", str(tmp_path / "nowhere")], "no policy folder at")]:
     with pytest.raises(SystemExit):
       demo.parse_args([*argv, "--out", str(tmp_path / "o")])
     assert message in capsys.readouterr().err

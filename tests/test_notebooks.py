@@ -43,6 +43,11 @@ def test_notebook_runs_at_tiny_size(path: pathlib.Path, out_dir, monkeypatch):
   monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
   monkeypatch.setenv("MUJOCO_GL", gl.default_backend())
   monkeypatch.delenv("MPLBACKEND", raising=False)  # The kernel's inline backend shows the figures.
+  if path.name == "03_watch_a_policy.ipynb":  # A user's clip of its own length, not a library dance.
+    from dfm_jax.motion import io, library  # pylint: disable=import-outside-toplevel
+    clip = library.build_clip("side_sway")
+    io.save_npz(clip.replace(name="my_sway", qpos=clip.qpos[:148], qvel=clip.qvel[:148]), out_dir / "my_sway.npz")
+    monkeypatch.setenv("DFM_NOTEBOOK_MOTION", str(out_dir / "my_sway.npz"))
   nb = nbformat.read(path, as_version=4)
   client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
                                    resources={"metadata": {"path": str(NOTEBOOKS)}})
@@ -51,3 +56,5 @@ def test_notebook_runs_at_tiny_size(path: pathlib.Path, out_dir, monkeypatch):
   assert not [o for o in outputs if o.output_type == "error"]
   assert any("image/png" in o.get("data", {}) or "image/gif" in o.get("data", {}) for o in outputs), \
       f"{path.name}: no figure or video was displayed"
+  if path.name == "03_watch_a_policy.ipynb":
+    assert list((out_dir / "03_policy").glob("my_sway_*.gif")), "notebook 03 did not show the user's clip"
