@@ -89,8 +89,8 @@ bench: $(STAMP)  ## env, physics-option, encoder and PPO-iteration throughput (G
 	$(BIN)/python -m dfm_jax.experiments.bench_encoder --out $(OUT)/bench/bench_encoder.json
 	$(BIN)/python -m dfm_jax.experiments.bench_ppo --out $(OUT)/bench/bench_ppo.json --set ppo.num_envs=8192 ppo.batch_size=2048
 
-demo: $(STAMP)  ## videos + paper-style figures from the committed models, on CPU (a few minutes)
-	$(BIN)/python -m dfm_jax.experiments.demo --out $(OUT)/demo
+demo: $(STAMP)  ## videos + paper-style figures from the committed models, on CPU (a few minutes; ROBOT=mit_humanoid)
+	$(BIN)/python -m dfm_jax.experiments.demo --robot $(ROBOT) --out $(OUT)/demo
 
 clean:
 	rm -rf $(VENV) .cache

@@ -48,7 +48,7 @@ def test_demo_shows_a_motion_set_and_refuses_bad_input(tmp_path, capsys):
   assert [c.name for c in clips] == ["gait", "hop"] and [c.name for c in pair] == ["gait", "hop"]
   assert [c.num_frames for c in clips] == [148, 120]
   one = demo.parse_args(["--motions", str(folder / "gait.npz"), "--out", str(tmp_path / "o")])
-  assert [c.name for c in demo.demo_clips(one)[1]] == list(demo.TRANSITION)  # A set of one: the library's pair.
+  assert [c.name for c in demo.demo_clips(one)[1]] == list(demo.TRANSITION["aibo"])  # A set of one: the library's pair.
   for argv, message in [(["--motions", str(folder), "--dances", "head_bob"], "expected no --dances"),
                         (["--extend", "hold"], "only with --motions"),
                         (["--models-dir", str(tmp_path / "nowhere")], "no PAE model at"),
@@ -60,3 +60,21 @@ def test_demo_shows_a_motion_set_and_refuses_bad_input(tmp_path, capsys):
   with pytest.raises(SystemExit) as e:
     demo.main(["--motions", str(folder), "--out", str(tmp_path / "o")])
   assert e.value.code == 2 and "bad.npz" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_demo_takes_the_robot(tmp_path, capsys):
+  """`demo --robot mit_humanoid` shows the humanoid's gaits and its transition; a policy of the other robot is
+  refused before anything is written."""
+  from dfm_jax.experiments import demo  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  args = demo.parse_args(["--robot", "mit_humanoid", "--out", str(tmp_path / "o")])
+  clips, pair = demo.demo_clips(args)
+  assert [c.name for c in clips] == list(demo.DEFAULT_DANCES["mit_humanoid"])
+  assert [c.name for c in pair] == list(demo.TRANSITION["mit_humanoid"])
+  assert all(c.robot.name == "mit_humanoid" and c.qpos.shape[1] == 18 for c in clips + list(pair))
+  for argv, message in [(["--policy", str(policy_lib.committed_dir() / "dfm")], "trained for robot 'aibo'"),
+                        (["--dances", "head_bob"], "unknown ['head_bob']")]:
+    with pytest.raises(SystemExit):
+      demo.parse_args(["--robot", "mit_humanoid", *argv, "--out", str(tmp_path / "o")])
+    assert message in capsys.readouterr().err
+  assert not (tmp_path / "o").exists()

@@ -1,6 +1,7 @@
 """The demo (`make demo`): videos of aibo dancing and the paper-style figures, from the committed artefacts, on CPU.
 
     python -m dfm_jax.experiments.demo --out runs/demo
+    python -m dfm_jax.experiments.demo --robot mit_humanoid          # the humanoid's gaits and its DFM policy
     python -m dfm_jax.experiments.demo --policy runs/train_dance-<stamp>/policy  # your own policy
     python -m dfm_jax.experiments.demo --motions my_clips/ --models-dir models/mine --policy runs/mine/policy
 
@@ -29,12 +30,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, robot  # noqa: E402
+from dfm_jax import atomic, motion, overrides, robots  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
-from dfm_jax.motion import library  # noqa: E402
 
-DEFAULT_DANCES = ("rear_leg_alternate", "paw_wave_left", "head_bob")
-TRANSITION = ("head_bob", "side_sway")  # Dance A -> dance B (Fig. 7 looks at the head joints).
+# Per robot: the clips shown, the transition A -> B and the joints of Fig. 7 (aibo's head, as the paper's Fig. 7;
+# the humanoid has no head, so its left leg).
+DEFAULT_DANCES = {"aibo": ("rear_leg_alternate", "paw_wave_left", "head_bob"),
+                  "mit_humanoid": ("walk_0.6", "jog_1.2_turn_left_0.5", "side_left_0.2")}
+TRANSITION = {"aibo": ("head_bob", "side_sway"), "mit_humanoid": ("walk_0.6", "jog_1.2")}
+TRANSITION_JOINTS = {"aibo": ("head_pitch", "head_yaw"), "mit_humanoid": ("left_hip_pitch", "left_knee")}
 ENCODE_COMMAND = ("python -m dfm_jax.experiments.encode --out runs/encode --save-models "
                   "dfm_jax/representation/models")
 
@@ -42,9 +46,11 @@ ENCODE_COMMAND = ("python -m dfm_jax.experiments.encode --out runs/encode --save
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(p, "demo")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                 help="robots/<name>/: the robot, its library and its committed PAE and DFM policy")
   p.add_argument("--policy", type=pathlib.Path, default=None,
                  help="a DFM policy folder, e.g. a train_dance run's DIR/policy (default: the committed one)")
-  p.add_argument("--dances", nargs="+", default=list(DEFAULT_DANCES), help="library dances to show")
+  p.add_argument("--dances", nargs="+", default=None, help="library clips to show (default: three of the robot's)")
   p.add_argument("--seconds", type=float, default=4.0, help="length of each video")
   p.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of one video panel")
   p.add_argument("--fps", type=float, default=25.0, help="video frame rate (GIF: 25 or 50 are exact)")
@@ -61,16 +67,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     overrides.apply_all({"env": DanceEnvConfig()}, args.set)
   except ValueError as e:
     p.error(str(e))
-  if args.motions and args.dances != list(DEFAULT_DANCES):
+  if args.motions and args.dances is not None:
     p.error("--motions shows your clips: expected no --dances with it")
+  args.dances = list(DEFAULT_DANCES[args.robot]) if args.dances is None else args.dances
   if not args.motions and (args.csv_fps or args.extend):
     p.error("--csv-fps, --extend: only with --motions PATH...")
   problem = args.models_dir is not None and cli.missing_models(args.models_dir, ("dfm", "fld"))
   if problem:
     p.error(problem)
-  unknown = [d for d in args.dances + list(TRANSITION) if d not in library.dance_names()]
+  names = motion.library_for(args.robot).dance_names()
+  unknown = [d for d in args.dances if d not in names]
   if unknown:
-    p.error(f"--dances: unknown {unknown}; known: {', '.join(library.dance_names())}")
+    p.error(f"--dances: unknown {unknown}; known for {args.robot}: {', '.join(names)}")
   try:
     args.size = tuple(int(v) for v in args.size.lower().split("x"))
     assert len(args.size) == 2 and min(args.size) > 0
@@ -78,6 +86,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error(f"--size: found {args.size!r}; expected WIDTHxHEIGHT, e.g. 320x240")
   if args.policy is not None and not (args.policy / "policy_meta.json").exists():
     p.error(f"--policy: no policy folder at {args.policy} (no policy_meta.json); pass a train_dance run's DIR/policy")
+  if args.policy is not None:
+    import json  # pylint: disable=import-outside-toplevel
+    trained_for = json.loads((args.policy / "dance_env_config.json").read_text()).get("robot", robots.DEFAULT_ROBOT)
+    if trained_for != args.robot:
+      p.error(f"--policy {args.policy}: trained for robot {trained_for!r}; expected {args.robot!r} (--robot)")
   if args.tiny:
     args.dances, args.seconds, args.size, args.fps = args.dances[:1], 0.4, (64, 48), 10.0
   return args
@@ -94,12 +107,14 @@ def _save_figure(fig, path: pathlib.Path) -> pathlib.Path:
 def demo_clips(args) -> tuple[list, tuple]:
   """(the clips to show, the transition's pair of clips): the user's set with --motions (its first two clips, or the
   library's pair for a set of one), else the library dances of --dances."""
+  library = motion.library_for(args.robot)
   clips = cli.load_motion_set(args, "[demo] ")
   if clips is None:
     clips = [library.build_clip(n) for n in args.dances]
   elif args.tiny:
     clips = clips[:1]
-  pair = tuple(clips[:2]) if args.motions and len(clips) >= 2 else tuple(library.build_clip(n) for n in TRANSITION)
+  pair = (tuple(clips[:2]) if args.motions and len(clips) >= 2 else
+          tuple(library.build_clip(n) for n in TRANSITION[args.robot]))
   return clips, pair
 
 
@@ -113,30 +128,34 @@ def render_references(args, clips, out: pathlib.Path) -> list[str]:
   return paths
 
 
-def load_representation(models_dir: pathlib.Path | None = None):
+def load_representation(models_dir: pathlib.Path | None = None, robot: str = robots.DEFAULT_ROBOT):
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
   if models_dir is not None:
     return {name: rep.load_model(models_dir / name) for name in ("dfm", "fld")}
-  return {name: rep.load_committed(name) for name in ("dfm", "fld")}
+  return {name: rep.load_committed(rep.committed_name(name, robot)) for name in ("dfm", "fld")}
 
 
-def representation_figures(models, out: pathlib.Path, clip=None) -> list[str]:
+def representation_figures(models, out: pathlib.Path, clip=None, robot: str = robots.DEFAULT_ROBOT) -> list[str]:
   """Figs. 4-6 of the representation stage, drawn by the encode experiment's own plotting code: Figs. 4-5 on `clip`
-  (default rear_leg_alternate), Fig. 6 on the library's head_bob at its five speeds."""
+  (default the robot's Fig. 4 clip, aibo: rear_leg_alternate), Fig. 6 on its speed clip (aibo: head_bob)."""
   from dfm_jax.experiments import encode  # pylint: disable=import-outside-toplevel
-  clip = clip if clip is not None else library.build_clip("rear_leg_alternate")
-  data = encode.frequency_vs_speed(models, library, "head_bob")
-  return [str(encode.plot_reconstruction(models, clip, out)), str(encode.plot_latents(models, clip, out)),
-          str(encode.plot_frequency_vs_speed(data, out))]
+  library = motion.library_for(robot)
+  fig_clip, speed_clip = encode.FIGURE_CLIPS[robot]
+  clip = clip if clip is not None else library.build_clip(fig_clip)
+  data = encode.frequency_vs_speed(models, library, speed_clip)
+  return [str(encode.plot_reconstruction(models, clip, out, encode.FIG4_JOINTS[robot],
+                                         robots.load_robot(robot).joint_names)),
+          str(encode.plot_latents(models, clip, out)), str(encode.plot_frequency_vs_speed(data, out))]
 
 
-def plot_policy_tracking(result, clip_name: str, out: pathlib.Path) -> pathlib.Path:
+def plot_policy_tracking(result, clip_name: str, out: pathlib.Path, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   """Fig. 4 with the policy: reference (blue), reconstruction q* (orange), simulated joint angle (green)."""
-  joints = ("RR_hip_pitch", "RR_hip_roll", "RR_knee")
+  from dfm_jax.experiments.encode import FIG4_JOINTS  # pylint: disable=import-outside-toplevel
+  joints, names = FIG4_JOINTS[robot], robots.load_robot(robot).joint_names
   t = np.arange(result.qpos.shape[0]) / result.fps
   fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.2 * len(joints)), sharex=True)
   for ax, joint in zip(axes, joints):
-    j = robot.JOINT_NAMES.index(joint)
+    j = names.index(joint)
     ax.plot(t, result.q_ref[:, j], color="tab:blue", label="reference")
     ax.plot(t, result.q_star[:, j], color="tab:orange", label="DFM reconstruction q*")
     ax.plot(t, result.joint_qpos[:, j], color="tab:green", label="policy (simulated)")
@@ -148,12 +167,15 @@ def plot_policy_tracking(result, clip_name: str, out: pathlib.Path) -> pathlib.P
   return _save_figure(fig, out / "fig4_policy_tracking.png")
 
 
-def plot_transition(result, switch_s: float, names: tuple[str, str], out: pathlib.Path) -> pathlib.Path:
-  """Fig. 7: head pitch and yaw velocity through A -> B; reference switched hard vs DFM policy (latent blend)."""
+def plot_transition(result, switch_s: float, names: tuple[str, str], out: pathlib.Path,
+                    robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
+  """Fig. 7: joint velocities through A -> B (aibo: head pitch and yaw); reference switched hard vs DFM policy
+  (latent blend)."""
   t = np.arange(result.qpos.shape[0]) / result.fps
+  joint_names = robots.load_robot(robot).joint_names
   fig, axes = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True)
-  for ax, joint in zip(axes, ("head_pitch", "head_yaw")):
-    j = robot.JOINT_NAMES.index(joint)
+  for ax, joint in zip(axes, TRANSITION_JOINTS[robot]):
+    j = joint_names.index(joint)
     ax.plot(t, np.gradient(result.q_ref[:, j], 1 / result.fps), color="tab:gray", label="reference, hard switch")
     ax.plot(t, np.gradient(result.joint_qpos[:, j], 1 / result.fps), color="tab:green",
             label="DFM policy, latent transition")
@@ -171,35 +193,39 @@ def policy_outputs(args, models, clips, pair, out: pathlib.Path) -> dict[str, li
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
   from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
-  if args.policy is None:
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  if args.policy is None and args.robot == robots.DEFAULT_ROBOT:
     policy, env_config, _ = ro.load_committed_policy("dfm")
   else:
-    from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-    policy, env_config, _ = policy_lib.load_policy(args.policy)
+    folder = args.policy or policy_lib.committed_dir(args.robot) / "dfm"
+    if not (folder / policy_lib.META_FILE).exists():
+      raise FileNotFoundError(f"No committed DFM policy for {args.robot} at {folder}")
+    policy, env_config, _ = policy_lib.load_policy(folder)
     if env_config.conditioning != "dfm":  # The latent transition below is DFM's; evaluate takes any policy.
       cli.fail(f"--policy: {args.policy} is a {env_config.conditioning} policy; the demo shows DFM policies "
                f"(python -m dfm_jax.experiments.evaluate --policy {args.policy} evaluates any)")
   env_config = overrides.apply_all({"env": env_config.replace(noise_level=0.0)}, args.set)["env"]
   atomic.write_json(out / "config.json", {"env": env_config.to_json(), "overrides": args.set})
-  steps = int(round(args.seconds * robot.MOTION_FPS))
+  spec = robots.load_robot(args.robot)
+  steps = int(round(args.seconds * spec.motion_fps))
   env = DanceEnv(env_config, build_reference_table(clips, env_config, models["dfm"]))
   videos, figures = [], []
   for i, name in enumerate(c.name for c in clips):
     result = ro.rollout(env, policy, clip=i, num_steps=steps)
     frames = viz.render_rollout(result.qpos, result.q_ref, fps=args.fps, size=args.size,
-                                labels=("DFM policy", "reference"))
+                                labels=("DFM policy", "reference"), robot_name=args.robot)
     videos.append(str(viz.write_gif(frames, out / f"policy_{name}.gif", fps=args.fps)))
     print(f"[demo] {videos[-1]}: tracking MAE {result.tracking_error().mean():.3f} rad, "
           f"fell: {bool(result.done.any())}", flush=True)
     if i == 0:
-      figures.append(str(plot_policy_tracking(result, name, out)))
+      figures.append(str(plot_policy_tracking(result, name, out, args.robot)))
   switch_s = max(args.seconds / 2, 0.1)
   table = ro.transition_table(models["dfm"], pair[0], pair[1], switch_s, duration_s=args.seconds + 0.02)
   result = ro.rollout(DanceEnv(env_config, table), policy, clip=0, num_steps=steps)
   frames = viz.render_rollout(result.qpos, result.q_ref, fps=args.fps, size=args.size,
-                              labels=("DFM policy", "reference (hard switch)"))
+                              labels=("DFM policy", "reference (hard switch)"), robot_name=args.robot)
   videos.append(str(viz.write_gif(frames, out / f"transition_{pair[0].name}_to_{pair[1].name}.gif", fps=args.fps)))
-  figures.append(str(plot_transition(result, switch_s, (pair[0].name, pair[1].name), out)))
+  figures.append(str(plot_transition(result, switch_s, (pair[0].name, pair[1].name), out, args.robot)))
   return {"videos": videos, "figures": figures}
 
 
@@ -216,7 +242,7 @@ def main(argv=None) -> dict:
   print(f"[demo] output folder {out}; renderer {backend}", flush=True)
   summary = {"videos": render_references(args, clips, out), "figures": [], "skipped": []}
   try:
-    models = load_representation(args.models_dir)
+    models = load_representation(args.models_dir, args.robot)
   except FileNotFoundError as err:
     models = None
     summary["skipped"].append({"what": "representation Figs. 4-6, and everything with the policy (it needs them)",
@@ -227,7 +253,7 @@ def main(argv=None) -> dict:
                                  "why": f"no committed DFM policy at {ro.committed_policy_dir('dfm')}",
                                  "command": ro.TRAIN_COMMAND})
   if models is not None:
-    summary["figures"] += representation_figures(models, out, clips[0] if args.motions else None)
+    summary["figures"] += representation_figures(models, out, clips[0] if args.motions else None, args.robot)
     try:
       extra = policy_outputs(args, models, clips, pair, out)
       summary["videos"] += extra["videos"]
