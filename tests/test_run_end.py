@@ -94,3 +94,12 @@ def test_more_steps_asked_of_a_run_folder_train_it_on(tmp_path):
   with pytest.raises(train_lib.ConfigError, match="ppo.num_timesteps alone may grow"):
     prepare(tmp_path, config(more.replace(learning_rate=1e-4)))
   assert saved() == config(ppo)
+
+
+def test_a_resumed_run_keeps_the_step_where_imitation_first_passed_the_gate():
+  rows = [{"step": 10, "wall_s": 5.0, "imitation_per_step": 0.95}, {"step": 20, "wall_s": 9.0,
+                                                                     "imitation_per_step": 0.97}]
+  earlier = {"steps_to_imitation_0.9": 4, "time_to_imitation_0.9_s": 3.0}
+  assert train_lib.goal_crossing(rows, earlier) == (4, 3.0)  # Crossed in an earlier session.
+  assert train_lib.goal_crossing(rows, {"steps_to_imitation_0.9": None}) == (10, 5.0)  # Crossed in this one.
+  assert train_lib.goal_crossing([{"step": 10, "wall_s": 5.0, "imitation_per_step": 0.5}], None) == (None, None)

@@ -373,6 +373,15 @@ def _first_reaching(rows: list[dict[str, float]], goal: float) -> tuple[Optional
   return None, None
 
 
+def goal_crossing(rows: list[dict[str, float]], previous: Optional[dict[str, Any]],
+                  goal: float = IMITATION_GOAL) -> tuple[Optional[int], Optional[float]]:
+  """(env step, s from its session's start) where training imitation first reached `goal`: an earlier session's
+  crossing (from the run's previous summary.json) when a resumed run had one, else this session's rows' first."""
+  if previous and previous.get("steps_to_imitation_0.9") is not None:
+    return previous["steps_to_imitation_0.9"], previous.get("time_to_imitation_0.9_s")
+  return _first_reaching(rows, goal)
+
+
 def finished_summary(run_dir: pathlib.Path) -> Optional[dict[str, Any]]:
   """The run folder's summary.json if it is complete (trained its planned steps), else None."""
   path = pathlib.Path(run_dir) / "summary.json"
@@ -407,9 +416,15 @@ def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped, 
       "policy": str((run_dir / "policy").resolve()),
       **timing,
   }
-  goal_step, goal_wall = _first_reaching(logger.rows, IMITATION_GOAL)
-  summary["steps_to_imitation_0.9"] = goal_step  # This session's rows only (None: not reached).
-  summary["time_to_imitation_0.9_s"] = goal_wall  # Wall-clock from this session's start, compilation included.
+  previous = None
+  if offset and (run_dir / "summary.json").exists():  # A resumed run: its earlier sessions' summary.
+    try:
+      previous = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):  # An unreadable old summary only loses the earlier crossing.
+      previous = None
+  goal_step, goal_wall = goal_crossing(logger.rows, previous, IMITATION_GOAL)
+  summary["steps_to_imitation_0.9"] = goal_step  # The run's first crossing (None: not reached).
+  summary["time_to_imitation_0.9_s"] = goal_wall  # Wall-clock from that session's start, compilation included.
   if logger.initial_eval:  # Deterministic evaluations before and after this session's training.
     summary["eval_before"] = _eval_summary(logger.initial_eval)
     summary["eval_after"] = _eval_summary(last)
