@@ -4,6 +4,8 @@ import datetime
 import pathlib
 import sys
 
+from dfm_jax import robots
+
 RUNS_DIR = pathlib.Path("runs")
 
 
@@ -44,7 +46,7 @@ def load_motion_set(args, prefix: str = "") -> list | None:
   from dfm_jax.motion import MotionError, motion_set  # pylint: disable=import-outside-toplevel  # only with --motions
   try:
     clips = motion_set.load_motion_set(args.motions, csv_fps=args.csv_fps, extend=args.extend,
-                                       robot=getattr(args, "robot", None) or "aibo")
+                                       robot=getattr(args, "robot", None) or robots.DEFAULT_ROBOT)
   except MotionError as e:
     fail(str(e))
   print(f"{prefix}motion set: {motion_set.describe(clips)}", flush=True)

@@ -87,8 +87,8 @@ def parse_args(argv=None) -> argparse.Namespace:
   if args.policy is not None and not (args.policy / "policy_meta.json").exists():
     p.error(f"--policy: no policy folder at {args.policy} (no policy_meta.json); pass a train_dance run's DIR/policy")
   if args.policy is not None:
-    import json  # pylint: disable=import-outside-toplevel
-    trained_for = json.loads((args.policy / "dance_env_config.json").read_text()).get("robot", robots.DEFAULT_ROBOT)
+    from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+    trained_for = policy_lib.trained_robot(args.policy)
     if trained_for != args.robot:
       p.error(f"--policy {args.policy}: trained for robot {trained_for!r}; expected {args.robot!r} (--robot)")
   if args.tiny:
@@ -193,14 +193,11 @@ def policy_outputs(args, models, clips, pair, out: pathlib.Path) -> dict[str, li
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
   from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
-  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-  if args.policy is None and args.robot == robots.DEFAULT_ROBOT:
-    policy, env_config, _ = ro.load_committed_policy("dfm")
+  if args.policy is None:
+    policy, env_config, _ = ro.load_committed_policy("dfm", args.robot)
   else:
-    folder = args.policy or policy_lib.committed_dir(args.robot) / "dfm"
-    if not (folder / policy_lib.META_FILE).exists():
-      raise FileNotFoundError(f"No committed DFM policy for {args.robot} at {folder}")
-    policy, env_config, _ = policy_lib.load_policy(folder)
+    from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+    policy, env_config, _ = policy_lib.load_policy(args.policy)
     if env_config.conditioning != "dfm":  # The latent transition below is DFM's; evaluate takes any policy.
       cli.fail(f"--policy: {args.policy} is a {env_config.conditioning} policy; the demo shows DFM policies "
                f"(python -m dfm_jax.experiments.evaluate --policy {args.policy} evaluates any)")
@@ -248,9 +245,9 @@ def main(argv=None) -> dict:
     summary["skipped"].append({"what": "representation Figs. 4-6, and everything with the policy (it needs them)",
                                "why": str(err), "command": ENCODE_COMMAND})
     from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
-    if not (ro.committed_policy_dir("dfm") / "policy_meta.json").exists():
+    if not (ro.committed_policy_dir("dfm", args.robot) / "policy_meta.json").exists():
       summary["skipped"].append({"what": "policy videos (dances and transition), Fig. 4 with the policy, Fig. 7",
-                                 "why": f"no committed DFM policy at {ro.committed_policy_dir('dfm')}",
+                                 "why": f"no committed DFM policy at {ro.committed_policy_dir('dfm', args.robot)}",
                                  "command": ro.TRAIN_COMMAND})
   if models is not None:
     summary["figures"] += representation_figures(models, out, clips[0] if args.motions else None, args.robot)

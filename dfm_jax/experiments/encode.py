@@ -185,11 +185,11 @@ def training_config(config: rep.PAEConfig, init) -> rep.PAEConfig:
   return config if init is None else init.config.replace(**{f: getattr(config, f) for f in FINETUNE_FIELDS})
 
 
-def obtain_models(args, configs, clips, out: pathlib.Path) -> tuple[dict, dict]:
-  """Trains (resuming from OUT/train/<name>; with --finetune from the loaded model) or loads each model. Returns
-  (models, training info)."""
+def obtain_models(args, configs, clips, out: pathlib.Path, loaded: dict | None = None) -> tuple[dict, dict]:
+  """Trains (resuming from OUT/train/<name>; with --finetune from the loaded model) or loads each model. `loaded`:
+  `loaded_models(args)` when the caller has it already. Returns (models, training info)."""
   models, info = {}, {}
-  for name, (model, source) in loaded_models(args).items():
+  for name, (model, source) in (loaded_models(args) if loaded is None else loaded).items():
     models[name], info[name] = model, {"source": source}
   for name in MODELS:
     if args.eval_only:
@@ -391,8 +391,8 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   if user_clips is not None:
     baseline = pick_clips(clips, BASELINE_CLIPS)
     clips = user_clips + (list(clips) if args.include_library else [])
+  loaded = loaded_models(args)
   if not args.eval_only:  # A clip too short for a model fails here, before the run folder exists.
-    loaded = loaded_models(args)
     for name in MODELS:
       init = loaded[name][0] if name in loaded else None
       fix = ("a longer recording, or the file's loop flag if it loops" if init is not None else
@@ -404,7 +404,7 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   print(f"[encode] run folder: {out}", flush=True)
   if not args.eval_only:
     atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
-  models, info = obtain_models(args, configs, clips, out)
+  models, info = obtain_models(args, configs, clips, out, loaded)
   if args.save_models is not None:
     for name, model in models.items():
       info[name]["saved_to"] = str(rep.save_model(model, args.save_models / name, format="npz"))

@@ -288,8 +288,7 @@ def main(argv=None) -> int:
     parser.error(f"--robot {args.robot}: no committed policies under {committed_dir}; pass --policy DIR/policy from "
                  f"train_dance --robot {args.robot}")
   for folder in folders:
-    saved = json.loads((folder / policy_lib.ENV_CONFIG_FILE).read_text()) if folder.is_dir() else {}
-    trained_for = saved.get("robot", robots.DEFAULT_ROBOT)
+    trained_for = policy_lib.trained_robot(folder)
     if trained_for != args.robot:
       parser.error(f"--policy {folder}: trained for robot {trained_for!r}; expected {args.robot!r} (--robot)")
   if args.clips and len(args.clips) == 1 and args.clips[0].isdigit():

@@ -116,7 +116,8 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
   if model is not None:
     base = float(np.mean(motion_set.reconstruction_mae(model, baseline)))
     maes = motion_set.reconstruction_mae(model, user)
-    warning = motion_set.quality_warning([c.name for c in user], maes, base, robot=getattr(args, "robot", "aibo"))
+    warning = motion_set.quality_warning([c.name for c in user], maes, base,
+                                         robot=getattr(args, "robot", robots.DEFAULT_ROBOT))
     print(warning or f"motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f}): fine", flush=True)
   return user + (list(clips) if args.include_library else []), model, rep_name
 
@@ -192,8 +193,6 @@ def main(argv=None) -> int:
     env_cfg, ppo, network = apply_overrides(env_cfg, ppo, network_config(mode), args.set)
   except ValueError as e:  # A bad --set value or name, or a field out of its range (cfg_lib.ConfigError).
     parser.error(str(e))
-  if env_cfg.robot != args.robot:  # The library, the PAE and a motion set follow --robot.
-    parser.error(f"--set env.robot={env_cfg.robot}: expected --robot {env_cfg.robot} instead")
   try:
     train.check_config(env_cfg, ppo)  # Before the inputs load and the PAE compiles.
     clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode, env_cfg.robot, args.models_dir)

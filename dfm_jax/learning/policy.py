@@ -28,6 +28,14 @@ def committed_dir(robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   return POLICIES_DIR if robot == robots.DEFAULT_ROBOT else POLICIES_DIR / robot
 
 
+def trained_robot(folder: pathlib.Path) -> str:
+  """The robot a saved policy folder was trained for (its env config's; aibo for folders saved before robots were
+  data, or for a path that is not a policy folder, which loading then refuses with its own message)."""
+  path = pathlib.Path(folder) / ENV_CONFIG_FILE
+  saved = json.loads(path.read_text()) if path.is_file() else {}
+  return saved.get("robot", robots.DEFAULT_ROBOT)
+
+
 def network_factory(hidden: tuple[int, ...] = NetworkConfig.hidden,
                     init_noise_std: float = NetworkConfig.init_noise_std) -> Callable[..., ppo_networks.PPONetworks]:
   """DFM Motion Learning: actor and critic MLPs of 3 x 256 with ELU (tests pass smaller ones)."""

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import robot, robots
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning.env import DanceEnv
 from dfm_jax.learning.reference import ReferenceTable, frame_index
@@ -42,14 +42,15 @@ class Rollout:
     return np.abs(self.joint_qpos - getattr(self, target))
 
 
-def committed_policy_dir(name: str = "dfm") -> pathlib.Path:
-  """Where a committed policy folder is expected: dfm_jax/learning/policies/<name>/."""
-  return policy_lib.POLICIES_DIR / name
+def committed_policy_dir(name: str = "dfm", robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
+  """Where a robot's committed policy folder is expected (`policy.committed_dir`): aibo's
+  dfm_jax/learning/policies/<name>/, another robot's policies/<robot>/<name>/."""
+  return policy_lib.committed_dir(robot) / name
 
 
-def load_committed_policy(name: str = "dfm"):
+def load_committed_policy(name: str = "dfm", robot: str = robots.DEFAULT_ROBOT):
   """(policy, env config, meta) of the committed policy, or raises FileNotFoundError saying how to make one."""
-  folder = committed_policy_dir(name)
+  folder = committed_policy_dir(name, robot)
   if not (folder / policy_lib.META_FILE).exists():
     raise FileNotFoundError(f"No committed '{name}' dance policy at {folder}. Train one with {TRAIN_COMMAND} and "
                             f"copy its policy/ folder to {folder}")
