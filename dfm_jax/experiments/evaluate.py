@@ -15,7 +15,6 @@ fig4_joint_tracking.png (reference, reconstruction and simulated angle for a rea
 """
 
 import argparse
-import json
 import os
 import pathlib
 import sys
