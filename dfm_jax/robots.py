@@ -11,7 +11,9 @@ single source; each robot's README gives every number's source, and each robot's
    "trunk_body": str, "imu_site": str, "feet": [geom, ...], "fall_geoms": [geom, ...], "head_joints": [joint, ...],
    "joints": [{"name": str, "range": [lo, hi], "speed_limit": rad/s, "home": rad, "kp": N*m/rad, "kv": N*m*s/rad,
                "mirror": joint, "mirror_sign": 1 | -1}, ...],
-   "reward_scales": {term: scale, ...}}   (optional: where the robot's differ from DFM Table III's, which are aibo's)
+   "reward_scales": {term: scale, ...},   (optional: where the robot's differ from DFM Table III's, which are aibo's)
+   "imu_filter": {"time_constant_s": s, "accel_tolerance": fraction of g, "start": "first_reading" | "upright"}}
+                                          (optional, each key too: the runtime's gravity filter, inference/imu.py)
 """
 
 import dataclasses
@@ -29,7 +31,9 @@ ROBOT_FILE = "robot.json"
 
 _TOP_FIELDS = ("name", "mjcf", "scene", "range_unit", "sim_dt", "ctrl_dt", "motion_fps", "trunk_body", "imu_site",
                "feet", "fall_geoms", "head_joints", "joints")
-_OPTIONAL_FIELDS = ("reward_scales",)
+_OPTIONAL_FIELDS = ("reward_scales", "imu_filter")
+IMU_FILTER_FIELDS = ("time_constant_s", "accel_tolerance", "start")  # = imu.GravityFilterConfig's fields.
+IMU_FILTER_STARTS = ("first_reading", "upright")
 _JOINT_FIELDS = ("name", "range", "speed_limit", "home", "kp", "kv", "mirror", "mirror_sign")
 _RANGE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 
@@ -65,6 +69,8 @@ class RobotSpec:
     mjcf, scene: paths of the robot MJCF and of the scene the envs load.
     reward_scales: (term, scale) pairs that replace DFM Table III's for this robot (`RewardScales.for_robot`): the
       paper's torque cost, tuned for a 1.6 kg quadruped, would outweigh the imitation reward of a 24 kg biped.
+    imu_filter: (field, value) pairs that replace the gravity filter's defaults (`GravityFilterConfig.for_robot`):
+      a biped's foot impacts shake its accelerometer far more than a dancing quadruped's steps.
   """
 
   name: str
@@ -88,6 +94,7 @@ class RobotSpec:
   mjcf: pathlib.Path
   scene: pathlib.Path
   reward_scales: tuple[tuple[str, float], ...] = ()
+  imu_filter: tuple[tuple[str, float | str], ...] = ()
 
   @property
   def num_joints(self) -> int:
@@ -147,6 +154,24 @@ def _reward_scales(path, value) -> tuple[tuple[str, float], ...]:
   if not isinstance(value, dict) or not all(isinstance(k, str) and k for k in value):
     raise _fail(path, "reward_scales", value, "expected an object of reward term -> scale, e.g. {\"torque\": -1e-05}")
   return tuple((name, _number(path, f"reward_scales.{name}", scale)) for name, scale in value.items())
+
+
+def _imu_filter(path, value) -> tuple[tuple[str, float | str], ...]:
+  if not isinstance(value, dict):
+    raise _fail(path, "imu_filter", value, f"expected an object with some of {', '.join(IMU_FILTER_FIELDS)}, e.g. "
+                "{\"time_constant_s\": 2.0}")
+  _check_keys(path, "imu_filter", value, (), IMU_FILTER_FIELDS)
+  pairs = []
+  for key, item in value.items():
+    field = f"imu_filter.{key}"
+    if key == "start" and item not in IMU_FILTER_STARTS:
+      raise _fail(path, field, item, f"expected one of {', '.join(IMU_FILTER_STARTS)}")
+    if key != "start":
+      item = _number(path, field, item, positive=True)
+    if key == "accel_tolerance" and item >= 1.0:
+      raise _fail(path, field, item, "expected a fraction of g in (0, 1), e.g. 0.1 (|a| within 10 % of g)")
+    pairs.append((key, item))
+  return tuple(pairs)
 
 
 def _parse_joints(path: pathlib.Path, joints: Any, scale: float) -> dict[str, np.ndarray | tuple]:
@@ -223,7 +248,8 @@ def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
       head_joints=head, trunk_body=_text(path, "trunk_body", raw["trunk_body"]),
       imu_site=_text(path, "imu_site", raw["imu_site"]), sim_dt=sim_dt, ctrl_dt=ctrl_dt,
       motion_fps=_number(path, "motion_fps", raw["motion_fps"], positive=True), **files,
-      reward_scales=_reward_scales(path, raw["reward_scales"]) if "reward_scales" in raw else ())
+      reward_scales=_reward_scales(path, raw["reward_scales"]) if "reward_scales" in raw else (),
+      imu_filter=_imu_filter(path, raw["imu_filter"]) if "imu_filter" in raw else ())
 
 
 DEFAULT_ROBOT = "aibo"  # The paper's robot; every stage takes it unless told otherwise.

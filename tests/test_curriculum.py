@@ -158,3 +158,53 @@ def test_eval_only_without_policy_names_the_fix(tmp_path):
   with pytest.raises(SystemExit):
     curriculum.main("gaze", ["--out", str(tmp_path / "x"), "--eval-only", "--policy", str(tmp_path / "none")])
   assert not (tmp_path / "x").exists()
+
+
+HUMANOID_DFM = policy_lib.committed_dir("mit_humanoid") / "dfm"
+
+
+@pytest.mark.parametrize("task, argv, says", [
+    ("gaze", ["--robot", "mit_humanoid"], ("head_joints", "robots/mit_humanoid/robot.json", "locomotion")),
+    ("gaze", ["--from-policy", str(HUMANOID_DFM)], ("head_joints", "locomotion")),  # the robot from the policy
+    ("locomotion", ["--robot", "aibo", "--from-policy", str(HUMANOID_DFM)],
+     ("--from-policy", "'mit_humanoid'", "expected 'aibo'", "--robot")),
+    ("locomotion", ["--from-policy", str(HUMANOID_DFM), "--baseline", str(policy_lib.committed_dir() / "dfm")],
+     ("--baseline", "'aibo'", "expected 'mit_humanoid'")),
+    ("locomotion", ["--robot", "mit_humanoid", "--tiny"], ("--tiny", "aibo")),
+])
+def test_curriculum_refuses_what_the_robot_cannot_take(task, argv, says, tmp_path, capsys):
+  with pytest.raises(SystemExit) as e:
+    curriculum.main(task, ["--out", str(tmp_path / "run"), *argv])
+  err = capsys.readouterr().err
+  assert e.value.code == 2 and all(s in err for s in says), err
+  assert "Traceback" not in err and not (tmp_path / "run").exists()
+
+
+def test_the_humanoid_curriculum_takes_its_own_clips_model_and_costs():
+  _, env_cfg, meta = policy_lib.load_policy(HUMANOID_DFM)
+  clips, model, _, name = curriculum.inputs_for(meta, env_cfg.conditioning, robot=env_cfg.robot)
+  assert env_cfg.robot == "mit_humanoid" and name == "committed:mit_humanoid/dfm"
+  assert len(clips) == len(meta["clips"]) and all(c.qpos.shape[1] == 18 for c in clips)
+  assert int(model.state_mean.shape[-1]) == 18
+  loco = curriculum.stage2_env_config(env_cfg, "locomotion")
+  costs = cfg_lib.RewardScales.for_robot(env_cfg.spec)
+  assert loco.robot == "mit_humanoid" and loco.reward_scales.yaw_rate_tracking == 1.0
+  assert loco.reward_scales.torque == costs.torque != cfg_lib.RewardScales().torque  # the humanoid's own cost
+
+
+def test_task_metrics_cover_the_robots_joints_and_groups():
+  from dfm_jax import robots  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import task_eval  # pylint: disable=import-outside-toplevel
+  rng = np.random.default_rng(0)
+  for name, groups in (("mit_humanoid", {"legs", "arms"}), ("aibo", {"front_legs", "rear_legs", "head"})):
+    spec = robots.load_robot(name)
+    q, q_ref = rng.normal(size=(2, 2, 6, spec.num_joints))
+    r = {"q": q, "yaw_rate": rng.normal(size=(2, 5)), "head": rng.normal(size=(2, 5, 2)), "fell": np.array([0, 1])}
+    commands = rng.normal(size=(2, 5, 3))
+    loco = task_eval._metrics("locomotion", r, q_ref, commands, 1, spec)
+    assert loco["imitation_mae_rad"] == pytest.approx(np.abs(q_ref - q).mean())
+    assert loco["tracking_rmse"] == pytest.approx(np.sqrt(np.mean((r["yaw_rate"][:, 1:] - commands[:, 1:, 0]) ** 2)))
+    assert set(loco["by_group"]) == groups and loco["falls"] == 1
+    if spec.head_joints:  # gaze leaves the commanded head out of the imitation figure
+      gaze = task_eval._metrics("gaze", r, q_ref, commands, 1, spec)
+      assert gaze["imitation_mae_rad"] == pytest.approx(np.abs(q_ref - q)[..., :12].mean())

@@ -1,12 +1,16 @@
 """The 100 Hz runtime: NumPy PAE/policy against jax, gravity filter, controller behaviour, faults, export."""
 
+import dataclasses
+import json
+import shutil
+
 import numpy as np
 import pytest
 
 import jax
 import jax.numpy as jnp
 
-from dfm_jax import robot
+from dfm_jax import robot, robots
 from dfm_jax.inference import bundle as bundle_lib
 from dfm_jax.experiments import untrained
 from dfm_jax.representation import latent_blend
@@ -79,6 +83,77 @@ def test_gravity_filter_rejects_impacts():
   f.update(np.array([0.0, 0.0, 9.81]), np.zeros(3))
   g = f.update(np.array([30.0, 0.0, 9.81]), np.zeros(3))  # |a| ~ 3.2 g: not a gravity reading
   np.testing.assert_allclose(g, [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def _angle(a, b) -> float:
+  return float(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0)))
+
+
+def test_gravity_filter_upright_start_is_not_captured_by_a_reading_far_off():
+  sideways = np.array([9.81, 0.0, 0.0])  # 1 g, but 90 degrees off: a mid-stride reading at a reset.
+  captured = imu.GravityFilter(0.01)  # 'first_reading' (aibo's): takes the reading wholesale.
+  np.testing.assert_allclose(captured.update(sideways, np.zeros(3)), [-1.0, 0.0, 0.0], atol=1e-12)
+  config = imu.GravityFilterConfig(time_constant_s=2.0, accel_tolerance=0.1, start="upright")
+  f = imu.GravityFilter(0.01, config)
+  g = f.update(sideways, np.zeros(3))
+  assert _angle(g, imu.UPRIGHT) == pytest.approx(np.arctan(f.gain / (1.0 - f.gain)), rel=1e-9)  # One gain step.
+  for _ in range(5):
+    g = f.update(sideways, np.zeros(3))
+  assert _angle(g, imu.UPRIGHT) < 0.03
+  f.reset()
+  assert f.initialised and np.array_equal(f.gravity, imu.UPRIGHT)
+
+
+def test_gravity_filter_upright_start_converges_at_rest():
+  true_g = np.array([0.0, -np.sin(0.4), -np.cos(0.4)])  # Resting 0.4 rad about x.
+  f = imu.GravityFilter(0.01, imu.GravityFilterConfig(time_constant_s=2.0, accel_tolerance=0.1, start="upright"))
+  for _ in range(1600):  # 16 s = 8 time constants.
+    g = f.update(-9.81 * true_g, np.zeros(3))
+  np.testing.assert_allclose(g, true_g, atol=1e-3)
+
+
+def _robot_copy(tmp_path, name: str, imu_filter) -> robots.RobotSpec:
+  """robots/<name>/ copied under tmp_path with `imu_filter` in its robot.json (KeyError: without one)."""
+  shutil.copytree(robots.ROBOTS_DIR / name, tmp_path / name)
+  path = tmp_path / name / robots.ROBOT_FILE
+  raw = json.loads(path.read_text())
+  raw.pop("imu_filter", None)
+  if imu_filter is not KeyError:
+    raw["imu_filter"] = imu_filter
+  path.write_text(json.dumps(raw))
+  return robots.load_robot(name, tmp_path)
+
+
+def test_gravity_filter_config_comes_from_robot_json_with_defaults(tmp_path, tiny):
+  assert robots.IMU_FILTER_FIELDS == tuple(f.name for f in dataclasses.fields(imu.GravityFilterConfig))
+  assert robots.load_robot("aibo").imu_filter == ()
+  assert imu.GravityFilterConfig.for_robot(robots.load_robot("aibo")) == imu.GravityFilterConfig()
+  humanoid = imu.GravityFilterConfig.for_robot(robots.load_robot("mit_humanoid"))
+  assert humanoid == imu.GravityFilterConfig(time_constant_s=2.0, accel_tolerance=0.1, start="upright")
+  partial = _robot_copy(tmp_path, "mit_humanoid", {"time_constant_s": 1.5})
+  assert imu.GravityFilterConfig.for_robot(partial) == imu.GravityFilterConfig(time_constant_s=1.5)
+  assert imu.GravityFilterConfig.for_robot(_robot_copy(tmp_path / "none", "mit_humanoid", KeyError)) == (
+      imu.GravityFilterConfig())
+  b, _, _ = tiny  # aibo's: the controller takes its robot's filter unless given a config.
+  assert runtime.DanceController(b).config == runtime.RuntimeConfig()
+  given = runtime.RuntimeConfig(gravity_filter=imu.GravityFilterConfig(start="upright"))
+  assert runtime.DanceController(b, given).gravity.config.start == "upright"
+  with pytest.raises(ValueError, match="GravityFilterConfig.start: found 'sideways'; expected one of first_reading"):
+    imu.GravityFilterConfig(start="sideways")
+
+
+@pytest.mark.parametrize("imu_filter, message", [
+    ({"start": "sideways"}, "field 'imu_filter.start': found 'sideways'; expected one of first_reading, upright"),
+    ({"accel_tolerance": 1.5}, "field 'imu_filter.accel_tolerance': found 1.5; expected a fraction of g in (0, 1)"),
+    ({"time_constant_s": -1.0}, "field 'imu_filter.time_constant_s': found -1.0; expected a number > 0"),
+    ({"time_constant_s": "slow"}, "field 'imu_filter.time_constant_s': found 'slow'; expected a finite number"),
+    ({"tau": 2.0}, "field 'imu_filter.tau': found 'an unknown field'; remove it or use one of time_constant_s"),
+    ([2.0, 0.1], "field 'imu_filter': found [2.0, 0.1]; expected an object with some of time_constant_s"),
+])
+def test_bad_imu_filter_in_robot_json_names_file_field_and_fix(tmp_path, imu_filter, message):
+  with pytest.raises(robots.RobotSpecError) as err:
+    _robot_copy(tmp_path, "mit_humanoid", imu_filter)
+  assert str(tmp_path / "mit_humanoid" / robots.ROBOT_FILE) in str(err.value) and message in str(err.value)
 
 
 def test_controller_targets_finite_and_within_limits(tiny):

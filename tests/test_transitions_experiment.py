@@ -14,7 +14,7 @@ def test_window_metrics_on_known_polynomial():
   dt, c = 0.01, 2.0
   t = np.arange(300) * dt
   qd = np.broadcast_to((3 * c * t**2)[None, :, None], (2, 300, 14)).copy()
-  qd[1, :, tr.HEAD[1]] *= -2.0  # pair 1: head yaw twice as fast, negative
+  qd[1, :, tr.measured_indices()[1]] *= -2.0  # pair 1: head yaw twice as fast, negative
   start = np.array([100, 150])
   m = tr.window_metrics(qd, dt, start, 50)
   np.testing.assert_allclose(m["jerk_peak_all"], [6 * c, 12 * c], rtol=1e-6)

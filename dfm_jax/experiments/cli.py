@@ -61,3 +61,16 @@ def missing_models(models_dir, names) -> str | None:
     return None
   return (f"--models-dir {models_dir}: no PAE model at {', '.join(missing)}; expected DIR/dfm and DIR/fld as "
           "`python -m dfm_jax.experiments.encode --save-models DIR` writes them")
+
+
+def wrong_robot_policy(flag: str, folder, robot: str) -> str | None:
+  """The error for a policy folder passed as `flag` that was trained for another robot than `robot`, else None (a
+  folder that is not a policy is left to loading, which names what is missing)."""
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel  # jax: only when asked
+  if not (pathlib.Path(folder) / policy_lib.ENV_CONFIG_FILE).is_file():
+    return None
+  trained_for = policy_lib.trained_robot(folder)
+  if trained_for == robot:
+    return None
+  return (f"{flag} {folder}: trained for robot {trained_for!r}; expected {robot!r} (--robot); pass a policy trained "
+          f"with train_dance --robot {robot}, or --robot {trained_for}")

@@ -25,7 +25,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 
-from dfm_jax import atomic, overrides, readers  # noqa: E402
+from dfm_jax import atomic, motion, overrides, readers, robots  # noqa: E402
 from dfm_jax.experiments import cli, compile_cache, task_eval, train_dance  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
@@ -55,28 +55,28 @@ def _finished(out: pathlib.Path, task: str) -> dict | None:
   return json.loads(final.read_text()) if final.stat().st_mtime >= stage2.stat().st_mtime else None
 
 
-def inputs_for(meta: dict, conditioning: str, mode: str = ""):
-  """Clips and PAE model of an imitation policy (its own clip list when it names library clips)."""
+def inputs_for(meta: dict, conditioning: str, mode: str = "", robot: str = robots.DEFAULT_ROBOT):
+  """Clips and PAE model of an imitation policy of `robot` (its own clip list when it names library clips)."""
   if mode == "tiny" or all(n.startswith("synthetic_") for n in meta.get("clips", [])):
     return train_dance.load_inputs(conditioning, "tiny")
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  clips = library.clips_from_labels(meta["clips"])
+  clips = motion.library_for(robot).clips_from_labels(meta["clips"])
   rep_name = meta.get("representation", "")
   if conditioning == "deepmimic":
     return clips, None, None, ""
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  return clips, rep.load_committed(rep_name.split(":", 1)[1]), rep, rep_name
+  return clips, rep.load_recorded(rep_name), rep, rep_name
 
 
 def run_chain(task: str, out: pathlib.Path, mode: str, conditioning: str = "dfm",
               from_policy: pathlib.Path | None = None, imitation_steps: int | None = None,
               curriculum_steps: int | None = None, assignments: tuple[str, ...] = (),
-              time_limit_s: float | None = None) -> pathlib.Path:
-  """Stages 1 and 2 (see the module docstring); returns the curriculum policy folder."""
+              time_limit_s: float | None = None, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
+  """Stages 1 and 2 (see the module docstring) for `robot` (a --from-policy's own); returns the curriculum policy
+  folder."""
   t0 = time.time()
   out.mkdir(parents=True, exist_ok=True)
-  print(f"run folder: {out.resolve()}  ({task} curriculum, {mode} configuration)")
-  env_cfg, ppo = train_dance.configs(conditioning, mode, imitation_steps)
+  print(f"run folder: {out.resolve()}  ({task} curriculum, {mode} configuration, robot {robot})")
+  env_cfg, ppo = train_dance.configs(conditioning, mode, imitation_steps, robot)
   stage1 = out / "1_imitation"
   meta = None
   imitation_policy = stage1 / "policy"
@@ -86,10 +86,9 @@ def run_chain(task: str, out: pathlib.Path, mode: str, conditioning: str = "dfm"
     print(f"stage 1 skipped: starting from the imitation policy {imitation_policy}")
   env_cfg, ppo, network = train_dance.apply_overrides(env_cfg, ppo, train_dance.network_config(mode),
                                                      list(assignments))
-  clips, model, rep, rep_name = (inputs_for(meta, env_cfg.conditioning, mode) if meta else
-                                 train_dance.load_inputs(env_cfg.conditioning, mode))
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  names = [library.clip_label(c) for c in clips]
+  clips, model, rep, rep_name = (inputs_for(meta, env_cfg.conditioning, mode, env_cfg.robot) if meta else
+                                 train_dance.load_inputs(env_cfg.conditioning, mode, env_cfg.robot))
+  names = [motion.library.clip_label(c) for c in clips]
   if from_policy is None and _stage_done(stage1) is None:
     print(f"stage 1: dance imitation until the imitation reward passes {IMITATION_GATE}")
     table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
@@ -131,6 +130,24 @@ def _network_of(policy_folder: pathlib.Path, default: cfg_lib.NetworkConfig) -> 
   return default.replace(hidden=tuple(int(h) for h in hidden)) if hidden else default
 
 
+def _robot(parser: argparse.ArgumentParser, args, task: str) -> str:
+  """The run's robot: --robot, else that of the first policy folder given, else aibo; refuses policies of another
+  robot, and a robot the task or --tiny cannot take, before anything loads."""
+  given = [(flag, folder) for flag, folder in (("--from-policy", args.from_policy), ("--policy", args.policy),
+                                                ("--baseline", args.baseline)) if folder is not None]
+  robot = args.robot or (policy_lib.trained_robot(given[0][1]) if given else robots.DEFAULT_ROBOT)
+  for flag, folder in given:
+    problem = cli.wrong_robot_policy(flag, folder, robot)
+    if problem:
+      parser.error(problem)
+  if args.tiny and robot != robots.DEFAULT_ROBOT:
+    parser.error(f"--robot {robot}: --tiny's synthetic clips are aibo's; drop --tiny (--cpu is the small size)")
+  if task == "gaze" and not robots.load_robot(robot).head_joints:
+    parser.error(f"--robot {robot}: the gaze task commands the head, and robots/{robot}/robot.json lists no "
+                 "head_joints; run python -m dfm_jax.experiments.locomotion for this robot")
+  return robot
+
+
 def main(task: str, argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(
@@ -139,6 +156,8 @@ def main(task: str, argv=None) -> int:
                   "evaluate (see dfm_jax/experiments/curriculum.py).")
   cli.add_out(parser, task, "run folder (re-run it to resume)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  parser.add_argument("--robot", default=None, choices=sorted(motion.LIBRARIES),
+                      help=f"robots/<name>/ (default {robots.DEFAULT_ROBOT}, or --from-policy's robot)")
   parser.add_argument("--tiny", action="store_true", help="synthetic clips and tiny nets (tests, seconds)")
   parser.add_argument("--cpu", action="store_true", help="the CPU-sized configuration even on a GPU")
   parser.add_argument("--from-policy", type=pathlib.Path, default=None,
@@ -157,8 +176,9 @@ def main(task: str, argv=None) -> int:
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field (sections env, ppo, network), e.g. ppo.num_envs=2048")
   args = parser.parse_args(argv)
+  robot = _robot(parser, args, task)
   try:
-    env_cfg, ppo = train_dance.configs(args.conditioning, "tiny" if args.tiny else "cpu", None)
+    env_cfg, ppo = train_dance.configs(args.conditioning, "tiny" if args.tiny else "cpu", None, robot)
     train_dance.apply_overrides(env_cfg, ppo, train_dance.network_config("cpu"), args.set)
   except ValueError as e:
     parser.error(str(e))
@@ -167,10 +187,11 @@ def main(task: str, argv=None) -> int:
     print("No GPU found: running the CPU-sized configuration (10 clips at speed 1.0, 32 envs); the paper-scale "
           "run needs a GPU.")
   if args.eval_only:
-    policy = args.policy or policy_lib.POLICIES_DIR / task
-    baseline = args.baseline or policy_lib.POLICIES_DIR / "dfm"
+    policy = args.policy or policy_lib.committed_dir(robot) / task
+    baseline = args.baseline or policy_lib.committed_dir(robot) / "dfm"
+    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
     if not (policy / policy_lib.META_FILE).exists():
-      parser.error(f"--eval-only: no policy at {policy}; train one with python -m dfm_jax.experiments.{task} "
+      parser.error(f"--eval-only: no policy at {policy}; train one with python -m dfm_jax.experiments.{task}{flag} "
                    "--out DIR and pass --policy DIR/2_<task>/policy")
   elif _finished(args.out, task) is not None:
     result = _finished(args.out, task)
@@ -181,7 +202,7 @@ def main(task: str, argv=None) -> int:
   else:
     try:
       policy = run_chain(task, args.out, mode, args.conditioning, args.from_policy, args.imitation_steps,
-                         args.curriculum_steps, tuple(args.set), args.time_limit)
+                         args.curriculum_steps, tuple(args.set), args.time_limit, robot)
     except (cfg_lib.ConfigError, train.TrainingError) as e:
       print(f"error: {e}", file=sys.stderr)
       return 2

@@ -32,13 +32,12 @@ import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, motion, overrides, robots  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
+from dfm_jax.experiments.transitions import MEASURED  # noqa: E402  the joints of Fig. 7, as the transition experiment's
 
-# Per robot: the clips shown, the transition A -> B and the joints of Fig. 7 (aibo's head, as the paper's Fig. 7;
-# the humanoid has no head, so its left leg).
+# Per robot: the clips shown and the transition A -> B.
 DEFAULT_DANCES = {"aibo": ("rear_leg_alternate", "paw_wave_left", "head_bob"),
                   "mit_humanoid": ("walk_0.6", "jog_1.2_turn_left_0.5", "side_left_0.2")}
 TRANSITION = {"aibo": ("head_bob", "side_sway"), "mit_humanoid": ("walk_0.6", "jog_1.2")}
-TRANSITION_JOINTS = {"aibo": ("head_pitch", "head_yaw"), "mit_humanoid": ("left_hip_pitch", "left_knee")}
 ENCODE_COMMAND = ("python -m dfm_jax.experiments.encode --out runs/encode --save-models "
                   "dfm_jax/representation/models")
 
@@ -86,11 +85,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error(f"--size: found {args.size!r}; expected WIDTHxHEIGHT, e.g. 320x240")
   if args.policy is not None and not (args.policy / "policy_meta.json").exists():
     p.error(f"--policy: no policy folder at {args.policy} (no policy_meta.json); pass a train_dance run's DIR/policy")
-  if args.policy is not None:
-    from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-    trained_for = policy_lib.trained_robot(args.policy)
-    if trained_for != args.robot:
-      p.error(f"--policy {args.policy}: trained for robot {trained_for!r}; expected {args.robot!r} (--robot)")
+  problem = args.policy is not None and cli.wrong_robot_policy("--policy", args.policy, args.robot)
+  if problem:
+    p.error(problem)
   if args.tiny:
     args.dances, args.seconds, args.size, args.fps = args.dances[:1], 0.4, (64, 48), 10.0
   return args
@@ -169,12 +166,12 @@ def plot_policy_tracking(result, clip_name: str, out: pathlib.Path, robot: str =
 
 def plot_transition(result, switch_s: float, names: tuple[str, str], out: pathlib.Path,
                     robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
-  """Fig. 7: joint velocities through A -> B (aibo: head pitch and yaw); reference switched hard vs DFM policy
-  (latent blend)."""
+  """Fig. 7: velocities of the transition experiment's measured joints through A -> B (aibo: head pitch and yaw);
+  reference switched hard vs DFM policy (latent blend)."""
   t = np.arange(result.qpos.shape[0]) / result.fps
   joint_names = robots.load_robot(robot).joint_names
   fig, axes = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True)
-  for ax, joint in zip(axes, TRANSITION_JOINTS[robot]):
+  for ax, joint in zip(axes, MEASURED[robot].joints):
     j = joint_names.index(joint)
     ax.plot(t, np.gradient(result.q_ref[:, j], 1 / result.fps), color="tab:gray", label="reference, hard switch")
     ax.plot(t, np.gradient(result.joint_qpos[:, j], 1 / result.fps), color="tab:green",

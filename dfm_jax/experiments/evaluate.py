@@ -73,13 +73,9 @@ def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False, moti
     clips, model, rep = library.all_clips(), None, None
     if trained_clips:
       clips = library.clips_from_labels(meta["clips"])
-    if representation.startswith(("committed:", "path:")):
+    if representation:  # DeepMimic's is empty
       from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-      kind, _, where = representation.partition(":")
-      model = rep.load_committed(where) if kind == "committed" else rep.load_model(pathlib.Path(where))
-    elif representation and pathlib.Path(representation).is_dir():  # train_dance --models-dir: a saved PAE.
-      from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-      model = rep.load_model(pathlib.Path(representation))
+      model = rep.load_recorded(representation)
   if motions is not None:
     clips = motions
   if dances is not None or speeds is not None:
@@ -287,9 +283,9 @@ def main(argv=None) -> int:
     parser.error(f"--robot {args.robot}: no committed policies under {committed_dir}; pass --policy DIR/policy from "
                  f"train_dance --robot {args.robot}")
   for folder in folders:
-    trained_for = policy_lib.trained_robot(folder)
-    if trained_for != args.robot:
-      parser.error(f"--policy {folder}: trained for robot {trained_for!r}; expected {args.robot!r} (--robot)")
+    problem = cli.wrong_robot_policy("--policy", folder, args.robot)
+    if problem:
+      parser.error(problem)
   if args.clips and len(args.clips) == 1 and args.clips[0].isdigit():
     args.clips = int(args.clips[0])
   if not args.motions and (args.csv_fps or args.extend):

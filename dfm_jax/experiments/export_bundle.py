@@ -1,6 +1,11 @@
 """Exports a trained PAE and a trained policy as one controller bundle for the NumPy runtime (inference/bundle.py).
 
     python -m dfm_jax.experiments.export_bundle --out dfm_jax/inference/controllers/dfm_dance.npz
+    python -m dfm_jax.experiments.export_bundle --robot mit_humanoid   # controllers/mit_humanoid/dfm_dance.npz
+
+The bundle records its robot (--robot, default aibo): its joints, limits and home pose and every dance of its
+library; the PAE and policy default to the robot's committed dfm ones, and a --policy or --pae of another robot is
+refused before anything is written.
 """
 
 import argparse
@@ -10,28 +15,30 @@ from typing import Optional
 
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
-from dfm_jax import readers
+from dfm_jax import motion, robots
 from dfm_jax import representation as rep
-from dfm_jax.inference.bundle import COMMITTED_BUNDLE, NumpyPolicy, dance_tracks, make_bundle, save_bundle
+from dfm_jax.experiments import pieces as pieces_lib
+from dfm_jax.inference.bundle import NumpyPolicy, committed_bundle, dance_tracks, make_bundle, save_bundle
 from dfm_jax.inference.numpy_pae import NumpyPAE
 from dfm_jax.learning import policy as policy_lib
 
 
 def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
-                     policy_dir: Optional[pathlib.Path] = None) -> pathlib.Path:
-  """Bundles a trained PAE model folder and a policy folder (defaults: the committed ones)."""
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed("dfm")
-  policy_dir = pathlib.Path(policy_dir or policy_lib.POLICIES_DIR / "dfm")
+                     policy_dir: Optional[pathlib.Path] = None, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
+  """Bundles a trained PAE model folder and a policy folder (defaults: the robot's committed ones)."""
+  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
+  policy_dir = pathlib.Path(policy_dir or policy_lib.committed_dir(robot) / "dfm")
   if not (policy_dir / policy_lib.META_FILE).exists():
+    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
     raise FileNotFoundError(f"{policy_dir}: no trained policy folder (missing {policy_lib.META_FILE}); create it "
-                            "with: python -m dfm_jax.experiments.train_dance --out runs/train-dance, then copy "
+                            f"with: python -m dfm_jax.experiments.train_dance{flag} --out runs/train-dance, then copy "
                             f"runs/train-dance/policy to {policy_dir}")
   _, env_config, meta = policy_lib.load_policy(policy_dir)
   config = ppo_checkpoint.load_config(policy_dir)  # brax appends ppo_network_config.json
   params = ppo_checkpoint.load(pathlib.Path(policy_dir).resolve())  # orbax needs absolute paths.
   policy = NumpyPolicy.from_brax_params(params, bool(config.normalize_observations))
-  bundle = make_bundle(NumpyPAE.from_model(model), policy, env_config, dance_tracks(),
-                       {"pae": _source(pae_dir or rep.MODELS_DIR / "dfm"), "policy": _source(policy_dir),
+  bundle = make_bundle(NumpyPAE.from_model(model), policy, env_config, dance_tracks(robot_name=env_config.robot),
+                       {"pae": _source(pae_dir or rep.committed_dir(robot) / "dfm"), "policy": _source(policy_dir),
                         "policy_meta": meta})
   return save_bundle(bundle, out)
 
@@ -45,16 +52,24 @@ def _source(path: pathlib.Path) -> str:
 
 def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("--out", type=pathlib.Path, default=COMMITTED_BUNDLE)
-  parser.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: committed dfm)")
-  parser.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: committed dfm)")
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                      help="robots/<name>/: the robot the bundle is for, its committed PAE and policy")
+  parser.add_argument("--out", type=pathlib.Path, default=None,
+                      help="bundle file (default: the robot's committed one under dfm_jax/inference/controllers/)")
+  parser.add_argument("--pae", type=pathlib.Path, default=None,
+                      help="PAE model folder (default: the robot's committed dfm)")
+  parser.add_argument("--policy", type=pathlib.Path, default=None,
+                      help="policy folder (default: the robot's committed dfm)")
   args = parser.parse_args(argv)
+  problem = pieces_lib.robot_mismatch(args.robot, args.policy, args.pae)
+  if problem:
+    parser.error(problem)
   try:
-    path = export_committed(args.out, args.pae, args.policy)
-  except (FileNotFoundError, readers.FileFormatError) as e:
+    path = export_committed(args.out or committed_bundle(args.robot), args.pae, args.policy, args.robot)
+  except (FileNotFoundError, ValueError) as e:  # ValueError: a damaged file (FileFormatError) or a mismatch of pieces.
     print(f"error: {e}", file=sys.stderr)
     return 2
-  print(f"wrote {path}")
+  print(f"wrote {path} (robot {args.robot})")
   return 0
 
 

@@ -2,8 +2,10 @@
 
     python -m dfm_jax.experiments.latency --out runs/latency   # the committed bundle; writes DIR/summary.json
     python -m dfm_jax.experiments.latency --full-size-random  # paper-size PAE (Table I) + 3 x 256 MLP, untrained
+    python -m dfm_jax.experiments.latency --robot mit_humanoid --bundle runs/h.npz --out runs/latency-h
 
 Reports median and p99 in ms for plain dancing steps (one encode) and transition steps (two encodes + blend).
+`--robot` (default aibo) picks the robot: its committed bundle by default, and a --bundle of another robot is refused.
 """
 
 import os
@@ -18,10 +20,13 @@ import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, policy_io, robot  # noqa: E402
+from dfm_jax import atomic, motion, policy_io, readers, robots  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.inference import bundle as bundle_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
+
+# The dances of the full-size random bundle, per robot.
+RANDOM_DANCES = {"aibo": ("head_bob", "side_sway", "bounce"), "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2")}
 
 
 def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
@@ -30,9 +35,10 @@ def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
   pipeline: a constant reading would be taken for a dead sensor after a second and the controller would hold
   (runtime's `frozen_steps`)."""
   c = runtime.DanceController(b)
-  names = b.dance_names
-  read = lambda q: runtime.SensorReading(q, np.zeros(14), np.ones(4), np.array([0, 0, 9.81]), np.zeros(3))
-  reading = read(robot.HOME_QPOS.copy())
+  names, spec = b.dance_names, b.spec
+  read = lambda q: runtime.SensorReading(q, np.zeros(spec.num_joints), np.ones(len(spec.feet)),
+                                         np.array([0, 0, 9.81]), np.zeros(3))
+  reading = read(spec.home_qpos.copy())
   c.play(names[0])
   for _ in range(20):
     reading = read(c.step(reading))
@@ -51,37 +57,52 @@ def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
           "all": stat(times["dancing"] + times["transition"])}
 
 
-def full_size_random_bundle() -> bundle_lib.ControllerBundle:
+def full_size_random_bundle(robot: str = robots.DEFAULT_ROBOT) -> bundle_lib.ControllerBundle:
   import jax  # pylint: disable=import-outside-toplevel
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
   from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
   from dfm_jax.inference.numpy_pae import NumpyPAE  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
-  model = rep.init_model(rep.PAEConfig(), jax.random.PRNGKey(0))
-  params, _ = untrained.random_policy(policy_io.observation_size("dfm"), hidden=(256, 256, 256))
+  spec = robots.load_robot(robot)
+  model = rep.init_model(rep.PAEConfig(state_dim=spec.num_joints), jax.random.PRNGKey(0))
+  params, _ = untrained.random_policy(policy_io.observation_size("dfm", spec=spec), hidden=(256, 256, 256),
+                                      action_size=spec.num_joints)
   return bundle_lib.make_bundle(NumpyPAE.from_model(model), bundle_lib.NumpyPolicy.from_brax_params(params),
-                                DanceEnvConfig(), bundle_lib.dance_tracks(("head_bob", "side_sway", "bounce")))
+                                DanceEnvConfig(robot=robot), bundle_lib.dance_tracks(RANDOM_DANCES[robot], robot))
 
 
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(p, "latency")
-  p.add_argument("--bundle", type=pathlib.Path, default=bundle_lib.COMMITTED_BUNDLE)
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                 help="robots/<name>/: the robot whose controller is timed")
+  p.add_argument("--bundle", type=pathlib.Path, default=None,
+                 help="controller bundle of --robot (default: its committed one under dfm_jax/inference/controllers/)")
   p.add_argument("--full-size-random", action="store_true")
   p.add_argument("--steps", type=int, default=2000)
   p.add_argument("--cpu", type=int, default=None)
   args = p.parse_args(argv)
   if args.steps < 1:
     p.error(f"--steps {args.steps}: expected at least 1 control step")
+  args.bundle = args.bundle or bundle_lib.committed_bundle(args.robot)
   try:
-    b = full_size_random_bundle() if args.full_size_random else bundle_lib.load_bundle(args.bundle)
+    if args.full_size_random:
+      b = full_size_random_bundle(args.robot)
+    else:
+      b = bundle_lib.load_bundle(args.bundle, args.robot)
   except FileNotFoundError as e:
     cli.fail(str(e))
-  core = min(os.sched_getaffinity(0)) if args.cpu is None else args.cpu
+  except readers.FileFormatError as e:
+    cli.fail(f"--bundle: {e}")
+  allowed = os.sched_getaffinity(0)
+  core = min(allowed) if args.cpu is None else args.cpu
   os.sched_setaffinity(0, {core})
-  result = measure(b, args.steps)
+  try:
+    result = measure(b, args.steps)
+  finally:  # A caller in the same process (the tests) gets its cores back.
+    os.sched_setaffinity(0, allowed)
   result.update(cpu_core=core, bundle="full-size random" if args.full_size_random else str(args.bundle),
-                steps=args.steps)
+                steps=args.steps, robot=b.robot, joints=b.spec.num_joints)
   atomic.write_json(args.out / "summary.json", result)
   print(json.dumps(result, indent=1))
   print(f"results: {args.out / 'summary.json'}")

@@ -1,11 +1,13 @@
 """What the stage-4 experiments load: the PAE model (jax), the policy (brax params and inference fn), its env
-config and the exported bundle. Defaults are the committed ones; missing ones fail naming the path and the command
-that creates it. `tiny=True` gives untrained tiny pieces (pipeline checks only)."""
+config and the exported bundle. Defaults are the committed ones of the robot (aibo unless told); missing ones fail
+naming the path and the command that creates it. `tiny=True` gives untrained tiny pieces (pipeline checks only)."""
 
 import dataclasses
 import pathlib
 from typing import Any, Callable, Optional
 
+from dfm_jax import readers, robots
+from dfm_jax.experiments import cli
 from dfm_jax.inference import bundle as bundle_lib
 
 
@@ -20,52 +22,81 @@ class Pieces:
   sources: dict
 
 
-def _policy_folder(policy_dir: Optional[pathlib.Path], name: str) -> pathlib.Path:
+def _policy_folder(policy_dir: Optional[pathlib.Path], name: str, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-  folder = pathlib.Path(policy_dir or policy_lib.POLICIES_DIR / name)
+  folder = pathlib.Path(policy_dir or policy_lib.committed_dir(robot) / name)
   if not (folder / policy_lib.META_FILE).exists():
+    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
     raise FileNotFoundError(
         f"{folder}: no trained '{name}' policy (missing {policy_lib.META_FILE}). Create it on a GPU with "
-        f"`python -m dfm_jax.experiments.train_dance --out runs/train-dance` (conditioning {name}) and copy "
+        f"`python -m dfm_jax.experiments.train_dance{flag} --out runs/train-dance` (conditioning {name}) and copy "
         f"its policy/ folder to {folder}, or pass --tiny for an untrained pipeline check")
   return folder
 
 
-def load_policy_params(policy_dir: Optional[pathlib.Path], name: str = "dfm") -> tuple[Any, Callable, Any]:
-  """(brax params, inference fn, env config) of a policy folder (default: the committed `name` policy)."""
+def robot_mismatch(robot: str, policy_dir: Optional[pathlib.Path] = None,
+                   pae_dir: Optional[pathlib.Path] = None) -> Optional[str]:
+  """The error for a --policy trained for another robot than `robot`, or a --pae of another joint count, else None
+  (a folder that is not a policy or PAE at all is left to loading, which names what is missing)."""
+  problem = policy_dir is not None and cli.wrong_robot_policy("--policy", policy_dir, robot)
+  if problem:
+    return problem
+  config = pathlib.Path(pae_dir or "") / "config.json"
+  if pae_dir is not None and config.is_file():
+    try:
+      saved = readers.read_json(config)
+    except readers.FileFormatError:  # Loading the model names the damage.
+      return None
+    inner = saved.get("config") if isinstance(saved, dict) else None
+    joints = inner.get("state_dim") if isinstance(inner, dict) else None
+    expected = robots.load_robot(robot).num_joints
+    if isinstance(joints, int) and joints != expected:
+      from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+      committed = rep.committed_dir(robot) / "dfm"
+      return (f"--pae {pae_dir}: field 'config.state_dim': found a PAE of {joints} joints; expected {expected}, the "
+              f"joints of robot {robot!r} (--robot); pass its PAE, e.g. the committed {committed}")
+  return None
+
+
+def load_policy_params(policy_dir: Optional[pathlib.Path], name: str = "dfm",
+                       robot: str = robots.DEFAULT_ROBOT) -> tuple[Any, Callable, Any]:
+  """(brax params, inference fn, env config) of a policy folder (default: `robot`'s committed `name` policy)."""
   from brax.training.agents.ppo import checkpoint as ppo_checkpoint  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-  folder = _policy_folder(policy_dir, name)
+  folder = _policy_folder(policy_dir, name, robot)
   inference, env_config, _ = policy_lib.load_policy(folder)
   return ppo_checkpoint.load(pathlib.Path(folder).resolve()), inference, env_config
 
 
 def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir: Optional[pathlib.Path] = None,
-         bundle_path: Optional[pathlib.Path] = None, dances=("head_bob", "side_sway", "bounce")) -> Pieces:
+         bundle_path: Optional[pathlib.Path] = None, dances=("head_bob", "side_sway", "bounce"),
+         robot: str = robots.DEFAULT_ROBOT) -> Pieces:
+  """The pieces of `robot`; a bundle exported for another robot is refused (readers.FileFormatError)."""
   if tiny:
     from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
     from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
-    env_config = DanceEnvConfig()
+    env_config = DanceEnvConfig(robot=robot)
     b, model, params = untrained.tiny_bundle(dances, env_config=env_config)
-    _, inference = untrained.random_policy(b.policy.observation_size)
+    _, inference = untrained.random_policy(b.policy.observation_size, action_size=b.policy.action_size)
     return Pieces(model, params, inference, env_config, b, True, {"tiny_untrained": True})
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed("dfm")
-  params, inference, env_config = load_policy_params(policy_dir, "dfm")
-  path = pathlib.Path(bundle_path or bundle_lib.COMMITTED_BUNDLE)
-  b = bundle_lib.load_bundle(path)
+  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
+  params, inference, env_config = load_policy_params(policy_dir, "dfm", robot)
+  path = pathlib.Path(bundle_path or bundle_lib.committed_bundle(robot))
+  b = bundle_lib.load_bundle(path, robot)
   return Pieces(model, params, inference, env_config, b, False,
-                {"pae": str(pae_dir or rep.MODELS_DIR / "dfm"), "policy": str(policy_dir or "committed dfm"),
+                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"), "policy": str(policy_dir or "committed dfm"),
                  "bundle": str(path)})
 
 
 def load_without_bundle(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None,
-                        policy_dir: Optional[pathlib.Path] = None, dances=("head_bob", "side_sway", "bounce")):
+                        policy_dir: Optional[pathlib.Path] = None, dances=("head_bob", "side_sway", "bounce"),
+                        robot: str = robots.DEFAULT_ROBOT):
   """As `load` for experiments that run only in MJX (no exported bundle needed; the tiny bundle is built anyway)."""
   if tiny:
-    return load(True, dances=dances)
+    return load(True, dances=dances, robot=robot)
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed("dfm")
-  params, inference, env_config = load_policy_params(policy_dir, "dfm")
+  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
+  params, inference, env_config = load_policy_params(policy_dir, "dfm", robot)
   return Pieces(model, params, inference, env_config, None, False,
-                {"pae": str(pae_dir or rep.MODELS_DIR / "dfm"), "policy": str(policy_dir or "committed dfm")})
+                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"), "policy": str(policy_dir or "committed dfm")})

@@ -1,19 +1,24 @@
-"""Sim-to-sim check: the exported controller drives aibo in plain MuJoCo (CPU, closed loop at 100 Hz, 4 physics
-steps of 2.5 ms) and should reach the tracking error of the same policy in MJX.
+"""Sim-to-sim check: the exported controller drives the robot in plain MuJoCo (CPU, closed loop at 100 Hz; aibo: 4
+physics steps of 2.5 ms, the MIT Humanoid: 2 of 5 ms) and should reach the tracking error of the same policy in MJX.
 
     python -m dfm_jax.experiments.sim2sim --out runs/sim2sim          # committed PAE, policy and bundle
     python -m dfm_jax.experiments.sim2sim --out runs/sim2sim-tiny --tiny --seconds 1 --dances head_bob
     python -m dfm_jax.experiments.sim2sim --out runs/sim2sim --set runtime.gravity_filter.time_constant_s=0.25
+    python -m dfm_jax.experiments.sim2sim --robot mit_humanoid --bundle runs/h.npz --out runs/sim2sim-h
 
+`--robot` picks the robot (default aibo) and with it the committed PAE, policy and bundle (another robot's bundle:
+dfm_jax/inference/controllers/<robot>/dfm_dance.npz, from `export_bundle --robot <robot>`), the scene, the timing,
+the default dances and the figure's joints; a --policy, --pae or --bundle of another robot is refused.
 MuJoCo side: `runtime.DanceController` from the bundle, fed only from the model's sensors (joint positions and
-velocities, the paw contact switches, the imu accelerometer and gyro), pinned to one CPU core (the step time is
+velocities, the foot contact switches, the imu accelerometer and gyro), pinned to one CPU core (the step time is
 the latency figure). MJX side: `DanceEnv` (noise off) with the brax policy and the env's precomputed reference.
 Both start from the env's reset state at frame 0. Tracking error: mean |q - q_ref| (rad) over joints and steps
 before a fall, q_ref the designed clip (the paper's Table IV measure). Tolerance (dfm_jax choice):
 |MAE_mujoco - MAE_mjx| <= 0.01 rad + 20 % of MAE_mjx; MJX's contact model and the filtered gravity differ.
 Outputs: summary.json (mujoco_mae_rad, mjx_mae_rad, control_step_ms, ...), per_dance.csv, tracking.png and
 config.json (the controller's RuntimeConfig and the MJX env config). `--set runtime.FIELD=VALUE` changes the
-controller's RuntimeConfig; the env config is the policy's own (changing it would break the MJX/MuJoCo parity).
+controller's RuntimeConfig, which starts as the robot's (`RuntimeConfig.for_robot`: its robot.json's gravity
+filter); the env config is the policy's own (changing it would break the MJX/MuJoCo parity).
 """
 
 import os
@@ -37,24 +42,29 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, readers, robot  # noqa: E402
+from dfm_jax import atomic, motion, overrides, readers, robots  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.experiments import pieces as pieces_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
 TOLERANCE_ABS_RAD = 0.01
 TOLERANCE_REL = 0.2
-DEFAULT_DANCES = ("head_bob", "side_sway", "bounce", "rear_leg_alternate")
+# Per robot: the dances run by default and the two joints of the tracking figure (aibo: its head).
+DEFAULT_DANCES = {"aibo": ("head_bob", "side_sway", "bounce", "rear_leg_alternate"),
+                  "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2", "turn_left_0.4")}
+PLOT_JOINTS = {"aibo": ("head_pitch", "head_yaw"), "mit_humanoid": ("left_hip_pitch", "left_knee")}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(p, "sim2sim")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                 help="robots/<name>/: the robot, its committed PAE, policy and bundle, its dances")
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policy (pipeline check only)")
-  p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: committed dfm)")
-  p.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: committed dfm)")
-  p.add_argument("--bundle", type=pathlib.Path, default=None, help="controller bundle (default: committed)")
-  p.add_argument("--dances", nargs="+", default=None)
+  p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: the robot's committed dfm)")
+  p.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: the robot's committed dfm)")
+  p.add_argument("--bundle", type=pathlib.Path, default=None, help="controller bundle (default: the robot's committed)")
+  p.add_argument("--dances", nargs="+", default=None, help="dances of the bundle (default: four of the robot's)")
   p.add_argument("--speed", type=float, default=1.0)
   p.add_argument("--seconds", type=float, default=5.0, help="per dance (<= 5 s: the env's 6 s clips)")
   p.add_argument("--cpu", type=int, default=None, help="core to pin the MuJoCo loop to (default: the first allowed)")
@@ -63,19 +73,25 @@ def parse_args(argv=None) -> argparse.Namespace:
                       "runtime.gravity_filter.time_constant_s=0.25 (section: runtime)")
   args = p.parse_args(argv)
   try:
-    args.runtime_config = overrides.apply_all({"runtime": runtime.RuntimeConfig()}, args.set)["runtime"]
+    base = runtime.RuntimeConfig.for_robot(robots.load_robot(args.robot))  # The robot's gravity filter, then --set.
+    args.runtime_config = overrides.apply_all({"runtime": base}, args.set)["runtime"]
   except ValueError as e:
     p.error(str(e))
+  if not args.tiny:
+    problem = pieces_lib.robot_mismatch(args.robot, args.policy, args.pae)
+    if problem:
+      p.error(problem)
+  args.dances = list(args.dances or DEFAULT_DANCES[args.robot])
   return args
 
 
 def mjx_rollout(pieces, dances, speed: float, steps: int):
-  """(env, table, q [D, steps, 14], done [D, steps], reset states) of the policy in MJX, one env per dance."""
+  """(env, table, q [D, steps, J], done [D, steps], reset states) of the policy in MJX, one env per dance."""
   import jax  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   cfg = pieces.env_config.replace(noise_level=0.0, episode_length=max(steps, 1))
+  library = motion.library_for(cfg.robot)
   clips = [library.build_clip(name, speed, 6.0) for name in dances]
   table = build_reference_table(clips, cfg, pieces.model)
   env = DanceEnv(cfg, table)
@@ -96,24 +112,34 @@ def mjx_rollout(pieces, dances, speed: float, steps: int):
 
 
 class MujocoRobot:
-  """Plain-MuJoCo aibo reading the sensors a real one has."""
+  """Plain-MuJoCo robot of `spec` (default aibo) reading the sensors a real one has: the scene's contact sensors
+  `<foot>_contact` and `fall_<geom>` (robots.py), the MJCF's imu_accel and imu_gyro at the spec's imu site."""
 
-  def __init__(self, scene_xml: str):
+  def __init__(self, scene_xml: str, spec: robots.RobotSpec | None = None):
     import mujoco  # pylint: disable=import-outside-toplevel
     self.mujoco = mujoco
-    self.model = mujoco.MjModel.from_xml_path(scene_xml)
-    self.model.opt.timestep = robot.SIM_DT
+    self.spec = spec = spec or robots.load_robot()
+    self.model = mujoco.MjModel.from_xml_path(str(scene_xml))
+    self.model.opt.timestep = spec.sim_dt
     self.data = mujoco.MjData(self.model)
     m = self.model
-    jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.JOINT_NAMES]
+
+    def need(kind, name: str) -> int:
+      i = mujoco.mj_name2id(m, kind, name)
+      if i < 0:
+        raise ValueError(f"{scene_xml}: no {kind.name[6:].lower()} named '{name}'; expected the contract of "
+                         f"robots/{spec.name}/robot.json")
+      return i
+
+    jid = [need(mujoco.mjtObj.mjOBJ_JOINT, n) for n in spec.joint_names]
     self.qadr = np.array([m.jnt_qposadr[j] for j in jid])
     self.dadr = np.array([m.jnt_dofadr[j] for j in jid])
-    self.act = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in robot.JOINT_NAMES])
-    sensor = lambda n: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)])
-    self.contact = np.array([sensor(f"{f}_contact") for f in robot.FEET])
-    self.fall = np.array([sensor(n) for n in ("fall_trunk", "fall_head")])
+    self.act = np.array([need(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in spec.joint_names])
+    sensor = lambda n: int(m.sensor_adr[need(mujoco.mjtObj.mjOBJ_SENSOR, n)])
+    self.contact = np.array([sensor(f"{f}_contact") for f in spec.feet])
+    self.fall = np.array([sensor(f"fall_{g}") for g in spec.fall_geoms])
     self.accel, self.gyro = sensor("imu_accel"), sensor("imu_gyro")
-    self.imu_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "imu")
+    self.imu_site = need(mujoco.mjtObj.mjOBJ_SITE, spec.imu_site)
 
   def reset(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
     self.mujoco.mj_resetData(self.model, self.data)
@@ -128,9 +154,9 @@ class MujocoRobot:
                                  accel=d.sensordata[self.accel:self.accel + 3].copy(),
                                  gyro=d.sensordata[self.gyro:self.gyro + 3].copy(), imu_stamp=float(d.time))
 
-  def step(self, targets: np.ndarray, substeps: int = robot.N_SUBSTEPS) -> None:
+  def step(self, targets: np.ndarray, substeps: int | None = None) -> None:
     self.data.ctrl[self.act] = targets
-    for _ in range(substeps):
+    for _ in range(substeps or self.spec.n_substeps):
       self.mujoco.mj_step(self.model, self.data)
 
   def fallen(self, tilt_limit: float) -> bool:
@@ -139,9 +165,10 @@ class MujocoRobot:
 
 
 def mujoco_rollout(bundle, scene_xml, dance, speed, steps, qpos0, qvel0, tilt_limit,
-                   config: runtime.RuntimeConfig = runtime.RuntimeConfig()):
-  """(q [steps, 14], fallen [steps], step_ms [steps], gravity error [steps]) of the controller in MuJoCo."""
-  sim = MujocoRobot(scene_xml)
+                   config: runtime.RuntimeConfig | None = None):
+  """(q [steps, J], fallen [steps], step_ms [steps], gravity error [steps]) of the controller in MuJoCo (the
+  bundle's robot; config None: `RuntimeConfig.for_robot` of it)."""
+  sim = MujocoRobot(scene_xml, bundle.spec)
   sim.reset(qpos0, qvel0)
   controller = runtime.DanceController(bundle, config)
   controller.play(dance, speed=speed)
@@ -187,25 +214,25 @@ def _mujoco_all(args, pieces, env, table, dances, steps, q_mjx, done_mjx, qpos0,
                  "mujoco_fell": bool(fall_mj.any()), "mjx_fell": bool(done_mjx[i].any()),
                  "gravity_error_rad_mean": float(g_err.mean()), "step_ms_median": float(np.median(ms[1:]))})
     if i == 0:
-      _plot(args.out / "tracking.png", name, q_ref, q_mj, q_mjx[i])
+      _plot(args.out / "tracking.png", name, q_ref, q_mj, q_mjx[i], pieces.bundle.spec)
   return rows, all_ms
 
 
 def main(argv=None) -> int:
   args = parse_args(argv)
   try:
-    pieces = pieces_lib.load(args.tiny, args.pae, args.policy, args.bundle,
-                             dances=tuple(args.dances or DEFAULT_DANCES))
-  except (FileNotFoundError, readers.FileFormatError) as e:
+    pieces = pieces_lib.load(args.tiny, args.pae, args.policy, args.bundle, dances=tuple(args.dances),
+                             robot=args.robot)
+  except (FileNotFoundError, readers.FileFormatError, motion.MotionError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
-  dances = list(args.dances or DEFAULT_DANCES)
+  dances = args.dances
   unknown = [d for d in dances if d not in pieces.bundle.dance_names]
   if unknown:
     print(f"error: --dances {unknown} not in the bundle; expected some of {pieces.bundle.dance_names}",
           file=sys.stderr)
     return 2
-  steps = int(round(min(args.seconds, 5.0) / robot.CTRL_DT))
+  steps = int(round(min(args.seconds, 5.0) / pieces.bundle.spec.ctrl_dt))
   args.out.mkdir(parents=True, exist_ok=True)
   t0 = time.time()
   env, table, q_mjx, done_mjx, qpos0, qvel0 = mjx_rollout(pieces, dances, args.speed, steps)
@@ -229,7 +256,7 @@ def main(argv=None) -> int:
                           "max": float(ms.max()), "samples": int(ms.size), "cpu_core": core},
       "falls": {"mujoco": sum(r["mujoco_fell"] for r in rows), "mjx": sum(r["mjx_fell"] for r in rows)},
       "dances": dances, "speed": args.speed, "steps_per_dance": steps, "tiny_untrained": pieces.tiny,
-      "sources": pieces.sources,
+      "sources": pieces.sources, "robot": args.robot,
   }
   _write(args.out, summary, rows)
   print(json.dumps({k: summary[k] for k in ("mujoco_mae_rad", "mjx_mae_rad", "within_tolerance",
@@ -237,14 +264,15 @@ def main(argv=None) -> int:
   return 0
 
 
-def _plot(path, name, q_ref, q_mj, q_mjx):
-  t = np.arange(1, q_ref.shape[0] + 1) * robot.CTRL_DT
+def _plot(path, name, q_ref, q_mj, q_mjx, spec: robots.RobotSpec):
+  t = np.arange(1, q_ref.shape[0] + 1) * spec.ctrl_dt
   fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-  for ax, j in zip(axes, (12, 13)):
+  for ax, joint in zip(axes, PLOT_JOINTS[spec.name]):
+    j = spec.joint_index(joint)
     ax.plot(t, q_ref[:, j], "k", label="reference")
     ax.plot(t, q_mj[:, j], label="MuJoCo + exported controller")
     ax.plot(t, q_mjx[:, j], "--", label="MJX + brax policy")
-    ax.set_ylabel(f"{robot.JOINT_NAMES[j]} [rad]")
+    ax.set_ylabel(f"{joint} [rad]")
   axes[0].legend(fontsize=8)
   axes[0].set_title(f"sim-to-sim: {name}")
   axes[-1].set_xlabel("time [s]")

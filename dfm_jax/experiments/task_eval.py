@@ -3,9 +3,10 @@ while dancing, each clip from frame 0 for the whole clip with noise off, against
 same clips.
 
 - Locomotion: `yaw_rate_rmse` (rad/s) between commanded and trunk yaw rate, after 1 s of settling;
-  `imitation_mae_rad` over all 14 joints (turning needs the legs, so none is exempt; per group in `by_group`).
-- Gaze: `head_angle_rmse_rad` between commanded and achieved head pitch/yaw in the heading frame (what the reward
-  sees); `imitation_mae_rad` over the 12 leg joints (the head is commanded).
+  `imitation_mae_rad` over all the robot's joints (turning needs the legs, so none is exempt; per group in
+  `by_group`).
+- Gaze (robots with head joints): `head_angle_rmse_rad` between commanded and achieved head pitch/yaw in the heading
+  frame (what the reward sees); `imitation_mae_rad` over the other joints (the head is commanded).
 The imitation-only policy's figures under the same commands say how much of the tracking the curriculum learned.
 Figures: a command schedule on the rear-leg-lift dance (Fig. 8 / Fig. 10 style) and commanded-vs-achieved sweeps.
 """
@@ -17,15 +18,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dfm_jax import atomic, robot
+from dfm_jax import atomic, robots
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning import reference
 
-PLOT_DANCE = "rear_leg_alternate"  # The paper's Figs. 8-10 dance: rear legs lift in turn, forelegs still.
+# Per robot, the figures' clip: aibo's is the paper's Figs. 8-10 dance (rear legs lift in turn, forelegs still).
+PLOT_DANCE = {"aibo": "rear_leg_alternate", "mit_humanoid": "walk_0.6"}
 SETTLE_S = 1.0
-LEG_IDX = list(range(12))
-GROUPS = {"front_legs": list(range(6)), "rear_legs": list(range(6, 12)), "head": [12, 13]}
+# Per robot, the joint groups of `by_group` (indices into its joint order, robots/<name>/robot.json).
+GROUPS = {"aibo": {"front_legs": list(range(6)), "rear_legs": list(range(6, 12)), "head": [12, 13]},
+          "mit_humanoid": {"legs": list(range(10)), "arms": list(range(10, 18))}}
 # Fig. 10's joints: fore left shoulder pitch / roll, fore left foot (knee) pitch, head pitch.
 GAZE_PLOT_JOINTS = ("FL_hip_pitch", "FL_hip_roll", "FL_knee", "head_pitch")
 
@@ -49,10 +52,10 @@ def schedule(task: str, num_steps: int) -> np.ndarray:
   return np.repeat(np.asarray(levels, np.float32), seg, axis=0)[:num_steps]
 
 
-def _eval_clips(clips: list, num: int | None) -> list[int]:
+def _eval_clips(clips: list, num: int | None, plot_dance: str) -> list[int]:
   """Indices: the plot dance at every speed first, then clips spread over the rest; all for tiny runs."""
   num = num or 10
-  first = [i for i, c in enumerate(clips) if c.name == PLOT_DANCE]
+  first = [i for i, c in enumerate(clips) if c.name == plot_dance]
   rest = [i for i in range(len(clips)) if i not in first]
   spread = [rest[int(j)] for j in np.linspace(0, len(rest) - 1, max(num - len(first), 0))] if rest else []
   return (first + list(dict.fromkeys(spread)))[:num] if len(clips) > num else list(range(len(clips)))
@@ -61,7 +64,7 @@ def _eval_clips(clips: list, num: int | None) -> list[int]:
 def rollout(folder: pathlib.Path, clips: list, model, rep, clip_idx: np.ndarray, commands: np.ndarray) -> dict:
   """Deterministic rollouts of policy `folder`: env b plays clip clip_idx[b] from frame 0 under commands[b] [T, 3].
 
-  Returns q [B, T+1, 14], qpos [B, T+1, 21] (trunk and joints, for videos), yaw_rate [B, T], head [B, T, 2]
+  Returns q [B, T+1, J], qpos [B, T+1, 7 + J] (trunk and joints, for videos), yaw_rate [B, T], head [B, T, 2]
   (heading frame) and fell [B]."""
   policy, env_cfg, _ = policy_lib.load_policy(folder)
   num_steps = commands.shape[1]
@@ -96,16 +99,19 @@ def rollout(folder: pathlib.Path, clips: list, model, rep, clip_idx: np.ndarray,
           "fell": np.asarray(done).any(axis=0), "task": env_cfg.task}
 
 
-def _metrics(task: str, r: dict, q_ref: np.ndarray, commands: np.ndarray, settle: int) -> dict[str, Any]:
+def _metrics(task: str, r: dict, q_ref: np.ndarray, commands: np.ndarray, settle: int,
+             spec: robots.RobotSpec) -> dict[str, Any]:
   if task == "locomotion":
     err = r["yaw_rate"][:, settle:] - commands[:, settle:, 0]
   else:
     err = r["head"][:, settle:] - commands[:, settle:, 1:]
-  mae = np.abs(q_ref - r["q"])  # [B, T+1, 14]
-  joints = list(range(14)) if task == "locomotion" else LEG_IDX
+  mae = np.abs(q_ref - r["q"])  # [B, T+1, J]
+  head = {spec.joint_index(n) for n in spec.head_joints} if task == "gaze" else set()
+  joints = [j for j in range(spec.num_joints) if j not in head]
+  groups = GROUPS.get(spec.name, {"all": list(range(spec.num_joints))})
   return {"tracking_rmse": float(np.sqrt(np.mean(np.square(err)))),
           "imitation_mae_rad": float(mae[..., joints].mean()),
-          "by_group": {g: float(mae[..., j].mean()) for g, j in GROUPS.items()},
+          "by_group": {g: float(mae[..., j].mean()) for g, j in groups.items()},
           "falls": int(r["fell"].sum())}
 
 
@@ -121,12 +127,14 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
   _, cur_cfg, meta = policy_lib.load_policy(policy)
   if cur_cfg.task != task:
     raise ValueError(f"{policy}: a '{cur_cfg.task}' policy (dance_env_config.json task); expected a {task} policy")
-  clips, model, rep = inputs or curriculum.inputs_for(meta, cur_cfg.conditioning)[:3]
+  clips, model, rep = inputs or curriculum.inputs_for(meta, cur_cfg.conditioning, robot=cur_cfg.robot)[:3]
+  spec = cur_cfg.spec
   num_steps = clips[0].qpos.shape[0] - 1
   settle = min(int(SETTLE_S / cur_cfg.ctrl_dt), num_steps // 2)
   cmds = sweep_commands(task, cur_cfg)
-  chosen = _eval_clips(clips, num_clips)
-  plot_clip = next((i for i in chosen if clips[i].name == PLOT_DANCE and clips[i].speed == 1.0), chosen[0])
+  plot_dance = PLOT_DANCE.get(spec.name, clips[0].name)
+  chosen = _eval_clips(clips, num_clips, plot_dance)
+  plot_clip = next((i for i in chosen if clips[i].name == plot_dance and clips[i].speed == 1.0), chosen[0])
   clip_idx = np.array([i for i in chosen for _ in cmds] + [plot_clip])
   commands = np.concatenate([np.repeat(np.tile(cmds, (len(chosen), 1))[:, None], num_steps, axis=1),
                              schedule(task, num_steps)[None]], axis=0)
@@ -139,7 +147,7 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
     r = rollout(folder, clips, model, rep, clip_idx, commands)
     results[name] = r
     metrics[name] = _metrics(task, {k: v[sweep] for k, v in r.items() if k not in ("task", "qpos")}, q_ref[sweep],
-                             commands[sweep], settle)
+                             commands[sweep], settle, spec)
   rows = []
   for k, (i, cmd) in enumerate(zip(clip_idx[sweep], commands[sweep, 0])):
     for name, r in results.items():
@@ -157,10 +165,10 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
       "settle_s": settle * cur_cfg.ctrl_dt}
   atomic.write_json(out / "metrics.json", headline)
   _plot(task, out, results, rows, commands[-1], q_ref[-1], cur_cfg.ctrl_dt,
-        f"{clips[plot_clip].name}@{clips[plot_clip].speed:g}")
+        f"{clips[plot_clip].name}@{clips[plot_clip].speed:g}", spec)
   if gif_seconds > 0:
     headline.update(_video(task, out, results["curriculum"]["qpos"][-1], q_ref[-1], clips[plot_clip].name,
-                           cur_cfg.ctrl_dt, gif_seconds, gif_size))
+                           cur_cfg.ctrl_dt, gif_seconds, gif_size, spec.name))
     atomic.write_json(out / "metrics.json", headline)
   for name, m in metrics.items():
     unit = "rad/s" if task == "locomotion" else "rad"  # yaw rate, or head angle (SUMMARY_KEY).
@@ -169,7 +177,7 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
   return headline
 
 
-def _video(task, out, qpos, q_ref, dance, dt, seconds, size) -> dict[str, Any]:
+def _video(task, out, qpos, q_ref, dance, dt, seconds, size, robot_name) -> dict[str, Any]:
   """{'gif': path} of the policy under the command schedule (left) beside its reference (right), or {'gif_skipped':
   the one line with the fix} without a GL library."""
   from dfm_jax import viz  # pylint: disable=import-outside-toplevel  # rendering loads GL: only here.
@@ -180,13 +188,14 @@ def _video(task, out, qpos, q_ref, dance, dt, seconds, size) -> dict[str, Any]:
   steps = max(2, min(len(qpos), int(round(seconds / dt))))
   fps = min(25.0, 1.0 / dt)
   frames = viz.render_rollout(qpos[:steps], q_ref[:steps], fps=fps, size=size,
-                              labels=(f"{task} policy, scheduled command", f"reference {dance}"))
+                              labels=(f"{task} policy, scheduled command", f"reference {dance}"),
+                              robot_name=robot_name)
   path = viz.write_gif(frames, out / f"{task}_{dance}.gif", fps=fps)
   print(f"video: {path}")
   return {"gif": str(path)}
 
 
-def _plot(task, out, results, rows, command, q_ref, dt, dance) -> None:
+def _plot(task, out, results, rows, command, q_ref, dt, dance, spec) -> None:
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
@@ -216,7 +225,7 @@ def _plot(task, out, results, rows, command, q_ref, dt, dance) -> None:
       left[0].plot(t, r["head"][-1, :, 0], color=colors[name], label=name, lw=0.8)
     left[0].set(ylabel="head pitch (rad)", title=f"gaze while dancing {dance} (Fig. 10 style)")
     for row, joint in enumerate(GAZE_PLOT_JOINTS, start=1):
-      j = robot.JOINT_NAMES.index(joint)
+      j = spec.joint_index(joint)
       left[row].plot(t, q_ref[1:, j], "k:", label="reference", lw=0.8)
       for name, r in results.items():
         left[row].plot(t, r["q"][-1, 1:, j], color=colors[name], label=name, lw=0.8)

@@ -202,7 +202,7 @@ def main(argv=None) -> int:
     live = None
     if env_cfg.live_reference:  # Switches and tempo changes play the library's dances as the runtime does.
       from dfm_jax.learning import live_reference  # pylint: disable=import-outside-toplevel
-      live = live_reference.from_library(model)
+      live = live_reference.from_library(model, robot=env_cfg.robot)
     summary = train.train(args.out, env_cfg, ppo, table, [motion.library.clip_label(c) for c in clips], rep_name,
                           max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit, live=live)
   except (cfg_lib.ConfigError, train.TrainingError) as e:

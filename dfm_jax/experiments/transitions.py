@@ -5,6 +5,12 @@
     python -m dfm_jax.experiments.transitions --out runs/transitions-noisy --set env.noise_level=1
     python -m dfm_jax.experiments.transitions --out runs/tr-harder --harder --pairs 200 --policy A --policy B
     python -m dfm_jax.experiments.transitions --out runs/tr-mine --motions my_clips/ --pae DIR/dfm --policy P
+    python -m dfm_jax.experiments.transitions --out runs/tr-h --robot mit_humanoid   # the humanoid's committed ones
+
+`--robot` (default aibo) picks the robot and with it the timing, the library (aibo: 34 dances; mit_humanoid: 42
+gaits), the committed PAE and policies and the joints measured (`MEASURED`: aibo's head pitch and yaw, as the paper's
+Fig. 7; the humanoid has no head, so its left hip pitch and knee); a --policy, --deepmimic-policy or --pae of another
+robot is refused.
 
 With `--motions PATH...` the pairs are drawn from a motion set of your own (dfm_jax.motion.motion_set) instead of the
 34 dances: clips of any length, each played from its start, a loop wrapping at its own length and a non-looping clip
@@ -17,13 +23,15 @@ Conditions, all run in MJX (batched over pairs, jitted, noise off):
   blend(enc(A window), enc(B window), alpha) with alpha 0 -> 1 over 0.5 s (latent_blend.blend); q* decoded from them.
 - hard_switch: the same DFM policy, the reference (latents and q*) jumps to B's at t_s.
 - deepmimic_hard_switch (when a DeepMimic policy is available): the paper's baseline; its q_ref and clip phase jump.
-Metrics in the transition window [t_s, t_s + 1 s): peak and RMS joint angular velocity and jerk of head pitch,
-head yaw and all joints (jerk: second difference of the measured joint velocity); falls; tracking error
-|q - q_ref_B| (rad) from t_s + 0.5 s to the end. The reference-level comparison (no physics) gives the same
-velocity figures for the decoded blended reference, the decoded hard-switched one and the raw hard-switched q_ref.
-Outputs: summary.json (peak_head_velocity, falls, ...), per_pair.csv, fig7_transition.png, config.json (the
-evaluation env configs and the run's settings). The env configs are the policies' own with noise off, no live
-reference and the episode length of the run; `--set env.FIELD=VALUE` changes them after that (all policies' envs).
+Metrics in the transition window [t_s, t_s + 1 s): peak and RMS joint angular velocity and jerk of each measured
+joint (aibo: head pitch, head yaw), of them pooled (aibo: 'head') and of all joints (jerk: second difference of the
+measured joint velocity); falls; tracking error |q - q_ref_B| (rad) from t_s + 0.5 s to the end. The
+reference-level comparison (no physics) gives the same velocity figures for the decoded blended reference, the
+decoded hard-switched one and the raw hard-switched q_ref. Outputs: summary.json (robot, measured_joints,
+peak_head_velocity (the humanoid: peak_left_leg_velocity), falls, ...), per_pair.csv, fig7_transition.png,
+config.json (the robot, the evaluation env configs and the run's settings). The env configs are the policies' own
+with noise off, no live reference and the episode length of the run; `--set env.FIELD=VALUE` changes them after
+that (all policies' envs).
 
 The harder benchmark (issue 40), `--harder [--pairs 200] [--policy DIR]...`: every reference built as the 100 Hz
 runtime builds it (learning.live_reference: the played window of the speed-1 tracks, a fresh encoding each step,
@@ -35,40 +43,73 @@ the 0.5 s blend, q* decoded from it), in MJX:
 - tempo sweeps, per dance: a ramp 0.5 -> 1.5 -> 0.5 and steps 1.0, 1.5, 0.5, 1.0 over --tempo-seconds;
 - conditions: latent_interpolation and hard_switch per DFM policy (prefixed `LABEL:` when several are given),
   deepmimic_hard_switch (q_ref the played pose, its clip phase from the dance time).
-Metrics: falls, peak and RMS head velocity and jerk (switch: [t_s, t_s + 1 s); tempo: after 0.5 s), tracking MAE
-against the played (time-warped) pose from 0.5 s after the switch, or over the sweep after 0.5 s; per group
-(switch, switch_aperiodic, switch_periodic, tempo_ramp, tempo_step) in summary.json, per scenario in
-per_scenario.csv, and fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one).
+Metrics: falls, peak and RMS velocity and jerk of the measured joints (switch: [t_s, t_s + 1 s); tempo: after
+0.5 s), tracking MAE against the played (time-warped) pose from 0.5 s after the switch, or over the sweep after
+0.5 s; per group (switch, switch_aperiodic, switch_periodic, tempo_ramp, tempo_step) in summary.json, per scenario
+in per_scenario.csv, and fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one).
 """
 
 import argparse
+import dataclasses
 import json
+import os
 import pathlib
 import sys
 import time
 
-import matplotlib
+from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
+
+# The CPU scheduler flag only: without it --harder's rollout of the humanoid's 88 scenarios never returns on a 2-core
+# CPU (xla_flags); XLA_FLAGS set (if empty) keeps the GPU default off, so GPU runs keep the committed figures' matmuls.
+os.environ.setdefault("XLA_FLAGS", "")
+xla_flags.set_defaults()
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, policy_io, readers, robot  # noqa: E402
+from dfm_jax import atomic, motion, overrides, policy_io, readers, robots  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
 
 WINDOW_S = 1.0  # Transition window after the switch: the 0.5 s blend plus 0.5 s of settling (dfm_jax choice).
-HEAD = (robot.JOINT_NAMES.index("head_pitch"), robot.JOINT_NAMES.index("head_yaw"))
+CLIP_S = 6.0  # The library clips of the reference table; a run must end inside them.
+
+
+@dataclasses.dataclass(frozen=True)
+class Measured:
+  """The joints whose velocity and jerk a robot's transitions are measured on and Fig. 7 shows."""
+  group: str  # Their pooled metrics' name: velocity_peak_<group>, summary.json's peak_<group>_velocity.
+  joints: tuple[str, ...]  # Names from the robot's joint_names; each also gets metrics of its own.
+  labels: tuple[str, ...]  # Fig. 7's legend.
+
+
+# Per robot (the demo's Fig. 7 shows the same joints): aibo's head, as the paper's Fig. 7; the humanoid has no head, so
+# its left leg's hip pitch and knee, the joints that swing fastest in its gaits.
+MEASURED = {"aibo": Measured("head", ("head_pitch", "head_yaw"), ("HP", "HY")),
+            "mit_humanoid": Measured("left_leg", ("left_hip_pitch", "left_knee"), ("left hip pitch", "left knee"))}
+# --tiny's dances: a few of the robot's library, for the untrained tiny bundle that the pipeline check plays.
+TINY_DANCES = {"aibo": ("head_bob", "side_sway", "bounce"), "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2")}
+
+
+def measured_indices(robot: str = robots.DEFAULT_ROBOT) -> tuple[int, ...]:
+  """Indices of MEASURED[robot].joints in the robot's joint order."""
+  spec = robots.load_robot(robot)
+  return tuple(spec.joint_index(j) for j in MEASURED[robot].joints)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(p, "transitions")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(MEASURED),
+                 help="robots/<name>/: the robot, its library, its committed PAE and policies, the joints measured")
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policies (pipeline check only)")
-  p.add_argument("--pae", type=pathlib.Path, default=None)
+  p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: the robot's committed dfm)")
   p.add_argument("--policy", type=pathlib.Path, action="append", default=None,
-                 help="DFM policy folder (default: committed dfm); repeat it to compare policies (--harder)")
+                 help="DFM policy folder (default: the robot's committed dfm); repeat it to compare policies "
+                      "(--harder)")
   p.add_argument("--deepmimic-policy", type=pathlib.Path, default=None,
-                 help="DeepMimic policy folder (default: committed deepmimic if present, else skipped)")
+                 help="DeepMimic policy folder (default: the robot's committed deepmimic if present, else skipped)")
   p.add_argument("--pairs", type=int, default=None, help="switch pairs (default 32; --harder: 200)")
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--switch-range", type=float, nargs=2, default=(1.0, 2.5), help="t_s drawn uniformly, s")
@@ -93,6 +134,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error(f"--pairs: found {args.pairs}; expected >= 1")
   if args.policy and len(args.policy) > 1 and not args.harder:
     p.error("several --policy folders are compared by --harder only")
+  spec = robots.load_robot(args.robot)
+  if abs(spec.ctrl_dt * spec.motion_fps - 1.0) > 1e-9:  # The references advance one motion frame per control step.
+    p.error(f"--robot {args.robot}: {spec.mjcf.parent / robots.ROBOT_FILE} has ctrl_dt {spec.ctrl_dt} s and "
+            f"motion_fps {spec.motion_fps}; the transition experiment expects one motion frame per control step")
+  from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
+  problems = [cli.wrong_robot_policy(flag, folder, args.robot) for flag, folder in
+              [("--policy", f) for f in args.policy or []] + [("--deepmimic-policy", args.deepmimic_policy)]
+              if folder is not None] + [pieces_lib.robot_mismatch(args.robot, pae_dir=args.pae)]
+  if any(problems):
+    p.error(next(e for e in problems if e))
   try:  # The policies' configs load later; names, values and the config's checks are tried on the defaults now.
     _env_overrides(args, _default_env_config())
   except ValueError as e:
@@ -122,18 +173,20 @@ def derivative(x: np.ndarray, dt: float, axis: int = -2) -> np.ndarray:
   return np.gradient(x, dt, axis=axis)
 
 
-def window_metrics(qd: np.ndarray, dt: float, start: np.ndarray, length: int) -> dict[str, np.ndarray]:
+def window_metrics(qd: np.ndarray, dt: float, start: np.ndarray, length: int,
+                   robot: str = robots.DEFAULT_ROBOT) -> dict[str, np.ndarray]:
   """Per pair [P]: peak and RMS |velocity| and |jerk| over steps [start, start + length) of qd [P, T, J].
 
-  Jerk = d^2 qd / dt^2 (second derivative of velocity). Keys: '{velocity,jerk}_{peak,rms}_{head_pitch,head_yaw,
-  head,all}'; 'head' pools pitch and yaw, 'all' pools the joints."""
+  Jerk = d^2 qd / dt^2 (second derivative of velocity). Keys: '{velocity,jerk}_{peak,rms}_{JOINT,GROUP,all}' for
+  each joint of MEASURED[robot] and their group (aibo: head_pitch, head_yaw, head), 'all' pooling the joints."""
   jerk = derivative(derivative(qd, dt, axis=1), dt, axis=1)
   steps = np.arange(qd.shape[1])[None, :]
   mask = (steps >= start[:, None]) & (steps < start[:, None] + length)  # [P, T]
+  measured, idx = MEASURED[robot], list(measured_indices(robot))
+  groups = [(j, [i]) for j, i in zip(measured.joints, idx)] + [(measured.group, idx), ("all", list(range(qd.shape[2])))]
   out = {}
   for name, x in (("velocity", qd), ("jerk", jerk)):
-    for group, joints in (("head_pitch", [HEAD[0]]), ("head_yaw", [HEAD[1]]), ("head", list(HEAD)),
-                          ("all", list(range(qd.shape[2])))):
+    for group, joints in groups:
       sel = np.abs(x[:, :, joints])  # [P, T, j]
       m = mask[:, :, None]
       out[f"{name}_peak_{group}"] = np.max(np.where(m, sel, 0.0), axis=(1, 2))
@@ -181,7 +234,7 @@ def reference_sequences(model, table, pairs, num_steps: int, dt: float) -> dict[
   for name, latents in (("latent_interpolation", blended), ("hard_switch", hard)):
     flat = Latents(*(jnp.asarray(x, jnp.float32).reshape(-1, x.shape[-1]) for x in
                      (latents.phase, latents.frequency, latents.amplitude, latents.offset)))
-    q_star = np.asarray(rep.reconstruct(model, flat)).reshape(len(pairs), num_steps + 1, 14)
+    q_star = np.asarray(rep.reconstruct(model, flat)).reshape(len(pairs), num_steps + 1, table.q_ref.shape[-1])
     out[f"{name}/q_star"] = q_star
     out[f"{name}/latents"] = np.stack([np.asarray(x) for x in (latents.phase, latents.frequency,
                                                                 latents.amplitude, latents.offset)], axis=2)
@@ -200,17 +253,18 @@ def _latent_features(latents: np.ndarray) -> np.ndarray:
 
 
 def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_a: np.ndarray, start_pose=None):
-  """Closed loop in MJX with per-step references: (q, qd [P, T, 14], fallen [P, T]).
+  """Closed loop in MJX with per-step references: (q, qd [P, T, J], fallen [P, T]).
 
-  Each rollout starts on frame 0 of its table clip `clips_a`, or where given on start_pose = (q0, qd0) [P, 14].
+  Each rollout starts on frame 0 of its table clip `clips_a`, or where given on start_pose = (q0, qd0) [P, J].
   At control step k (1..T) the policy sees the proprioception after step k-1 and the reference features of step
   k; the target is env.joint_targets(q_target_k, action), as in DanceEnv.step. Proprioception comes from the env's
-  own `_observation` (its first policy_io.PROPRIO_SIZE entries), so the layout is the env's."""
+  own `_observation` (its first entries, policy_io.proprio_layout of the env's robot), so the layout is the env's."""
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from mujoco import mjx  # pylint: disable=import-outside-toplevel
   cfg = env.config
   key = jax.random.PRNGKey(0)
+  proprio_size = sum(width for _, width in policy_io.proprio_layout(env.robot))
 
   def one(clip, q_tgt, feats, q0, qd0):
     state = env.reset_to(key, clip, 0, 0)
@@ -218,7 +272,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
       data = env._initial_data(q0, qd0)  # pylint: disable=protected-access
       state = state.replace(pipeline_state=data, obs=env._observation(data, state.info["dance"], key))  # pylint: disable=protected-access
     info = state.info["dance"]
-    obs = jnp.concatenate([state.obs[:policy_io.PROPRIO_SIZE], feats[1]])
+    obs = jnp.concatenate([state.obs[:proprio_size], feats[1]])
 
     def body(carry, k):
       data, info, obs = carry
@@ -227,7 +281,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
       data = data.replace(ctrl=data.ctrl.at[env._act].set(target))  # pylint: disable=protected-access
       data = jax.lax.fori_loop(0, cfg.n_substeps, lambda _, d: mjx.step(env.mjx_model, d), data)
       info = info.replace(step=k, last_action=action)
-      proprio = env._observation(data, info, key)[:policy_io.PROPRIO_SIZE]  # pylint: disable=protected-access
+      proprio = env._observation(data, info, key)[:proprio_size]  # pylint: disable=protected-access
       nxt = jnp.minimum(k + 1, feats.shape[0] - 1)
       gravity = env._gravity(data)  # pylint: disable=protected-access
       fallen = (env.fall_contact(data) | (jnp.arccos(jnp.clip(-gravity[2], -1.0, 1.0)) > cfg.tilt_limit_rad))
@@ -254,17 +308,19 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
 def _load(args):
   """(pieces, deepmimic (params-free inference fn, env config) or None, note)."""
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  names = ("head_bob", "side_sway", "bounce") if args.tiny else library.dance_names()
+  names = TINY_DANCES[args.robot] if args.tiny else motion.library_for(args.robot).dance_names()
   if args.motions:
     names = tuple(c.name for c in args.clips)
-  pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy[0] if args.policy else None, names)
+  pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy[0] if args.policy else None, names,
+                                          args.robot)
   if args.tiny:
     from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
-    _, dm_policy = untrained.random_policy(policy_io.observation_size("deepmimic"), seed=1)
+    spec = robots.load_robot(args.robot)
+    _, dm_policy = untrained.random_policy(policy_io.observation_size("deepmimic", spec=spec), seed=1,
+                                           action_size=spec.num_joints)
     return pieces, names, (dm_policy, pieces.env_config.replace(conditioning="deepmimic")), "tiny untrained"
   try:
-    _, dm_policy, dm_cfg = pieces_lib.load_policy_params(args.deepmimic_policy, "deepmimic")
+    _, dm_policy, dm_cfg = pieces_lib.load_policy_params(args.deepmimic_policy, "deepmimic", args.robot)
   except FileNotFoundError as e:
     if args.deepmimic_policy is not None:
       raise
@@ -284,7 +340,6 @@ def main(argv=None) -> int:
     return 2
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
   if args.harder:
     try:
       policies = _dfm_policies(args, pieces)
@@ -292,22 +347,22 @@ def main(argv=None) -> int:
       print(f"error: {e}", file=sys.stderr)
       return 2
     return harder_main(args, pieces, names, policies, deepmimic, note)
-  dt = robot.CTRL_DT
+  dt = robots.load_robot(args.robot).ctrl_dt
   num_steps = int(round((args.switch_range[1] + args.seconds_after) / dt))
-  if num_steps >= 600:
-    print(f"error: --switch-range/--seconds-after give {num_steps} steps; expected < 600 (6 s clips)",
-          file=sys.stderr)
+  if num_steps >= int(round(CLIP_S / dt)):
+    print(f"error: --switch-range/--seconds-after give {num_steps} steps; expected < {int(round(CLIP_S / dt))} "
+          f"({CLIP_S:g} s clips)", file=sys.stderr)
     return 2
   t0 = time.time()
   cfg = _env_overrides(args, _evaluation_config(pieces.env_config, num_steps))
   dm_cfg = None if deepmimic is None else _env_overrides(args, _evaluation_config(deepmimic[1], num_steps))
   atomic.write_json(args.out / "config.json", {
-      "env": cfg.to_json(), "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set,
-      "pairs": args.pairs, "seed": args.seed, "switch_range_s": list(args.switch_range),
+      "robot": args.robot, "env": cfg.to_json(), "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(),
+      "overrides": args.set, "pairs": args.pairs, "seed": args.seed, "switch_range_s": list(args.switch_range),
       "seconds_after": args.seconds_after, "window_s": WINDOW_S,
       "motions": [str(m) for m in args.motions or []], "pae": str(args.pae or "committed"),
       "policy": str(args.policy[0] if args.policy else "committed")})
-  clips = args.clips or [library.build_clip(n, 1.0, 6.0) for n in names]
+  clips = args.clips or [motion.library_for(args.robot).build_clip(n, 1.0, CLIP_S) for n in names]
   table = build_reference_table(clips, cfg, pieces.model)
   env = DanceEnv(cfg, table)
   pairs = draw_pairs(names, args.pairs, args.seed, args.switch_range, dt)
@@ -321,7 +376,7 @@ def main(argv=None) -> int:
   dfm_conditions = ("latent_interpolation", "hard_switch")
   for name in dfm_conditions:
     qd_ref = derivative(refs[f"{name}/q_star"], dt, axis=1)
-    reference_level[f"{name}_decoded"] = _mean(window_metrics(qd_ref, dt, start, length))
+    reference_level[f"{name}_decoded"] = _mean(window_metrics(qd_ref, dt, start, length, args.robot))
   # Both DFM conditions in one batch: one compiled rollout.
   stacked = mjx_rollouts(env, pieces.policy, np.concatenate([refs[f"{n}/q_star"] for n in dfm_conditions]),
                          np.concatenate([_latent_features(refs[f"{n}/latents"]) for n in dfm_conditions]),
@@ -329,7 +384,7 @@ def main(argv=None) -> int:
   for i, name in enumerate(dfm_conditions):
     results[name] = tuple(x[i * len(pairs):(i + 1) * len(pairs)] for x in stacked)
   reference_level["hard_switch_raw_q_ref"] = _mean(window_metrics(derivative(refs["q_ref"], dt, axis=1), dt, start,
-                                                                  length))
+                                                                  length, args.robot))
   if deepmimic is not None:
     dm_env = DanceEnv(dm_cfg, table)
     dm_policy = deepmimic[0]
@@ -338,7 +393,7 @@ def main(argv=None) -> int:
 
   metrics, rows = {}, []
   for name, (q, qd, fallen) in results.items():
-    m = window_metrics(qd, dt, start, length)
+    m = window_metrics(qd, dt, start, length, args.robot)
     steps = np.arange(q.shape[1])[None]
     late = (steps >= start[:, None] + blend_steps) & ~np.maximum.accumulate(fallen, axis=1)
     err = np.abs(q - refs["q_ref_b"]).mean(-1)
@@ -349,10 +404,12 @@ def main(argv=None) -> int:
     for i, (a, b, ks) in enumerate(pairs):
       rows.append({"condition": name, "pair": i, "dance_a": names[a], "dance_b": names[b], "switch_s": ks * dt,
                    **{k: float(v[i]) for k, v in m.items()}})
-  summary = _summary(metrics, reference_level, pairs, names, pieces, note, time.time() - t0)
-  _plot_fig7(args.out, results, pairs, names, dt)
+  summary = _summary(metrics, reference_level, pairs, names, pieces, note, time.time() - t0, dt, args.robot)
+  _plot_fig7(args.out, results, pairs, names, dt, args.robot)
   _write(args.out, summary, rows)
-  print(json.dumps({"peak_head_velocity_rad_s": summary["peak_head_velocity"], "falls": summary["falls"]}, indent=1))
+  peak = f"peak_{MEASURED[args.robot].group}_velocity"
+  print(json.dumps({"robot": args.robot, "measured_joints": summary["measured_joints"], f"{peak}_rad_s": summary[peak],
+                    "falls": summary["falls"]}, indent=1))
   return 0
 
 
@@ -360,15 +417,17 @@ def _mean(m: dict[str, np.ndarray]) -> dict[str, float]:
   return {k: float(np.nanmean(v)) for k, v in m.items()}
 
 
-def _summary(metrics, reference_level, pairs, names, pieces, note, wall_s) -> dict:
+def _summary(metrics, reference_level, pairs, names, pieces, note, wall_s, dt, robot) -> dict:
+  group = MEASURED[robot].group
   return {
-      "peak_head_velocity": {k: float(np.mean(m["velocity_peak_head"])) for k, m in metrics.items()},
+      "robot": robot, "measured_joints": list(MEASURED[robot].joints),
+      f"peak_{group}_velocity": {k: float(np.mean(m[f"velocity_peak_{group}"])) for k, m in metrics.items()},
       "falls": {k: int(np.sum(m["fell"])) for k, m in metrics.items()},
       "physics": {k: _mean(m) for k, m in metrics.items()},
       "reference_level": reference_level,
       "units": "rad/s (velocity), rad/s^3 (jerk), rad (tracking); means over pairs of per-pair peak/RMS in the "
                f"window [t_s, t_s + {WINDOW_S} s)",
-      "pairs": [{"a": names[a], "b": names[b], "switch_s": ks * robot.CTRL_DT} for a, b, ks in pairs],
+      "pairs": [{"a": names[a], "b": names[b], "switch_s": ks * dt} for a, b, ks in pairs],
       "num_pairs": len(pairs), "tiny_untrained": pieces.tiny, "note": note, "sources": pieces.sources,
       "wall_s": wall_s,
   }
@@ -377,9 +436,10 @@ def _summary(metrics, reference_level, pairs, names, pieces, note, wall_s) -> di
 _FIG7_ORDER = ("deepmimic_hard_switch", "hard_switch", "latent_interpolation")
 
 
-def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, index: int = 0,
+def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, robot: str = robots.DEFAULT_ROBOT, index: int = 0,
                filename: str = "fig7_transition.png") -> None:
-  """Head joint velocities of pair `index` under each condition (the paper's Fig. 7)."""
+  """Velocities of the measured joints (aibo: the head's) of pair `index` under each condition (the paper's
+  Fig. 7)."""
   out.mkdir(parents=True, exist_ok=True)
   order = [c for c in _FIG7_ORDER if c in results]
   a, b, ks = pairs[index]
@@ -392,11 +452,11 @@ def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, index: int = 0,
     if blend_end > ks * dt:
       ax.axvspan(ks * dt, blend_end, color="tab:purple", alpha=0.12, label="A -> B blend")
     ax.axvspan(blend_end, t[-1], color="tab:orange", alpha=0.12, label=f"B: {names[b]}")
-    ax.plot(t, qd[:, HEAD[0]], label="HP")
-    ax.plot(t, qd[:, HEAD[1]], label="HY")
+    for j, label in zip(measured_indices(robot), MEASURED[robot].labels):
+      ax.plot(t, qd[:, j], label=label)
     ax.set_title(name.replace("_", " "))
     ax.set_xlabel("time [s]")
-  axes[0, 0].set_ylabel("head joint velocity [rad/s]")
+  axes[0, 0].set_ylabel(f"{MEASURED[robot].group.replace('_', ' ')} joint velocity [rad/s]")
   axes[0, -1].legend(fontsize=7, loc="upper right")
   fig.tight_layout()
   fig.savefig(out / filename, dpi=120)
@@ -420,7 +480,7 @@ APERIODIC_FLOOR_RAD = 0.05
 APERIODIC_THRESHOLD = 0.5
 
 
-def aperiodic_frames(qpos: np.ndarray, loop: bool, fps: float = robot.MOTION_FPS) -> np.ndarray:
+def aperiodic_frames(qpos: np.ndarray, loop: bool, fps: float = robots.load_robot().motion_fps) -> np.ndarray:
   """[T] bool: frames inside an aperiodic segment, where the motion around them repeats nowhere nearby.
 
   Score e(t) = min over lags L (APERIODIC_LAGS_S, either way; looping tracks wrap, others may not run off their
@@ -450,8 +510,9 @@ def aperiodic_frames(qpos: np.ndarray, loop: bool, fps: float = robot.MOTION_FPS
   return best / np.maximum(var, APERIODIC_FLOOR_RAD**2) > APERIODIC_THRESHOLD
 
 
-def harder_scenarios(tracks, count: int, seed: int, num_steps: int, dt: float) -> list[dict]:
-  """`count` switches over every dance as source and target, then two tempo sweeps per dance.
+def harder_scenarios(tracks, count: int, seed: int, num_steps: int, dt: float,
+                     fps: float = robots.load_robot().motion_fps) -> list[dict]:
+  """`count` switches over every dance as source and target, then two tempo sweeps per dance (tracks at `fps`).
 
   Switch i: A = i mod D, B = A + 1 + (i // D) mod (D - 1) (mod D); the switch lands at A's dance time u, stratified
   over A's cycle (the i // D-th of ceil(count / D) strata, jittered), after LEAD_S of A at speed 1; B starts at its
@@ -461,15 +522,15 @@ def harder_scenarios(tracks, count: int, seed: int, num_steps: int, dt: float) -
   d = len(tracks)
   strata = -(-count // d)
   lead = int(round(LEAD_S / dt))
-  masks = [aperiodic_frames(t.qpos, t.loop) for t in tracks]
+  masks = [aperiodic_frames(t.qpos, t.loop, fps) for t in tracks]
   out = []
   for i in range(count):
     a = i % d
     b = (a + 1 + (i // d) % max(d - 1, 1)) % d
-    cycle = len(tracks[a].qpos) / robot.MOTION_FPS
+    cycle = len(tracks[a].qpos) / fps
     first = 0.0 if tracks[a].loop else LEAD_S  # A non-looping track holds frame 0 before its start.
     u = first + (i // d + rng.uniform()) / strata * (cycle - first)
-    frame = int(u * robot.MOTION_FPS) % len(tracks[a].qpos)
+    frame = int(u * fps) % len(tracks[a].qpos)
     out.append({"kind": "switch", "a": a, "b": b, "tau0": u - LEAD_S, "switch_step": lead, "switch_tau_a": u,
                 "speeds": np.ones(num_steps + 1), "aperiodic": bool(masks[a][frame])})
   k = np.arange(num_steps + 1) / num_steps
@@ -528,12 +589,12 @@ def _dfm_policies(args, pieces) -> list[tuple[str, object, object]]:
   for label, folder in list(zip(labels, folders))[1:]:
     if args.tiny:
       break
-    _, inference, env_config = pieces_lib.load_policy_params(folder, "dfm")
+    _, inference, env_config = pieces_lib.load_policy_params(folder, "dfm", args.robot)
     out.append((label, inference, env_config))
   return out
 
 
-def _scenario_metrics(q, qd, fallen, scen, seqs, dt, num_steps) -> dict[str, np.ndarray]:
+def _scenario_metrics(q, qd, fallen, scen, seqs, dt, num_steps, robot) -> dict[str, np.ndarray]:
   """Per scenario: window metrics from the switch (switches) or over the sweep after TEMPO_SETTLE_S (tempo), falls,
   and tracking MAE |q - played pose| (rad) from 0.5 s after the switch, or over the sweep after TEMPO_SETTLE_S."""
   ks = np.array([s["switch_step"] for s in scen])
@@ -544,7 +605,7 @@ def _scenario_metrics(q, qd, fallen, scen, seqs, dt, num_steps) -> dict[str, np.
   m = {}
   for L in np.unique(length):
     sel = length == L
-    part = window_metrics(qd[sel], dt, start[sel], int(L))
+    part = window_metrics(qd[sel], dt, start[sel], int(L), robot)
     for key, v in part.items():
       m.setdefault(key, np.zeros(len(scen)))[sel] = v
   steps = np.arange(q.shape[1])[None]
@@ -561,15 +622,17 @@ def latent_blend_s() -> float:
   return latent_blend.TRANSITION_S
 
 
-def _harder_summary(metrics: dict, scen: list[dict]) -> dict:
-  """Per condition and scenario group: falls (count), means of peak/RMS head velocity and jerk and of tracking MAE."""
+def _harder_summary(metrics: dict, scen: list[dict], robot: str) -> dict:
+  """Per condition and scenario group: falls (count), means of peak/RMS velocity and jerk of the measured joints (aibo:
+  the head) and of tracking MAE."""
   kinds = np.array([s["kind"] for s in scen])
   aperiodic = np.array([s["aperiodic"] for s in scen])
   groups = {"switch": kinds == "switch", "switch_aperiodic": (kinds == "switch") & aperiodic,
             "switch_periodic": (kinds == "switch") & ~aperiodic, "tempo_ramp": kinds == "tempo_ramp",
             "tempo_step": kinds == "tempo_step"}
-  keys = ("velocity_peak_head", "velocity_rms_head", "jerk_peak_head", "jerk_rms_head", "velocity_peak_all",
-          "jerk_rms_all", "tracking_mae")
+  group = MEASURED[robot].group
+  keys = (f"velocity_peak_{group}", f"velocity_rms_{group}", f"jerk_peak_{group}", f"jerk_rms_{group}",
+          "velocity_peak_all", "jerk_rms_all", "tracking_mae")
   out = {}
   for cond, m in metrics.items():
     out[cond] = {}
@@ -589,24 +652,25 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   from dfm_jax.learning import live_reference  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
-  dt = robot.CTRL_DT
+  spec = robots.load_robot(args.robot)
+  dt = spec.ctrl_dt
   num_steps = int(round(max(LEAD_S + args.seconds_after, args.tempo_seconds) / dt))
   t0 = time.time()
-  tracks = bundle_lib.dance_tracks(names)
-  live = live_reference.from_tracks(pieces.model, tracks)
-  scen = harder_scenarios(tracks, args.pairs, args.seed, num_steps, dt)
+  tracks = bundle_lib.dance_tracks(names, args.robot)
+  live = live_reference.from_tracks(pieces.model, tracks, args.robot)
+  scen = harder_scenarios(tracks, args.pairs, args.seed, num_steps, dt, spec.motion_fps)
   configs = {label: _env_overrides(args, _evaluation_config(cfg, num_steps)) for label, _, cfg in policies}
   dm_cfg = None if deepmimic is None else _env_overrides(args, _evaluation_config(deepmimic[1], num_steps))
   atomic.write_json(args.out / "config.json", {
-      "harder": True, "envs": {k: v.to_json() for k, v in configs.items()},
+      "robot": args.robot, "harder": True, "envs": {k: v.to_json() for k, v in configs.items()},
       "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set, "pairs": args.pairs,
       "seed": args.seed, "seconds_after": args.seconds_after, "tempo_seconds": args.tempo_seconds,
       "lead_s": LEAD_S, "window_s": WINDOW_S, "aperiodic": {
           "half_window_s": APERIODIC_HALF_WINDOW_S, "lags_s": list(APERIODIC_LAGS_S),
           "floor_rad": APERIODIC_FLOOR_RAD, "threshold": APERIODIC_THRESHOLD}})
   # The table only sizes the envs and gives DeepMimic's clip phase its period; every reference here is live.
-  table = build_reference_table([library.build_clip(n, 1.0, 6.0) for n in names], configs[policies[0][0]],
+  library = motion.library_for(args.robot)
+  table = build_reference_table([library.build_clip(n, 1.0, CLIP_S) for n in names], configs[policies[0][0]],
                                 pieces.model)
   switch_idx = np.array([i for i, s in enumerate(scen) if s["kind"] == "switch"])
   seq_blend = live_sequences(live, scen, num_steps, dt, blend=True)
@@ -633,7 +697,7 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
     seqs_of[f"{prefix}hard_switch"] = {k: _scatter(v, switch_idx, n) for k, v in seq_hard.items()}
   if deepmimic is not None:
     dm_env = DanceEnv(dm_cfg, table)
-    frame = seq_blend["tau"] * robot.MOTION_FPS
+    frame = seq_blend["tau"] * spec.motion_fps
     frame = np.mod(frame, table.num_frames)  # The clip phase DeepMimic trained with: frame of the 6 s clip.
     feats = policy_io.deepmimic_features(seq_blend["played"], frame, table.num_frames).astype(np.float32)
     results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, deepmimic[0], seq_blend["played"], feats, clips0,
@@ -641,7 +705,7 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
     valid["deepmimic_hard_switch"], seqs_of["deepmimic_hard_switch"] = everything, seq_blend
   metrics, rows = {}, []
   for cond, (q, qd, fallen) in results.items():
-    m = _scenario_metrics(q, qd, fallen, scen, seqs_of[cond], dt, num_steps)
+    m = _scenario_metrics(q, qd, fallen, scen, seqs_of[cond], dt, num_steps, args.robot)
     m["valid"] = valid[cond]
     metrics[cond] = m
     for i, s in enumerate(scen):
@@ -652,10 +716,11 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   aperiodic_switches = [i for i in switch_idx if scen[i]["aperiodic"]]
   shown = int(aperiodic_switches[0] if aperiodic_switches else switch_idx[0])
   summary = {
-      "benchmark": "harder", "groups": _harder_summary(metrics, scen),
+      "benchmark": "harder", "robot": args.robot, "measured_joints": list(MEASURED[args.robot].joints),
+      "groups": _harder_summary(metrics, scen, args.robot),
       "num_switches": int(len(switch_idx)), "num_aperiodic_switches": len(aperiodic_switches),
       "num_tempo_sweeps": int(len(scen) - len(switch_idx)), "dances": list(names),
-      "aperiodic_share_by_tag": _aperiodic_share(tracks),
+      "aperiodic_share_by_tag": _aperiodic_share(tracks, args.robot),
       "units": "rad/s (velocity), rad/s^3 (jerk), rad (tracking MAE against the played, time-warped pose); means "
                f"over scenarios; switch windows [t_s, t_s + {WINDOW_S} s), tempo sweeps after {TEMPO_SETTLE_S} s",
       "figure_scenario": shown, "tiny_untrained": pieces.tiny, "note": note, "sources": pieces.sources,
@@ -665,12 +730,15 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   first = f"{policies[0][0]}:" if many else ""
   shown_results = {k[len(first):] if k.startswith(first) else k: v for k, v in results.items()
                    if k.startswith(first) or k == "deepmimic_hard_switch"}
-  _plot_fig7(args.out, shown_results, pairs, names, dt, index=shown, filename="fig7_aperiodic_switch.png")
+  _plot_fig7(args.out, shown_results, pairs, names, dt, args.robot, index=shown, filename="fig7_aperiodic_switch.png")
   atomic.write_csv(args.out / "per_scenario.csv", rows)
   atomic.write_json(args.out / "summary.json", summary)
-  shown_keys = {"falls": "falls", "velocity_peak_head": "peak_head_velocity_rad_s", "tracking_mae": "tracking_mae_rad"}
-  print(json.dumps({c: {g: {label: v[k] for k, label in shown_keys.items()} for g, v in gs.items()}
-                    for c, gs in summary["groups"].items()}, indent=1))
+  group = MEASURED[args.robot].group
+  shown_keys = {"falls": "falls", f"velocity_peak_{group}": f"peak_{group}_velocity_rad_s",
+                "tracking_mae": "tracking_mae_rad"}
+  print(json.dumps({"robot": args.robot, "measured_joints": summary["measured_joints"],
+                    **{c: {g: {label: v[k] for k, label in shown_keys.items()} for g, v in gs.items()}
+                       for c, gs in summary["groups"].items()}}, indent=1))
   return 0
 
 
@@ -685,13 +753,15 @@ def _scatter(x: np.ndarray, idx: np.ndarray, n: int) -> np.ndarray:
   return out
 
 
-def _aperiodic_share(tracks) -> dict[str, float]:
+def _aperiodic_share(tracks, robot: str = robots.DEFAULT_ROBOT) -> dict[str, float]:
   """Share of frames inside aperiodic segments per library tag (periodic / mixed / aperiodic): the definition's
-  sanity check."""
-  from dfm_jax.motion import library  # pylint: disable=import-outside-toplevel
+  sanity check. Only aibo's dances carry tags; the humanoid's generated gaits repeat stride by stride, so they count
+  as periodic."""
+  library, fps = motion.library_for(robot), robots.load_robot(robot).motion_fps
+  tag = (lambda name: library.get(name).tag) if robot == robots.DEFAULT_ROBOT else (lambda name: "periodic")
   shares: dict[str, list[float]] = {}
   for t in tracks:
-    shares.setdefault(library.get(t.name).tag, []).append(float(aperiodic_frames(t.qpos, t.loop).mean()))
+    shares.setdefault(tag(t.name), []).append(float(aperiodic_frames(t.qpos, t.loop, fps).mean()))
   return {tag: float(np.mean(v)) for tag, v in sorted(shares.items())}
 
 if __name__ == "__main__":

@@ -6,6 +6,10 @@ IMU." The gyro propagates the estimate exactly (gravity is fixed in the world, s
 ~tau seconds while the gyro rejects the accelerometer's short dynamic accelerations. Readings whose norm is far
 from 1 g (impacts, free fall) are not used for the correction.
 
+The estimate starts either from the first accepted reading ('first_reading') or upright ('upright', (0, 0, -1), as
+every robot boots), which the accelerometer then corrects with the normal gain. Each robot's robot.json may set the
+three values (`imu_filter`, `GravityFilterConfig.for_robot`); without it the defaults below apply.
+
 Convention (the env's observation, `DanceEnv._gravity`): the unit vector R^T (0, 0, -1); an upright robot reads
 (0, 0, -1). An accelerometer (MuJoCo's included) measures specific force, +g up at rest, so its direction is -a/|a|.
 """
@@ -14,13 +18,30 @@ import dataclasses
 
 import numpy as np
 
+from dfm_jax import robots
+
 STANDARD_GRAVITY = 9.81
+UPRIGHT = (0.0, 0.0, -1.0)
 
 
 @dataclasses.dataclass(frozen=True)
 class GravityFilterConfig:
   time_constant_s: float = 0.5  # dfm_jax choice: drift corrected within ~0.5 s, dance accelerations averaged out.
   accel_tolerance: float = 0.3  # Use the accelerometer only while | |a| / g - 1 | < 0.3.
+  start: str = "first_reading"  # Or 'upright' (module docstring); aibo's committed figures were measured with this.
+
+  def __post_init__(self):
+    if self.start not in robots.IMU_FILTER_STARTS:
+      raise ValueError(f"GravityFilterConfig.start: found {self.start!r}; expected one of "
+                       f"{', '.join(robots.IMU_FILTER_STARTS)}")
+    if not self.time_constant_s >= 0.0 or not self.accel_tolerance > 0.0:
+      raise ValueError(f"GravityFilterConfig: found time_constant_s={self.time_constant_s}, accel_tolerance="
+                       f"{self.accel_tolerance}; expected time_constant_s >= 0 and accel_tolerance > 0")
+
+  @classmethod
+  def for_robot(cls, spec: robots.RobotSpec) -> "GravityFilterConfig":
+    """The defaults, with the robot's own where its robot.json's `imu_filter` gives them."""
+    return dataclasses.replace(cls(), **dict(spec.imu_filter))
 
 
 def rotate(vector: np.ndarray, rotation_vector: np.ndarray) -> np.ndarray:
@@ -40,12 +61,12 @@ class GravityFilter:
     self.dt = float(dt)
     self.config = config
     self.gain = self.dt / (config.time_constant_s + self.dt)
-    self.gravity = np.array([0.0, 0.0, -1.0])
-    self.initialised = False
+    self.reset()
 
   def reset(self) -> None:
-    self.gravity = np.array([0.0, 0.0, -1.0])
-    self.initialised = False
+    self.gravity = np.array(UPRIGHT)
+    # An upright start counts as a first estimate, so no single reading (mid-stride, mid-impact) can replace it.
+    self.initialised = self.config.start == "upright"
 
   def update(self, accel: np.ndarray, gyro: np.ndarray) -> np.ndarray:
     """One step: propagate with gyro (rad/s, body frame), correct towards -accel/|accel| (m/s^2)."""

@@ -10,6 +10,8 @@ Each `step` (one control period, `ctrl_dt` = 10 ms):
 4. decodes q* (the last decoded frame), builds the Table II observation, runs the policy MLP and returns
    clip(q* + action_scale * action, joint limits) (action_mode 'residual'; 'home' uses HOME_QPOS instead of q*),
    exactly as `dfm_jax.learning.env.DanceEnv.step` (both through `dfm_jax.policy_io`).
+The robot (joint order and count J, feet, limits, servo speeds) is the bundle's (`ControllerBundle.spec`); the
+sizes below are aibo's.
 Bad input never raises inside `step`. Joint readings that are not finite, outside the joint limits plus a margin,
 faster than `joint_speed_factor` times the servo speed, or bit-identical for `frozen_steps` steps while dancing, a
 policy output that is not finite, or an IMU that is NaN, beyond its full scale, stale, or stamped with a time that is
@@ -20,7 +22,7 @@ refused. `status.faults` lists what happened this step; each new fault is logged
 Example loop (a robot's 100 Hz control thread):
 
     from dfm_jax.inference import bundle, runtime
-    controller = runtime.DanceController(bundle.load_bundle())  # the committed export
+    controller = runtime.DanceController(bundle.load_bundle())  # the committed export (aibo's)
     controller.play("head_bob", speed=1.0)
     while running:
       r = robot.read()  # joint q, qd [14] in robot.JOINT_NAMES order, paw switches [4], accel, gyro [3]
@@ -38,7 +40,7 @@ from typing import Optional
 
 import numpy as np
 
-from dfm_jax import policy_io, robot
+from dfm_jax import policy_io, robot, robots
 from dfm_jax.inference.bundle import ControllerBundle, DanceTrack
 from dfm_jax.inference.imu import GravityFilter, GravityFilterConfig
 from dfm_jax.motion.clip import MotionClip
@@ -58,21 +60,26 @@ class RuntimeConfig:
   imu_stale_s: float = 0.03  # An IMU stamp unchanged this long is stale (3 control periods).
   imu_timeout_s: float = 0.2  # Bad/stale IMU this long: hold the safe pose until it recovers.
   transition_s: float = TRANSITION_S
-  gravity_filter: GravityFilterConfig = GravityFilterConfig()
+  gravity_filter: GravityFilterConfig = GravityFilterConfig()  # aibo's; another robot's: `for_robot`.
   # Plausibility of a reading (dfm_jax choices): beyond these it is a sensor or bus fault, not the robot's state.
   joint_margin_rad: float = 0.1  # A joint reads at most this far outside its limit (hard stops, calibration).
-  joint_speed_factor: float = 3.0  # |qd| at most this times the servo's no-load speed (robot.JOINT_SPEED_LIMIT).
+  joint_speed_factor: float = 3.0  # |qd| at most this times the servo's no-load speed (the robot's joint_speed_limit).
   gyro_limit: float = 35.0  # rad/s, a +-2000 deg/s IMU's full scale.
   accel_limit: float = 16.0 * 9.81  # m/s^2, a +-16 g accelerometer's full scale.
   frozen_steps: int = 100  # Joint readings bit-identical this many steps (1 s) while dancing: the sensor is dead.
+
+  @classmethod
+  def for_robot(cls, spec: robots.RobotSpec) -> "RuntimeConfig":
+    """The defaults with the robot's own gravity filter (robot.json `imu_filter`)."""
+    return cls(gravity_filter=GravityFilterConfig.for_robot(spec))
 
 
 @dataclasses.dataclass
 class SensorReading:
   """One 100 Hz sample. imu_stamp: the IMU's own sample time in s (None: trust that it is fresh)."""
-  q: np.ndarray  # [14] rad, robot.JOINT_NAMES order
-  qd: np.ndarray  # [14] rad/s
-  foot_contact: np.ndarray  # [4] binary paw switches (robot.FEET order)
+  q: np.ndarray  # [J] rad, in the bundle robot's joint_names order (aibo: 14)
+  qd: np.ndarray  # [J] rad/s
+  foot_contact: np.ndarray  # [F] binary foot switches in the robot's feet order (aibo: 4 paws)
   accel: np.ndarray  # [3] m/s^2, specific force in the IMU frame (+g up at rest)
   gyro: np.ndarray  # [3] rad/s in the IMU frame
   imu_stamp: Optional[float] = None
@@ -125,10 +132,12 @@ def build_observation(q, qd, last_action, foot_contact, gravity, latents) -> np.
 class _Playback:
   """A dance being played: its timeline tau (s of dance time) and the window of the last H played poses."""
 
-  def __init__(self, track: DanceTrack, window: int, dt: float, speed: float, tau: float = 0.0):
+  def __init__(self, track: DanceTrack, window: int, dt: float, speed: float, tau: float = 0.0,
+               spec: Optional[robots.RobotSpec] = None):
     self.track = track
-    self.clip = MotionClip(name=track.name, joint_names=robot.JOINT_NAMES, fps=robot.MOTION_FPS,
-                           qpos=track.qpos, qvel=track.qvel, loop=track.loop, speed=1.0)
+    spec = spec or robots.load_robot()
+    self.clip = MotionClip(name=track.name, joint_names=spec.joint_names, fps=spec.motion_fps,
+                           qpos=track.qpos, qvel=track.qvel, loop=track.loop, speed=1.0, robot=spec)
     self.dt = dt
     self.tau = float(tau)
     # As training (representation.window_indices): before the start a looping dance wraps, others hold frame 0.
@@ -160,23 +169,25 @@ def _within(x: Optional[np.ndarray], lo, hi) -> Optional[np.ndarray]:
 class DanceController:
   """See the module docstring. Not thread-safe: call commands and `step` from the control thread."""
 
-  def __init__(self, bundle: ControllerBundle, config: RuntimeConfig = RuntimeConfig()):
+  def __init__(self, bundle: ControllerBundle, config: Optional[RuntimeConfig] = None):
+    """config: None takes `RuntimeConfig.for_robot` of the bundle's robot; a given one is used as it is."""
     self.bundle = bundle
-    self.config = config
+    self.spec = bundle.spec
+    self.config = config = RuntimeConfig.for_robot(self.spec) if config is None else config
     h = bundle.header
     self.dt = float(h["ctrl_dt"])
     self.action_mode = h["action_mode"]
     self.residual = self.action_mode == "residual"
     env_config = h.get("env_config", {})
     self.joint_action_scale = policy_io.joint_action_scale(float(h["action_scale"]),
-                                                           float(env_config.get("head_action_gain", 1.0)))
+                                                           float(env_config.get("head_action_gain", 1.0)), self.spec)
     self.home = np.asarray(h["home_qpos"], np.float32)
     self.lower = np.asarray(h["joint_lower"], np.float32)
     self.upper = np.asarray(h["joint_upper"], np.float32)
     self._tracks = {d.name: d for d in bundle.dances}
     self._q_lo = self.lower - config.joint_margin_rad
     self._q_hi = self.upper + config.joint_margin_rad
-    self._qd_max = config.joint_speed_factor * robot.JOINT_SPEED_LIMIT
+    self._qd_max = config.joint_speed_factor * self.spec.joint_speed_limit
     self.gravity = GravityFilter(self.dt, config.gravity_filter)
     self.reset()
 
@@ -189,7 +200,7 @@ class DanceController:
       return CommandResult(False, msg)
     result = self.set_speed(self.command.speed if speed is None else speed)
     try:
-      new = _Playback(self._tracks[name], self.bundle.pae.window, self.dt, self.command.speed)
+      new = _Playback(self._tracks[name], self.bundle.pae.window, self.dt, self.command.speed, spec=self.spec)
     except (ValueError, TypeError) as e:  # A track that is not a valid clip (NaN, out of limits): keep playing.
       msg = f"dance {name!r} cannot be played: {e}"
       self._raise_fault("dance_invalid", msg)
@@ -231,7 +242,7 @@ class DanceController:
     self._current: Optional[_Playback] = None
     self._previous: Optional[_Playback] = None
     self._since_switch = 0.0
-    self._last_action = np.zeros(robot.NUM_JOINTS, np.float32)
+    self._last_action = np.zeros(self.spec.num_joints, np.float32)
     self._hold = self.home.copy()
     self._pending: list[str] = []
     self._active_faults: set[str] = set()
@@ -247,7 +258,7 @@ class DanceController:
 
   # --- The control step.
   def step(self, reading: SensorReading) -> np.ndarray:
-    """Joint position targets [14] (rad, within joint limits) for the next control period."""
+    """Joint position targets [J] (rad, within joint limits) for the next control period."""
     t0 = time.perf_counter()
     faults: list[str] = list(self._pending)
     self._pending = []
@@ -267,8 +278,9 @@ class DanceController:
     return targets
 
   def _step(self, reading: SensorReading, faults: list[str]) -> tuple[np.ndarray, str]:
-    q, qd = _finite(getattr(reading, "q", None), 14), _finite(getattr(reading, "qd", None), 14)
-    contact = _finite(getattr(reading, "foot_contact", None), 4)
+    joints, feet = self.spec.num_joints, len(self.spec.feet)
+    q, qd = _finite(getattr(reading, "q", None), joints), _finite(getattr(reading, "qd", None), joints)
+    contact = _finite(getattr(reading, "foot_contact", None), feet)
     imu_ok = self._update_imu(reading, faults)
     if q is None or qd is None:
       faults.append("joint_state_invalid")
@@ -276,10 +288,10 @@ class DanceController:
       q, qd = self._check_joints(q, qd, faults)
     if contact is None:
       faults.append("foot_contact_invalid")
-      contact = np.zeros(4)
+      contact = np.zeros(feet)
     elif _within(contact, 0.0, 1.0) is None:
       faults.append("foot_contact_out_of_range")
-      contact = np.zeros(4)
+      contact = np.zeros(feet)
     if q is None or qd is None or not imu_ok:
       return self._hold.copy(), "safe_hold"
     if self._current is None:
@@ -292,7 +304,8 @@ class DanceController:
     if not np.all(np.isfinite(action)):
       faults.append("policy_output_invalid")
       return self._hold.copy(), "safe_hold"
-    targets = policy_io.joint_targets(q_star, action, self.joint_action_scale, self.action_mode).astype(np.float32)
+    targets = policy_io.joint_targets(q_star, action, self.joint_action_scale, self.action_mode,
+                                      spec=self.spec).astype(np.float32)
     self._last_action = action
     self._hold = targets
     self.latents, self.q_star, self.observation = latents, q_star, obs

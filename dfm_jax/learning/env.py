@@ -139,7 +139,8 @@ class DanceEnv(brax_base.Env):
                        f"'{self.robot.name}' has {self.robot.num_joints} (build the table from its clips)")
     if live is not None and live.qpos.shape[-1] != self.robot.num_joints:
       raise ValueError(f"DanceEnv: the live reference has {live.qpos.shape[-1]} joints; robot '{self.robot.name}' "
-                       f"has {self.robot.num_joints} (live references are built from aibo's runtime dances)")
+                       f"has {self.robot.num_joints} (build it from the robot's dances: "
+                       f"live_reference.from_library(model, robot={self.robot.name!r}))")
     self.table = table
     self.live = live if config.live_reference else None
     self.mj_model = load_model(config)

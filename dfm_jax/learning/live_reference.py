@@ -12,6 +12,8 @@ timelines move by speed * ctrl_dt, both windows are encoded (the PAE's jax model
 Events (Poisson, per env, drawn before each advance): a switch to another dance, uniformly; a tempo change to a
 speed U(tempo_min, tempo_max), a step (share tempo_step_share) or a linear ramp over U(tempo_ramp_min_s,
 tempo_ramp_max_s). Speeds are drawn continuously, so most were never in the library's augmentation set.
+
+The robot (joint count J, limits and the tracks' frame rate) is the one `from_tracks` is given (default aibo, J = 14).
 """
 
 from typing import Any, Sequence
@@ -21,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dfm_jax import robot
+from dfm_jax import robots
 from dfm_jax.representation import latent_blend
 from dfm_jax.representation import pae
 from dfm_jax.representation.types import Latents, PAEModel
@@ -41,25 +43,28 @@ class LiveState:
   prev_dance: jax.Array  # int32 the dance blended from (meaningful while `blending`).
   tau: jax.Array  # s of dance time of the current dance.
   prev_tau: jax.Array
-  window: jax.Array  # [H, 14] the last H played poses of the current dance.
-  prev_window: jax.Array  # [H, 14]
+  window: jax.Array  # [H, J] the last H played poses of the current dance.
+  prev_window: jax.Array  # [H, J]
   since_switch: jax.Array  # int32 advances since the latest switch.
   blending: jax.Array  # bool: a switch's blend is running (the runtime's `_previous is not None`).
   speed: jax.Array  # The speed the latest advance played at.
   speed_target: jax.Array  # Where a ramp goes.
   speed_rate: jax.Array  # Speed change per advance while ramping.
   latents: Latents  # [c] each: the observed (blended) latents.
-  q_star: jax.Array  # [14] decoded from `latents`: the next PD target's base and the reward's reference.
+  q_star: jax.Array  # [J] decoded from `latents`: the next PD target's base and the reward's reference.
 
 
 @flax.struct.dataclass
 class LiveReference:
   """The dances' speed-1 tracks, padded to one length, and the PAE (a pytree: the env's jitted step embeds it)."""
-  qpos: jax.Array  # [D, T + 1, 14]; a looping track's row T repeats row 0 (the frame after the last).
-  qvel: jax.Array  # [D, T + 1, 14] d qpos / d dance time.
+  qpos: jax.Array  # [D, T + 1, J]; a looping track's row T repeats row 0 (the frame after the last).
+  qvel: jax.Array  # [D, T + 1, J] d qpos / d dance time.
   num_frames: jax.Array  # [D] int32
   loop: jax.Array  # [D] bool
+  joint_lower: jax.Array  # [J] the robot's joint limits, which sampled poses are clipped to.
+  joint_upper: jax.Array  # [J]
   model: PAEModel
+  fps: float = flax.struct.field(pytree_node=False)  # The tracks' frame rate (the robot's motion_fps).
   names: tuple[str, ...] = flax.struct.field(pytree_node=False, default=())
 
   @property
@@ -67,14 +72,18 @@ class LiveReference:
     return int(self.qpos.shape[0])
 
 
-def from_tracks(model: PAEModel, tracks: Sequence[Any]) -> LiveReference:
-  """From the runtime's dance tracks (`inference.bundle.DanceTrack`: name, qpos [T, 14], qvel, loop) and the PAE."""
+def from_tracks(model: PAEModel, tracks: Sequence[Any], robot: str = robots.DEFAULT_ROBOT) -> LiveReference:
+  """From the runtime's dance tracks (`inference.bundle.DanceTrack`: name, qpos [T, J], qvel, loop) of `robot` and
+  the PAE."""
   if not tracks:
     raise ValueError("live_reference.from_tracks: found 0 dance tracks; expected at least one")
+  spec = robots.load_robot(robot)
+  j = spec.num_joints
   for t in tracks:
-    if t.qpos.ndim != 2 or t.qpos.shape[1] != robot.NUM_JOINTS or t.qvel.shape != t.qpos.shape or len(t.qpos) < 2:
+    if t.qpos.ndim != 2 or t.qpos.shape[1] != j or t.qvel.shape != t.qpos.shape or len(t.qpos) < 2:
       raise ValueError(f"live_reference.from_tracks: track {t.name!r} has qpos {t.qpos.shape}, qvel "
-                       f"{t.qvel.shape}; expected [T >= 2, 14] each")
+                       f"{t.qvel.shape}; expected [T >= 2, {j}] each (robot '{robot}'; pass the robot the tracks "
+                       "are of)")
   length = max(len(t.qpos) for t in tracks) + 1
   def pad(x, loop):
     x = np.asarray(x, np.float32)
@@ -83,36 +92,39 @@ def from_tracks(model: PAEModel, tracks: Sequence[Any]) -> LiveReference:
   return LiveReference(qpos=jnp.asarray(np.stack([pad(t.qpos, t.loop) for t in tracks])),
                        qvel=jnp.asarray(np.stack([pad(t.qvel, t.loop) for t in tracks])),
                        num_frames=jnp.asarray([len(t.qpos) for t in tracks], jnp.int32),
-                       loop=jnp.asarray([bool(t.loop) for t in tracks]), model=model.network_only(),
-                       names=tuple(t.name for t in tracks))
+                       loop=jnp.asarray([bool(t.loop) for t in tracks]),
+                       joint_lower=jnp.asarray(spec.joint_lower, jnp.float32),
+                       joint_upper=jnp.asarray(spec.joint_upper, jnp.float32), model=model.network_only(),
+                       fps=float(spec.motion_fps), names=tuple(t.name for t in tracks))
 
 
-def from_library(model: PAEModel, names: Sequence[str] | None = None) -> LiveReference:
-  """The library's dances (all, or `names`) as the runtime plays them (`inference.bundle.dance_tracks`)."""
+def from_library(model: PAEModel, names: Sequence[str] | None = None,
+                 robot: str = robots.DEFAULT_ROBOT) -> LiveReference:
+  """The robot's library dances (all, or `names`) as the runtime plays them (`inference.bundle.dance_tracks`)."""
   from dfm_jax.inference import bundle  # pylint: disable=import-outside-toplevel
-  return from_tracks(model, bundle.dance_tracks(names))
+  return from_tracks(model, bundle.dance_tracks(names, robot), robot)
 
 
 def sample_pose(ref: LiveReference, dance: jax.Array, tau: jax.Array) -> tuple[jax.Array, jax.Array]:
-  """(qpos, qvel) [..., 14] of `dance` at dance times tau [...] s: motion.processing.sample in jnp."""
-  dt = 1.0 / robot.MOTION_FPS
+  """(qpos, qvel) [..., J] of `dance` at dance times tau [...] s: motion.processing.sample in jnp."""
+  dt = 1.0 / ref.fps
   n = ref.num_frames[dance]
   loop = ref.loop[dance]
   t = jnp.where(loop, jnp.mod(tau, n * dt), jnp.clip(tau, 0.0, (n - 1) * dt))
   pos = t / dt
   i = jnp.clip(jnp.floor(pos).astype(jnp.int32), 0, jnp.where(loop, n - 1, n - 2))
   u = (pos - i)[..., None]
-  q, v = ref.qpos[dance], ref.qvel[dance]  # [T + 1, 14]
+  q, v = ref.qpos[dance], ref.qvel[dance]  # [T + 1, J]
   qi, qj, vi, vj = q[i], q[i + 1], v[i] * dt, v[i + 1] * dt
   h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
   d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
   qpos = h00 * qi + h10 * vi + h01 * qj + h11 * vj
   qvel = (d00 * qi + d10 * vi + d01 * qj + d11 * vj) / dt
-  return jnp.clip(qpos, robot.JOINT_LOWER, robot.JOINT_UPPER), qvel
+  return jnp.clip(qpos, ref.joint_lower, ref.joint_upper), qvel
 
 
 def _window(ref: LiveReference, dance: jax.Array, tau: jax.Array, speed: jax.Array, dt: float) -> jax.Array:
-  """[H, 14] the window a dance starting at tau holds (runtime._Playback): poses at tau - speed dt (H-1 .. 0)."""
+  """[H, J] the window a dance starting at tau holds (runtime._Playback): poses at tau - speed dt (H-1 .. 0)."""
   h = ref.model.config.window
   return sample_pose(ref, dance, tau - speed * dt * jnp.arange(h - 1, -1, -1, dtype=jnp.float32))[0]
 
@@ -127,7 +139,7 @@ def start(ref: LiveReference, dance: jax.Array, tau: jax.Array, speed: jax.Array
   zeros = Latents(*(jnp.zeros(c, jnp.float32) for _ in range(4)))
   state = LiveState(dance=dance, prev_dance=dance, tau=tau, prev_tau=tau, window=window, prev_window=window,
                     since_switch=jnp.int32(0), blending=jnp.bool_(False), speed=speed, speed_target=speed,
-                    speed_rate=jnp.float32(0.0), latents=zeros, q_star=jnp.zeros(robot.NUM_JOINTS, jnp.float32))
+                    speed_rate=jnp.float32(0.0), latents=zeros, q_star=jnp.zeros(ref.qpos.shape[-1], jnp.float32))
   return advance(ref, state, dt)
 
 
@@ -163,7 +175,7 @@ def draw_start(ref: LiveReference, config: Any, key: jax.Array) -> LiveState:
   (else 1)."""
   k_dance, k_tau, k_speed = jax.random.split(key, 3)
   dance = jax.random.randint(k_dance, (), 0, ref.num_dances)
-  tau = jax.random.uniform(k_tau) * ref.num_frames[dance] / robot.MOTION_FPS
+  tau = jax.random.uniform(k_tau) * ref.num_frames[dance] / ref.fps
   speed = (jax.random.uniform(k_speed, minval=config.tempo_min, maxval=config.tempo_max)
            if config.tempo_change_rate_hz > 0 else jnp.float32(1.0))
   return start(ref, dance, tau, speed, config.ctrl_dt)

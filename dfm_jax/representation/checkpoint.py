@@ -135,6 +135,17 @@ def load_committed(name: str, robot: str = robots.DEFAULT_ROBOT) -> PAEModel:
   return load_model(path)
 
 
+def load_recorded(representation: str) -> PAEModel | None:
+  """The PAE a run or policy names in its metadata: 'committed:<name>' (`load_committed`), 'path:<folder>' or a bare
+  folder (`train_dance --models-dir`); None for no name (DeepMimic)."""
+  kind, sep, where = representation.partition(":")
+  if sep and kind == "committed":
+    return load_committed(where)
+  if sep and kind == "path":
+    return load_model(pathlib.Path(where))
+  return load_model(pathlib.Path(representation)) if representation else None
+
+
 def model_size_bytes(model: PAEModel) -> int:
   """Bytes of float32 parameters, batch statistics and normalisation statistics."""
   return int(sum(np.asarray(x).size * 4 for x in jax.tree.leaves(_as_tree(model))))
