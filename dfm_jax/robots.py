@@ -255,6 +255,17 @@ def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
 DEFAULT_ROBOT = "aibo"  # The paper's robot; every stage takes it unless told otherwise.
 
 
+def model_id(model, kind, name: str, source: Any, robot: str) -> int:
+  """The id of element `name` of `kind` (a mujoco.mjtObj) in `model`, loaded from `source`; a missing one is refused
+  with the contract it breaks (the names in robots/<robot>/robot.json)."""
+  import mujoco  # pylint: disable=import-outside-toplevel  # the specs themselves load without MuJoCo
+  i = mujoco.mj_name2id(model, kind, name)
+  if i < 0:
+    raise ValueError(f"{source}: no {kind.name[6:].lower()} named '{name}'; expected the contract of "
+                     f"robots/{robot}/{ROBOT_FILE}")
+  return i
+
+
 def known_robots(robots_dir: str | pathlib.Path | None = None) -> list[str]:
   """The names of the robots with a robot.json under `robots_dir` (default `robots/`)."""
   root = pathlib.Path(robots_dir) if robots_dir is not None else ROBOTS_DIR

@@ -103,3 +103,35 @@ def test_a_resumed_run_keeps_the_step_where_imitation_first_passed_the_gate():
   assert train_lib.goal_crossing(rows, earlier) == (4, 3.0)  # Crossed in an earlier session.
   assert train_lib.goal_crossing(rows, {"steps_to_imitation_0.9": None}) == (10, 5.0)  # Crossed in this one.
   assert train_lib.goal_crossing([{"step": 10, "wall_s": 5.0, "imitation_per_step": 0.5}], None) == (None, None)
+
+
+def test_a_finished_run_continued_and_stopped_short_keeps_its_complete_summary(tmp_path):
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+
+  def checkpoint(step):
+    folder = tmp_path / "checkpoints" / f"{step:012d}"
+    folder.mkdir(parents=True)
+    (folder / policy_lib.META_FILE).write_text(json.dumps({"step": step}))
+
+  def finish(offset, total):
+    logger = types.SimpleNamespace(rows=[{"step": offset + 1, "wall_s": 1.0, "imitation_per_step": 0.95,
+                                          "episode_length": 20.0}], initial_eval=None)
+    env_cfg = types.SimpleNamespace(conditioning="deepmimic")
+    return train_lib._finish(tmp_path, logger, offset, 0.0, env_cfg, lambda *a: None,
+                             types.SimpleNamespace(total_steps=total), "", {})
+
+  checkpoint(50)
+  first = finish(0, 50)  # The run as first planned: complete.
+  assert first["complete"] and json.loads((tmp_path / "policy" / policy_lib.META_FILE).read_text())["step"] == 50
+  before = folder_state.snapshot(tmp_path / "policy") | {"summary": (tmp_path / "summary.json").read_bytes()}
+  checkpoint(100)
+  partial = finish(50, 200)  # Asked for 200 steps, stopped (time limit) at 100.
+  assert not partial["complete"] and partial["env_steps"] == 100
+  assert folder_state.snapshot(tmp_path / "policy") | {"summary": (tmp_path / "summary.json").read_bytes()} == before
+  saved = json.loads((tmp_path / train_lib.IN_PROGRESS_SUMMARY).read_text())
+  assert saved["env_steps"] == 100 and saved["policy"].endswith("000000000100")
+  checkpoint(200)
+  done = finish(100, 200)  # The larger plan completed: it replaces the summary and the policy.
+  assert done["complete"] and json.loads((tmp_path / "summary.json").read_text())["env_steps"] == 200
+  assert json.loads((tmp_path / "policy" / policy_lib.META_FILE).read_text())["step"] == 200
+  assert not (tmp_path / train_lib.IN_PROGRESS_SUMMARY).exists()

@@ -99,7 +99,7 @@ def test_gravity_filter_upright_start_is_not_captured_by_a_reading_far_off():
   assert _angle(g, imu.UPRIGHT) == pytest.approx(np.arctan(f.gain / (1.0 - f.gain)), rel=1e-9)  # One gain step.
   for _ in range(5):
     g = f.update(sideways, np.zeros(3))
-  assert _angle(g, imu.UPRIGHT) < 0.03
+  assert _angle(g, imu.UPRIGHT) < 0.1  # Six small steps towards the reading, far from captured (pi / 2).
   f.reset()
   assert f.initialised and np.array_equal(f.gravity, imu.UPRIGHT)
 

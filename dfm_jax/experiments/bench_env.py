@@ -17,7 +17,6 @@ The effective DanceEnvConfig is saved in the results file under "env_config".
 import argparse
 import json
 import os
-import pathlib
 import sys
 
 from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
@@ -27,7 +26,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 import jax  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from dfm_jax import atomic, overrides  # noqa: E402
+from dfm_jax import atomic, overrides, robots  # noqa: E402
 from dfm_jax.experiments import cli, timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
@@ -67,7 +66,7 @@ def bench(env: env_lib.DanceEnv, num_envs: int, steps: int, reset_pool: int, ite
     @jax.jit
     def run(state, key):
       def body(s, k):
-        return step(s, jax.random.uniform(k, (num_envs, 14), minval=-1.0, maxval=1.0)), ()
+        return step(s, jax.random.uniform(k, (num_envs, env.action_size), minval=-1.0, maxval=1.0)), ()
 
       def stretch(s, k):
         return jax.lax.scan(body, refill(s), jax.random.split(k, length))[0], ()
@@ -105,19 +104,22 @@ def main(argv=None) -> int:
   parser.add_argument("--unroll-length", type=int, default=24,
                       help="steps between refills: one PPO iteration's (unroll_length x unrolls per iteration)")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=robots.known_robots(),
+                      help="robots/<name>/: the env's robot (its synthetic clips follow its joints)")
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any DanceEnvConfig field after --conditioning, e.g. env.sim_dt=0.005 "
                            "env.reward_scales.torque=0 (section: env)")
   args = parser.parse_args(argv)
   try:
-    config = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(conditioning=args.conditioning)}, args.set)["env"]
+    config = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(conditioning=args.conditioning,
+                                                               robot=args.robot)}, args.set)["env"]
   except ValueError as e:
     parser.error(str(e))
   config, physics = cfg_lib.resolve_physics_impl(config)
   print(physics)
   # Lookup cost does not depend on the table's contents: 170 synthetic 600-frame clips, stand-in latents.
-  table = reference.build_reference_table(tiny.synthetic_clips(170, 600), config, model="standin",
-                                          rep=tiny.standin_representation())
+  table = reference.build_reference_table(tiny.synthetic_clips(170, 600, spec=config.spec), config,
+                                          model="standin", rep=tiny.standin_representation(spec=config.spec))
   env = env_lib.DanceEnv(config, table)
   results = {"device": str(jax.devices()[0]), "conditioning": config.conditioning, "env_config": config.to_json(),
              "overrides": args.set, "runs": []}

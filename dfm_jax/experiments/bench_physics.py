@@ -16,7 +16,6 @@ worth its speed can be trained as it is. For each variant:
 
 import argparse
 import os
-import pathlib
 import sys
 
 from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once

@@ -18,7 +18,6 @@ Each is the median of `--repeats` runs after one compiling run. unroll_s + sgd_s
 
 import argparse
 import os
-import pathlib
 import sys
 
 from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
@@ -27,7 +26,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
 
-from dfm_jax import atomic, overrides  # noqa: E402
+from dfm_jax import atomic, overrides, robots  # noqa: E402
 from dfm_jax.experiments import cli, timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
@@ -88,21 +87,23 @@ def main(argv=None) -> int:
   cli.add_out(parser, "bench_ppo", "results file (JSON)", ".json")
   parser.add_argument("--repeats", type=int, default=5, help="timed runs of each part after the compiling one")
   parser.add_argument("--conditioning", default="dfm", choices=cfg_lib.CONDITIONINGS)
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=robots.known_robots(),
+                      help="robots/<name>/: the env's robot (its synthetic clips follow its joints)")
   parser.add_argument("--clips", type=int, default=170, help="synthetic 600-frame clips in the reference table")
   parser.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override any config field (sections env, ppo, network), e.g. ppo.num_envs=8192 "
                            "ppo.batch_size=2048 env.reset_pool_size=256")
   args = parser.parse_args(argv)
   try:
-    cfgs = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(conditioning=args.conditioning),
+    cfgs = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(conditioning=args.conditioning, robot=args.robot),
                                 "ppo": cfg_lib.PPOConfig(), "network": cfg_lib.NetworkConfig()}, args.set)
     env_cfg, physics = train.check_config(cfgs["env"], cfgs["ppo"])
   except ValueError as e:
     parser.error(str(e))
   print(physics)
   # The lookup's cost does not depend on the table's contents: synthetic clips, stand-in latents (as bench_env).
-  table = reference.build_reference_table(tiny.synthetic_clips(args.clips, 600), env_cfg, model="standin",
-                                          rep=tiny.standin_representation())
+  table = reference.build_reference_table(tiny.synthetic_clips(args.clips, 600, spec=env_cfg.spec), env_cfg,
+                                          model="standin", rep=tiny.standin_representation(spec=env_cfg.spec))
   env = env_lib.DanceEnv(env_cfg, table)
   print(f"PPO iteration parts on {jax.devices()[0]}: {cfgs['ppo'].num_envs} envs, "
         f"{env_cfg.conditioning} conditioning, reset pool {env_cfg.reset_pool_size}", flush=True)

@@ -22,6 +22,7 @@ import argparse
 import dataclasses
 import functools
 import os
+import statistics
 import pathlib
 import sys
 import time
@@ -34,8 +35,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, overrides, readers, robot  # noqa: E402
-from dfm_jax.experiments import cli, timing  # noqa: E402
+from dfm_jax import atomic, overrides, readers, robots  # noqa: E402
+from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import lean_ppo, reference, tiny, train  # noqa: E402
@@ -49,17 +50,19 @@ def _memory(compiled) -> dict:
   stats = compiled.memory_analysis()
   if stats is None:
     return {"program_bytes": None}
-  parts = {k: int(getattr(stats, f"{k}_size_in_bytes", 0)) for k in ("argument", "output", "temp")}
-  return {"program_bytes": sum(parts.values()), **{f"{k}_bytes": v for k, v in parts.items()}}
+  parts = {k: int(getattr(stats, f"{k}_size_in_bytes", 0)) for k in ("argument", "output", "temp", "alias")}
+  # The state is donated, as the trainer donates it: its output reuses the argument's buffers (the aliased bytes).
+  total = parts["argument"] + parts["output"] + parts["temp"] - parts["alias"]
+  return {"program_bytes": total, **{f"{k}_bytes": v for k, v in parts.items()}}
 
 
-@functools.lru_cache(maxsize=2)  # The envs curve's points share one table; 17,000 clips hold a few GB.
+@functools.lru_cache(maxsize=1)  # The envs curve's consecutive points share one table; 17,000 clips hold GBs.
 def table_for(num_clips: int, seconds: float, env_cfg: cfg_lib.DanceEnvConfig) -> reference.ReferenceTable:
   """A reference table of `num_clips` synthetic clips of `seconds` s (see the module docstring)."""
-  frames = max(int(round(seconds * robot.MOTION_FPS)), 2)
+  frames = max(int(round(seconds * env_cfg.spec.motion_fps)), 2)
   distinct = min(num_clips, SYNTHETIC_DISTINCT)
-  table = reference.build_reference_table(tiny.synthetic_clips(distinct, frames), env_cfg, model="standin",
-                                          rep=tiny.standin_representation())
+  table = reference.build_reference_table(tiny.synthetic_clips(distinct, frames, spec=env_cfg.spec), env_cfg,
+                                          model="standin", rep=tiny.standin_representation(spec=env_cfg.spec))
   if num_clips == distinct:
     return table
   reps = -(-num_clips // distinct)
@@ -93,22 +96,29 @@ def ppo_point(env_cfg: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network: 
   optimizer = lean_ppo.make_optimizer(ppo)
   state = lean_ppo.init_state(wrapped, nets, optimizer, ppo, jax.random.PRNGKey(0))
   t0 = time.perf_counter()
-  compiled = jax.jit(lean_ppo.make_epoch_fn(wrapped, nets, optimizer, ppo, iterations=1)).lower(state).compile()
+  epoch = jax.jit(lean_ppo.make_epoch_fn(wrapped, nets, optimizer, ppo, iterations=1), donate_argnums=0)
+  compiled = epoch.lower(state).compile()
   compile_s = time.perf_counter() - t0
-  _, median = timing.time_calls(compiled, state, repeats=repeats)
+  times = []
+  for _ in range(repeats + 1):  # The first run warms up; each run trains on from the one before, as training does.
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(compiled(state)[0])
+    times.append(time.perf_counter() - t0)
+  median = statistics.median(times[1:])
   steps = ppo.batch_size * ppo.num_minibatches // num_envs * ppo.unroll_length * num_envs
   return {"num_envs": num_envs, "num_clips": num_clips, "clip_seconds": seconds, "env_steps_per_iteration": steps,
           "iteration_s": median, "env_steps_per_s": steps / median, "compile_s": compile_s,
           "table_build_s": build_s, "table_bytes": table_bytes(table), **_memory(compiled)}
 
 
-def pae_point(num_clips: int, seconds: float, steps: int) -> dict:
-  """The PAE's optimiser step (Table I's config) on a window bank of `num_clips` synthetic clips."""
+def pae_point(num_clips: int, seconds: float, steps: int, spec: robots.RobotSpec | None = None) -> dict:
+  """The PAE's optimiser step (Table I's config) on a window bank of `num_clips` synthetic clips of robot `spec`."""
   from dfm_jax.representation import data, training  # pylint: disable=import-outside-toplevel
   from dfm_jax.representation.types import PAEConfig  # pylint: disable=import-outside-toplevel
-  config = PAEConfig()
-  frames = max(int(round(seconds * robot.MOTION_FPS)), config.window + 1)
-  clips = tiny.synthetic_clips(min(num_clips, SYNTHETIC_DISTINCT), frames)
+  spec = spec or robots.load_robot()
+  config = PAEConfig(state_dim=spec.num_joints)
+  frames = max(int(round(seconds * spec.motion_fps)), config.window + 1)
+  clips = tiny.synthetic_clips(min(num_clips, SYNTHETIC_DISTINCT), frames, spec=spec)
   clips = [clips[i % len(clips)] for i in range(num_clips)]
   mean, std = data.state_statistics(clips, config)
   bank = data.build_bank(clips, config, mean, std)
@@ -163,6 +173,8 @@ def main(argv=None) -> int:
   parser.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192, 16384, 32768])
   parser.add_argument("--clips", type=int, nargs="+", default=[170, 1700, 17000])
   parser.add_argument("--clip-seconds", type=float, nargs="+", default=[6.0, 30.0])
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=robots.known_robots(),
+                      help="robots/<name>/: the env's robot (its synthetic clips follow its joints)")
   parser.add_argument("--base-envs", type=int, default=8192, help="envs of the clips and clip-length curves")
   parser.add_argument("--pae-clips", type=int, nargs="+", default=[170, 1700, 17000])
   parser.add_argument("--pae-steps", type=int, default=200, help="timed PAE optimiser steps per point")
@@ -176,9 +188,10 @@ def main(argv=None) -> int:
   if bad:
     parser.error(f"{', '.join(bad)}: sizes must be positive")
   try:
-    cfgs = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(), "ppo": cfg_lib.PPOConfig(),
+    cfgs = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(robot=args.robot), "ppo": cfg_lib.PPOConfig(),
                                 "network": cfg_lib.NetworkConfig()}, args.set)
-    _, physics = train.check_config(cfgs["env"], sized(cfgs["ppo"], args.base_envs))
+    for envs in dict.fromkeys(args.envs + [args.base_envs]):  # Every size now, not after earlier points ran.
+      _, physics = train.check_config(cfgs["env"], sized(cfgs["ppo"], envs))
   except ValueError as e:
     parser.error(str(e))
   env_cfg, ppo, network = cfgs["env"], cfgs["ppo"], cfgs["network"]
@@ -189,11 +202,15 @@ def main(argv=None) -> int:
   # The clips and clip-length curves first (the issue's 170 vs 17,000 goal), then the envs; shared points run once.
   order = list(dict.fromkeys(curves["clips"] + curves["clip_length"] + curves["envs"]))
   path = args.out / "summary.json"
-  base = {"device": str(jax.devices()[0]), "physics": physics, "overrides": args.set, "env_config": env_cfg.to_json()}
+  # What a resumed run must share with the measured points: the card, jax, and every config.
+  base = {"device": jax.devices()[0].device_kind, "jax": jax.__version__, "physics": physics, "overrides": args.set,
+          "env_config": env_cfg.to_json(), "ppo_config": ppo.to_json(), "network_config": network.to_json(),
+          "pae_steps": args.pae_steps, "pae_clip_seconds": seconds0}
   found = readers.read_json(path) if path.exists() else {}
   if found and {k: found.get(k) for k in base} != base:
-    cli.fail(f"{path}: written by another device or configuration ({found.get('device')}, {found.get('overrides')}); "
-             "pass a new --out")
+    differ = sorted(k for k in base if found.get(k) != base[k])
+    cli.fail(f"{path}: measured with other {', '.join(differ)} ({found.get('device')}, --set {found.get('overrides')});"
+             " pass a new --out")
   done = {tuple(p["key"]): p for p in found.get("points", [])}
   pae = {p["num_clips"]: p for p in found.get("pae", [])}
   args.out.mkdir(parents=True, exist_ok=True)
@@ -220,10 +237,11 @@ def main(argv=None) -> int:
           f"{p['point_wall_s']:.0f} s in all)", flush=True)
   for c in args.pae_clips:
     if c not in pae:
-      pae[c] = pae_point(c, seconds0, args.pae_steps)
+      pae[c] = pae_point(c, seconds0, args.pae_steps, env_cfg.spec)
       save(False)
     print(f"  PAE {c:6d} clips: {pae[c]['step_s'] * 1e3:.2f} ms a step, bank {pae[c]['bank_bytes'] / 2**20:.1f} MiB",
           flush=True)
+  table_for.cache_clear()  # The last table (GBs at 17,000 clips) is not kept past the sweep.
   summary = save(True)
   rows = {name: [done[k] for k in keys] for name, keys in curves.items()}
   rows["pae"] = [pae[c] for c in args.pae_clips]

@@ -4,7 +4,7 @@ import datetime
 import pathlib
 import sys
 
-from dfm_jax import robots
+from dfm_jax import readers, robots
 
 RUNS_DIR = pathlib.Path("runs")
 
@@ -67,7 +67,10 @@ def wrong_robot_policy(flag: str, folder, robot: str) -> str | None:
   """The error for a policy folder passed as `flag` that was trained for another robot than `robot`, else None (a
   folder that is not a policy is left to loading, which names what is missing)."""
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel  # jax: only when asked
-  if not (pathlib.Path(folder) / policy_lib.ENV_CONFIG_FILE).is_file():
+  config = pathlib.Path(folder) / policy_lib.ENV_CONFIG_FILE
+  try:
+    readers.read_json(config)
+  except (FileNotFoundError, readers.FileFormatError):  # Missing or damaged: loading names what is wrong.
     return None
   trained_for = policy_lib.trained_robot(folder)
   if trained_for == robot:

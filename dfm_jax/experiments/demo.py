@@ -157,7 +157,8 @@ def plot_policy_tracking(result, clip_name: str, out: pathlib.Path, robot: str =
     ax.plot(t, result.q_star[:, j], color="tab:orange", label="DFM reconstruction q*")
     ax.plot(t, result.joint_qpos[:, j], color="tab:green", label="policy (simulated)")
     ax.set_ylabel(f"{joint} [rad]")
-  axes[0].legend(loc="upper right", fontsize=8)
+  for ax in axes:  # A legend on every panel: each reads on its own.
+    ax.legend(loc="upper right", fontsize=8)
   mae = float(result.tracking_error().mean())
   axes[0].set_title(f"{clip_name}: DFM policy tracking, MAE {mae:.3f} rad over all joints")
   axes[-1].set_xlabel("time [s]")
@@ -179,7 +180,8 @@ def plot_transition(result, switch_s: float, names: tuple[str, str], out: pathli
     ax.axvspan(0, switch_s, color="tab:blue", alpha=0.08)
     ax.axvspan(switch_s, t[-1], color="tab:red", alpha=0.08)
     ax.set_ylabel(f"{joint} [rad/s]")
-  axes[0].legend(loc="upper right", fontsize=8)
+  for ax in axes:  # A legend on every panel: each reads on its own.
+    ax.legend(loc="upper right", fontsize=8)
   axes[0].set_title(f"{names[0]} (blue) -> {names[1]} (red) at {switch_s:g} s")
   axes[-1].set_xlabel("time [s]")
   return _save_figure(fig, out / "fig7_transition.png")

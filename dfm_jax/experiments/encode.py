@@ -294,7 +294,8 @@ def plot_reconstruction(models, clip, out: pathlib.Path, joints: tuple[str, ...]
             models["fld"].config.forecast_steps)
     ax.plot(t, q_dfm[:, j], color="tab:orange", label="DFM (fresh encoding, N=0)")
     ax.set_ylabel(f"{joint} [rad]")
-  axes[0].legend(loc="upper right", fontsize=8)
+  for ax in axes:  # A legend on every panel: each reads on its own.
+    ax.legend(loc="upper right", fontsize=8)
   axes[0].set_title(f"{clip.name} (speed {getattr(clip, 'speed', 1.0)}): reconstruction from the representation")
   axes[-1].set_xlabel("time [s]")
   path = out / "fig4_reconstruction.png"

@@ -85,8 +85,8 @@ def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir:
   path = pathlib.Path(bundle_path or bundle_lib.committed_bundle(robot))
   b = bundle_lib.load_bundle(path, robot)
   return Pieces(model, params, inference, env_config, b, False,
-                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"), "policy": str(policy_dir or "committed dfm"),
-                 "bundle": str(path)})
+                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"),
+                 "policy": str(_policy_folder(policy_dir, "dfm", robot)), "bundle": str(path)})
 
 
 def load_without_bundle(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None,
@@ -99,4 +99,5 @@ def load_without_bundle(tiny: bool = False, pae_dir: Optional[pathlib.Path] = No
   model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
   params, inference, env_config = load_policy_params(policy_dir, "dfm", robot)
   return Pieces(model, params, inference, env_config, None, False,
-                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"), "policy": str(policy_dir or "committed dfm")})
+                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"),
+                 "policy": str(_policy_folder(policy_dir, "dfm", robot))})

@@ -124,12 +124,7 @@ class MujocoRobot:
     self.data = mujoco.MjData(self.model)
     m = self.model
 
-    def need(kind, name: str) -> int:
-      i = mujoco.mj_name2id(m, kind, name)
-      if i < 0:
-        raise ValueError(f"{scene_xml}: no {kind.name[6:].lower()} named '{name}'; expected the contract of "
-                         f"robots/{spec.name}/robot.json")
-      return i
+    need = lambda kind, name: robots.model_id(m, kind, name, scene_xml, spec.name)
 
     jid = [need(mujoco.mjtObj.mjOBJ_JOINT, n) for n in spec.joint_names]
     self.qadr = np.array([m.jnt_qposadr[j] for j in jid])
@@ -273,7 +268,8 @@ def _plot(path, name, q_ref, q_mj, q_mjx, spec: robots.RobotSpec):
     ax.plot(t, q_mj[:, j], label="MuJoCo + exported controller")
     ax.plot(t, q_mjx[:, j], "--", label="MJX + brax policy")
     ax.set_ylabel(f"{joint} [rad]")
-  axes[0].legend(fontsize=8)
+  for ax in axes:  # A legend on every panel: each reads on its own.
+    ax.legend(fontsize=8)
   axes[0].set_title(f"sim-to-sim: {name}")
   axes[-1].set_xlabel("time [s]")
   fig.tight_layout()

@@ -8,7 +8,8 @@ same clips.
 - Gaze (robots with head joints): `head_angle_rmse_rad` between commanded and achieved head pitch/yaw in the heading
   frame (what the reward sees); `imitation_mae_rad` over the other joints (the head is commanded).
 The imitation-only policy's figures under the same commands say how much of the tracking the curriculum learned.
-Figures: a command schedule on the rear-leg-lift dance (Fig. 8 / Fig. 10 style) and commanded-vs-achieved sweeps.
+Figures: a command schedule on the robot's `PLOT_DANCE` (aibo: a rear-leg lift; Fig. 8 / Fig. 10 style) and
+commanded-vs-achieved sweeps.
 """
 
 import pathlib

@@ -145,15 +145,15 @@ def parse_args(argv=None) -> argparse.Namespace:
   if any(problems):
     p.error(next(e for e in problems if e))
   try:  # The policies' configs load later; names, values and the config's checks are tried on the defaults now.
-    _env_overrides(args, _default_env_config())
+    _env_overrides(args, _default_env_config(args.robot))
   except ValueError as e:
     p.error(str(e))
   return args
 
 
-def _default_env_config():
+def _default_env_config(robot: str = robots.DEFAULT_ROBOT):
   from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
-  return DanceEnvConfig()
+  return DanceEnvConfig(robot=robot)
 
 
 def _evaluation_config(config, num_steps: int):
@@ -457,7 +457,8 @@ def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, robot: str = robots
     ax.set_title(name.replace("_", " "))
     ax.set_xlabel("time [s]")
   axes[0, 0].set_ylabel(f"{MEASURED[robot].group.replace('_', ' ')} joint velocity [rad/s]")
-  axes[0, -1].legend(fontsize=7, loc="upper right")
+  for ax in axes[0]:  # A legend on every panel: each condition's shading differs.
+    ax.legend(fontsize=7, loc="upper right")
   fig.tight_layout()
   fig.savefig(out / filename, dpi=120)
   plt.close(fig)

@@ -8,7 +8,7 @@ Each `step` (one control period, `ctrl_dt` = 10 ms):
 3. encodes the window (PAE, `numpy_pae.NumpyPAE`); during a switch it also encodes the previous dance's window
    and blends the two latents (Eq. 4 as corrected in `representation/latent_blend.py`, alpha 0 -> 1 over 0.5 s);
 4. decodes q* (the last decoded frame), builds the Table II observation, runs the policy MLP and returns
-   clip(q* + action_scale * action, joint limits) (action_mode 'residual'; 'home' uses HOME_QPOS instead of q*),
+   clip(q* + action_scale * action, joint limits) (action_mode 'residual'; 'home' uses the robot's home pose instead of q*),
    exactly as `dfm_jax.learning.env.DanceEnv.step` (both through `dfm_jax.policy_io`).
 The robot (joint order and count J, feet, limits, servo speeds) is the bundle's (`ControllerBundle.spec`); the
 sizes below are aibo's.

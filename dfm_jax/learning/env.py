@@ -41,7 +41,7 @@ from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
 from mujoco import mjx
 
-from dfm_jax import policy_io
+from dfm_jax import policy_io, robots
 from dfm_jax.learning import live_reference, rewards
 from dfm_jax.learning.config import DanceEnvConfig, resolve_physics_impl
 from dfm_jax.learning.reference import ReferenceTable, clip_length, fld_latents_at, frame_index
@@ -151,12 +151,7 @@ class DanceEnv(brax_base.Env):
   # --- Model ids, resolved once so the traced code only indexes.
   def _resolve_ids(self, m: mujoco.MjModel) -> None:
     src, spec = self.config.scene_xml, self.robot
-    def need(kind, name):
-      i = mujoco.mj_name2id(m, kind, name)
-      if i < 0:
-        raise ValueError(f"{src}: no {kind.name[6:].lower()} named '{name}'; expected the contract of "
-                         f"robots/{spec.name}/robot.json")
-      return i
+    need = lambda kind, name: robots.model_id(m, kind, name, src, spec.name)
     joints = [need(mujoco.mjtObj.mjOBJ_JOINT, n) for n in spec.joint_names]
     self._qadr = np.array([m.jnt_qposadr[j] for j in joints])
     self._dadr = np.array([m.jnt_dofadr[j] for j in joints])

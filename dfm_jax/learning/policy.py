@@ -30,10 +30,15 @@ def committed_dir(robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
 
 def trained_robot(folder: pathlib.Path) -> str:
   """The robot a saved policy folder was trained for (its env config's; aibo for folders saved before robots were
-  data, or for a path that is not a policy folder, which loading then refuses with its own message)."""
+  data, or for a path that is not a policy folder or whose config is damaged, which loading then refuses with its own
+  message)."""
   path = pathlib.Path(folder) / ENV_CONFIG_FILE
-  saved = json.loads(path.read_text()) if path.is_file() else {}
-  return saved.get("robot", robots.DEFAULT_ROBOT)
+  try:
+    saved = readers.read_json(path) if path.is_file() else {}
+  except readers.FileFormatError:
+    return robots.DEFAULT_ROBOT
+  robot = saved.get("robot", robots.DEFAULT_ROBOT) if isinstance(saved, dict) else robots.DEFAULT_ROBOT
+  return robot if isinstance(robot, str) else robots.DEFAULT_ROBOT
 
 
 def network_factory(hidden: tuple[int, ...] = NetworkConfig.hidden,

@@ -24,20 +24,28 @@ TINY_EPISODE_LENGTH = 20
 TINY_FLD_START_STRIDE = 40  # Start grid 0, 40, 80.
 
 
+def _pose(spec: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+  """(home, lower, upper, motion fps) of a robot spec, or of aibo's module (`robot`) for None."""
+  if spec is None:
+    return robot.HOME_QPOS, robot.JOINT_LOWER, robot.JOINT_UPPER, robot.MOTION_FPS
+  return spec.home_qpos, spec.joint_lower, spec.joint_upper, spec.motion_fps
+
+
 def synthetic_clips(num_clips: int = 2, num_frames: int = 200, amplitude: float = 0.15,
-                    offset: Any = 0.0) -> list[SyntheticClip]:
-  """Looping clips: home pose + `offset` (scalar or [14]) plus a sine per joint (clip i at (i + 1) * 0.5 Hz),
-  inside the joint limits."""
-  t = np.arange(num_frames) / robot.MOTION_FPS
+                    offset: Any = 0.0, spec: Any = None) -> list[SyntheticClip]:
+  """Looping clips of robot `spec` (a robots.RobotSpec; None: aibo): home pose + `offset` (scalar or [J]) plus a sine
+  per joint (clip i at (i + 1) * 0.5 Hz), inside the joint limits."""
+  home, lower, upper, fps = _pose(spec)
+  t = np.arange(num_frames) / fps
   clips = []
   for i in range(num_clips):
-    freq = num_frames / robot.MOTION_FPS
+    freq = num_frames / fps
     freq = max(1, round((i + 1) * 0.5 * freq)) / freq  # whole cycles per clip, so it loops.
-    phase = np.linspace(0.0, np.pi, robot.NUM_JOINTS)
+    phase = np.linspace(0.0, np.pi, len(home))
     angle = 2 * np.pi * freq * t[:, None] + phase
-    qpos = robot.HOME_QPOS + np.asarray(offset) + amplitude * np.sin(angle)
+    qpos = home + np.asarray(offset) + amplitude * np.sin(angle)
     qvel = amplitude * 2 * np.pi * freq * np.cos(angle)
-    clips.append(SyntheticClip(f"synthetic_{i}", np.clip(qpos, robot.JOINT_LOWER, robot.JOINT_UPPER), qvel))
+    clips.append(SyntheticClip(f"synthetic_{i}", np.clip(qpos, lower, upper), qvel))
   return clips
 
 
@@ -78,20 +86,22 @@ class StandinLatents:
   offset: jax.Array
 
 
-def standin_representation(channels: int = 8) -> types.SimpleNamespace:
-  """`encode_clip`, `reconstruct`, `propagate` with the representation API's shapes. Latents: phase from the frame
-  index, offset = the first c joints; reconstruct puts the offsets back on the home pose (so q* is a valid pose)."""
+def standin_representation(channels: int = 8, spec: Any = None) -> types.SimpleNamespace:
+  """`encode_clip`, `reconstruct`, `propagate` with the representation API's shapes, for robot `spec` (None: aibo).
+  Latents: phase from the frame index, offset = the first c joints; reconstruct puts the offsets back on the home pose
+  (so q* is a valid pose)."""
+  home = _pose(spec)[0]
 
   def encode_clip(model, qpos, loop):
     del model, loop
     n = qpos.shape[0]
     phase = jnp.mod(jnp.arange(n)[:, None] / 100.0 + jnp.linspace(0, 0.5, channels) + 0.5, 1.0) - 0.5
-    offset = qpos[:, :channels] - jnp.asarray(robot.HOME_QPOS[:channels])
+    offset = qpos[:, :channels] - jnp.asarray(home[:channels])
     return StandinLatents(phase, jnp.ones((n, channels)), 0.1 * jnp.ones((n, channels)), offset)
 
   def reconstruct(model, latents):
     del model
-    q = jnp.broadcast_to(jnp.asarray(robot.HOME_QPOS, jnp.float32), latents.offset.shape[:-1] + (14,))
+    q = jnp.broadcast_to(jnp.asarray(home, jnp.float32), latents.offset.shape[:-1] + (len(home),))
     return q.at[..., :channels].add(latents.offset)
 
   def propagate(latents0, n, dt):

@@ -382,6 +382,9 @@ def goal_crossing(rows: list[dict[str, float]], previous: Optional[dict[str, Any
   return _first_reaching(rows, goal)
 
 
+IN_PROGRESS_SUMMARY = "summary_in_progress.json"  # A finished run's continuation, until it completes (`_finish`).
+
+
 def finished_summary(run_dir: pathlib.Path) -> Optional[dict[str, Any]]:
   """The run folder's summary.json if it is complete (trained its planned steps), else None."""
   path = pathlib.Path(run_dir) / "summary.json"
@@ -398,7 +401,19 @@ def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped, 
   if latest[0] == offset and (run_dir / "summary.json").exists():  # Nothing trained: the old summary stays.
     print_fn(f"no epoch trained in this session; {run_dir / 'summary.json'} left as it was")
     return json.loads((run_dir / "summary.json").read_text())
-  policy_lib.export(latest[1], run_dir / "policy")
+  previous = None
+  if offset and (run_dir / "summary.json").exists():  # A resumed run: its earlier sessions' summary.
+    try:
+      previous = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):  # An unreadable old summary only loses the earlier crossing.
+      previous = None
+  complete = latest[0] >= plan.total_steps
+  # A finished run asked for more steps and stopped short again keeps its complete summary and policy: the newer,
+  # incomplete figures go beside them until a session completes the larger plan.
+  in_progress = not complete and bool(previous and previous.get("complete"))
+  policy_dir = run_dir / "policy"
+  if not in_progress:
+    policy_lib.export(latest[1], policy_dir)
   wall = time.time() - t_start
   last = logger.rows[-1] if logger.rows else {}
   summary = {
@@ -411,26 +426,27 @@ def _finish(run_dir, logger, offset, t_start, env_cfg, print_fn, plan, stopped, 
       "episode_length": last.get("episode_length", float("nan")),
       "resumed_from_step": offset,
       "planned_env_steps": plan.total_steps,
-      "complete": latest[0] >= plan.total_steps,
+      "complete": complete,
       "stopped_early": stopped,
-      "policy": str((run_dir / "policy").resolve()),
+      "policy": str(latest[1].resolve() if in_progress else policy_dir.resolve()),
       **timing,
   }
-  previous = None
-  if offset and (run_dir / "summary.json").exists():  # A resumed run: its earlier sessions' summary.
-    try:
-      previous = json.loads((run_dir / "summary.json").read_text())
-    except (OSError, ValueError):  # An unreadable old summary only loses the earlier crossing.
-      previous = None
   goal_step, goal_wall = goal_crossing(logger.rows, previous, IMITATION_GOAL)
   summary["steps_to_imitation_0.9"] = goal_step  # The run's first crossing (None: not reached).
   summary["time_to_imitation_0.9_s"] = goal_wall  # Wall-clock from that session's start, compilation included.
   if logger.initial_eval:  # Deterministic evaluations before and after this session's training.
     summary["eval_before"] = _eval_summary(logger.initial_eval)
     summary["eval_after"] = _eval_summary(last)
-  tmp = run_dir / "summary.json.tmp"
+  name = IN_PROGRESS_SUMMARY if in_progress else "summary.json"
+  tmp = run_dir / f"{name}.tmp"
   tmp.write_text(json.dumps(summary, indent=2, sort_keys=True, default=float))
-  tmp.rename(run_dir / "summary.json")
+  tmp.rename(run_dir / name)
+  if complete:
+    (run_dir / IN_PROGRESS_SUMMARY).unlink(missing_ok=True)
   print_fn(f"done: {summary['env_steps']:,d} env steps in {wall:.0f} s ({summary['env_steps_per_s']:.0f}/s), "
            f"imitation/step {summary['imitation_reward']:.3f}, policy {summary['policy']}")
+  if in_progress:
+    print_fn(f"{run_dir / 'summary.json'} and {policy_dir} keep the complete run of {previous['env_steps']:,d} steps; "
+             f"this session's figures are in {run_dir / IN_PROGRESS_SUMMARY} until the {plan.total_steps:,d} steps are "
+             "trained (run the same command again)")
   return summary
