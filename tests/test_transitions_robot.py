@@ -73,8 +73,9 @@ def test_a_policy_of_the_other_robot_is_refused(tmp_path, capsys, robot, flag, f
 def test_humanoid_runs_on_its_committed_policies(tmp_path, monkeypatch, capsys):
   monkeypatch.setattr(humanoid_gaits, "dance_names", lambda: GAITS)
   out = tmp_path / "tr"
+  policy = policy_lib.committed_dir("mit_humanoid") / "dfm"  # a --policy folder, as a user passes their own
   assert tr.main(["--robot", "mit_humanoid", "--out", str(out), "--pairs", "2", "--switch-range", "0.3", "0.4",
-                  "--seconds-after", "0.5"]) == 0
+                  "--seconds-after", "0.5", "--policy", str(policy)]) == 0
   s = json.loads((out / "summary.json").read_text())
   assert s["robot"] == "mit_humanoid" and s["measured_joints"] == ["left_hip_pitch", "left_knee"]
   assert "peak_head_velocity" not in s and not s["tiny_untrained"] and s["note"] == ""
@@ -83,7 +84,7 @@ def test_humanoid_runs_on_its_committed_policies(tmp_path, monkeypatch, capsys):
     assert np.isfinite(s["peak_left_leg_velocity"][cond]) and s["falls"][cond] in (0, 1, 2)
     assert np.isfinite(s["physics"][cond]["jerk_rms_left_knee"])
   assert {p["a"] for p in s["pairs"]} | {p["b"] for p in s["pairs"]} <= set(GAITS)
-  assert s["sources"]["pae"].endswith("mit_humanoid/dfm")
+  assert s["sources"]["pae"].endswith("mit_humanoid/dfm") and s["sources"]["policy"] == str(policy)
   config = json.loads((out / "config.json").read_text())
   assert config["robot"] == config["env"]["robot"] == config["deepmimic_env"]["robot"] == "mit_humanoid"
   assert (out / "fig7_transition.png").stat().st_size > 0
