@@ -22,8 +22,8 @@ import argparse
 import dataclasses
 import functools
 import os
-import statistics
 import pathlib
+import statistics
 import sys
 import time
 
