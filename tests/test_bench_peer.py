@@ -1,6 +1,8 @@
 """bench_peer: the epoch arithmetic from wall-clock and the stand-in mesh for Playground's missing menagerie assets.
 The entry point itself runs on the GPU machine (experiments/results/peer_bench/README.md)."""
 
+import json
+
 import mujoco
 import pytest
 
@@ -23,3 +25,15 @@ def test_stand_in_mesh_is_a_closed_box():
   m = mujoco.MjModel.from_xml_string(xml, {"part.stl": bench_peer._box_stl(0.02)})  # pylint: disable=protected-access
   assert m.nmesh == 1
   assert m.body_mass[1] == pytest.approx(1000 * 0.04 ** 3, rel=1e-4)  # default density, a 4 cm cube.
+
+
+def test_our_side_takes_the_robot(monkeypatch, tmp_path, capsys):
+  seen = []
+  monkeypatch.setattr(bench_peer, "bench_dance", lambda impl, *a: seen.append(a[-1]) or {"impl": impl})
+  assert bench_peer.main(["--out", str(tmp_path / "p"), "--tasks", "dance", "--backends", "jax", "--robot",
+                          "mit_humanoid"]) == 0
+  assert seen == ["mit_humanoid"]
+  assert json.loads((tmp_path / "p" / "summary.json").read_text())["robot"] == "mit_humanoid"
+  with pytest.raises(SystemExit) as e:
+    bench_peer.main(["--out", str(tmp_path / "q"), "--robot", "mit_humanoid", "--tiny"])
+  assert e.value.code == 2 and "--tiny" in capsys.readouterr().err and not (tmp_path / "q").exists()

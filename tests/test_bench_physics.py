@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from dfm_jax import robots
 from dfm_jax.experiments import bench_physics
 from dfm_jax.learning import config as cfg_lib
 from dfm_jax.learning import env as env_lib
@@ -70,19 +71,22 @@ def test_playback_tracks_the_reference_and_measures_drift_from_the_paper_physics
 @pytest.mark.slow
 def test_main_writes_the_paper_variant_by_a_smoke_call(tmp_path):
   # One variant at the smallest size: each variant runs the same code with its own programs (minutes to compile on
-  # CPU); the drift between variants is tested on the tiny env above.
+  # CPU); the drift between variants is tested on the tiny env above. On the humanoid, so that --robot's path (its
+  # scene, trunk and library) runs; aibo's playback is the tiny env's above.
   out = tmp_path / "bench_physics.json"
   assert bench_physics.main(["--out", str(out), "--envs", "2", "--steps", "1", "--repeats", "1",
-                             "--playback-steps", "2", "--variants", "paper"]) == 0
+                             "--playback-steps", "2", "--variants", "paper", "--robot", "mit_humanoid"]) == 0
   results = json.loads(out.read_text())
   assert (results["envs"], results["steps"], results["playback_steps"]) == (2, 1, 2)
-  assert results["playback_clips"] == 170 and set(results["variants"]) == {"paper"}
+  assert results["robot"] == "mit_humanoid" and results["playback_clips"] == 42
+  assert set(results["variants"]) == {"paper"}
   paper = results["variants"]["paper"]
-  assert paper["changes"] == {} and paper["n_substeps"] == 4 and paper["speedup"] == 1.0
+  substeps = robots.load_robot("mit_humanoid").n_substeps
+  assert paper["changes"] == {} and paper["n_substeps"] == substeps and paper["speedup"] == 1.0
   assert paper["playback_drift_rad"] == 0.0 and 0.0 <= paper["playback_fell_share"] <= 1.0
   assert 0.0 < paper["playback_tracking_mae_rad"] < 0.1
   assert paper["env_steps_per_s"] > 0 and np.isfinite(paper["compile_s"])
-  assert paper["physics_steps_per_s"] == pytest.approx(4 * paper["env_steps_per_s"])
+  assert paper["physics_steps_per_s"] == pytest.approx(substeps * paper["env_steps_per_s"])
 
 
 def test_main_needs_the_paper_variant(capsys):

@@ -86,3 +86,39 @@ def test_evaluate_gates_a_humanoid_set_against_the_humanoid_library(folder, caps
   out = capsys.readouterr().out
   assert "motion set reconstruction MAE" in out or "--robot mit_humanoid --motions" in out
   assert set(robots.known_robots()) >= {"aibo", "mit_humanoid"}
+
+
+def test_the_motion_cli_lists_exports_and_plots_the_humanoids_gaits(tmp_path, capsys):
+  assert motion_cli.main(["list", "--robot", "mit_humanoid"]) == 0
+  listed = capsys.readouterr().out.splitlines()[1:]
+  assert [line.split()[0] for line in listed] == list(humanoid_gaits.dance_names())
+  assert motion_cli.main(["export", "--robot", "mit_humanoid", "--out", str(tmp_path / "h"), "--quiet"]) == 0
+  files = sorted((tmp_path / "h").glob("*.npz"))
+  assert len(files) == len(humanoid_gaits.dance_names())  # one speed: the gaits span their own speeds
+  clip = io.read(files[0], spec=robots.load_robot("mit_humanoid"))
+  assert clip.qpos.shape[1] == 18
+  assert motion_cli.main(["plot", "walk_0.6", "--robot", "mit_humanoid", "--out", str(tmp_path / "w.png")]) == 0
+  assert (tmp_path / "w.png").stat().st_size > 0
+  capsys.readouterr()
+  assert motion_cli.main(["plot", "head_bob", "--robot", "mit_humanoid", "--out", str(tmp_path / "x.png")]) == 2
+  err = capsys.readouterr().err  # aibo's dances are not the humanoid's
+  assert "not a dance of robot 'mit_humanoid'" in err and "list --robot mit_humanoid" in err
+  assert not (tmp_path / "x.png").exists()
+
+
+def test_retarget_maps_a_skeleton_onto_the_humanoids_joints(tmp_path, capsys):
+  spec = robots.load_robot("mit_humanoid")
+  knee = 0.6 + 0.3 * np.sin(np.linspace(0, 2 * np.pi, 200))  # a knee angle channel, rad, 100 Hz
+  np.savez(tmp_path / "src.npz", knee=knee, fps=np.array(100.0))
+  (tmp_path / "map.json").write_text(json.dumps({"joints": {"left_knee": {"source": "knee"}}}))
+  argv = ["retarget", str(tmp_path / "src.npz"), "--map", str(tmp_path / "map.json"), "--robot", "mit_humanoid"]
+  assert motion_cli.main(argv + ["--out", str(tmp_path / "out.npz")]) == 0
+  clip = io.read(tmp_path / "out.npz", spec=spec)
+  k = spec.joint_index("left_knee")
+  np.testing.assert_allclose(clip.qpos[:, k], knee, atol=1e-6)
+  others = [j for j in range(spec.num_joints) if j != k]
+  np.testing.assert_allclose(clip.qpos[:, others], np.tile(spec.home_qpos[others], (200, 1)), atol=1e-6)
+  (tmp_path / "map.json").write_text(json.dumps({"joints": {"FL_knee": {"source": "knee"}}}))  # an aibo joint
+  capsys.readouterr()
+  assert motion_cli.main(argv + ["--out", str(tmp_path / "bad.npz")]) == 2
+  assert "joints.FL_knee" in capsys.readouterr().err and not (tmp_path / "bad.npz").exists()

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dfm_jax import atomic, overrides
+from dfm_jax import atomic, motion, overrides, robots
 from dfm_jax import representation as rep
 from dfm_jax.experiments import timing
 from dfm_jax.representation import data, synthetic, training
@@ -38,10 +38,14 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--channels", type=int, default=None)
   p.add_argument("--hidden", type=lambda s: tuple(int(w) for w in s.split(",")), default=None)
   p.add_argument("--synthetic-dances", type=int, default=0, help="synthetic clips instead of dfm_jax.motion")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                 help="robots/<name>/: its joints (the PAE's input width), its library and its committed model")
   p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                  help="override any PAEConfig field after --window/--channels/--hidden, e.g. pae.batch_size=256 "
                       "(section: pae; N comes from --fld-forecast-steps)")
   args = p.parse_args(argv)
+  if args.synthetic_dances and args.robot != robots.DEFAULT_ROBOT:
+    p.error(f"--synthetic-dances: the synthetic dances are aibo's; drop it for --robot {args.robot} (its library)")
   try:
     args.config = pae_config(args)  # A typo in --set fails here, before any benchmark.
   except ValueError as e:
@@ -56,7 +60,8 @@ def pae_config(args: argparse.Namespace) -> rep.PAEConfig:
     if item.partition("=")[0].strip() in ("pae.forecast_steps", "pae.forecast_sample_steps"):
       raise ValueError(f"--set {item}: the benchmark trains N = 0 and N = --fld-forecast-steps with exact Eq. 3; "
                        "expected --fld-forecast-steps instead")
-  config = overrides.apply_all({"pae": rep.PAEConfig(**flags)}, args.set)["pae"]
+  joints = robots.load_robot(args.robot).num_joints
+  config = overrides.apply_all({"pae": rep.PAEConfig(state_dim=joints, **flags)}, args.set)["pae"]
   config.replace(forecast_steps=args.fld_forecast_steps)  # Checks N before any work starts.
   return config
 
@@ -64,8 +69,7 @@ def pae_config(args: argparse.Namespace) -> rep.PAEConfig:
 def _clips(args):
   if args.synthetic_dances:
     return synthetic.SyntheticLibrary(args.synthetic_dances).all_clips()
-  from dfm_jax.motion import library
-  return library.all_clips()
+  return motion.library_for(args.robot).all_clips()
 
 
 def bench_training(config: rep.PAEConfig, clips, steps: int) -> dict:
@@ -85,11 +89,14 @@ def bench_training(config: rep.PAEConfig, clips, steps: int) -> dict:
 
 
 def _model(args, config: rep.PAEConfig, clips) -> tuple[rep.PAEModel, str]:
-  if args.model == "committed" and config.network_only() == rep.PAEConfig().network_only():
+  if args.model == "committed":
+    name = rep.committed_name("dfm", args.robot)
     try:
-      return rep.load_committed("dfm"), "committed:dfm"
+      committed = rep.load_committed(name)
     except FileNotFoundError:
-      pass
+      committed = None
+    if committed is not None and committed.config.network_only() == config.network_only():
+      return committed, f"committed:{name}"
   mean, std = data.state_statistics(clips, config)
   model = rep.init_model(config, jax.random.key(0)).replace(state_mean=jnp.asarray(mean), state_std=jnp.asarray(std))
   return model, "untrained"
@@ -147,7 +154,7 @@ def main(argv=None) -> dict:
   print(f"default vs highest reconstruction (last frame, {diff['windows']} windows): mean |diff| "
         f"{diff['mean_abs_diff_rad']:.2e} rad, max {diff['max_abs_diff_rad']:.2e} rad; MAE to input "
         f"{diff['last_frame_mae_default_rad']:.4f} vs {diff['last_frame_mae_highest_rad']:.4f} rad")
-  result = {"device": device, "jax": jax.__version__, "config": config.to_json(), "model": source,
+  result = {"device": device, "jax": jax.__version__, "robot": args.robot, "config": config.to_json(), "model": source,
             "training": train_rows, "encoding": enc_rows, "precision_difference": diff}
   if args.out is not None:
     atomic.write_json(args.out, result)

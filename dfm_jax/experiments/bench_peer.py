@@ -45,7 +45,7 @@ import jax.monitoring  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from dfm_jax import atomic, overrides  # noqa: E402
+from dfm_jax import atomic, overrides, robots  # noqa: E402
 from dfm_jax.experiments import timing, train_dance  # noqa: E402
 from dfm_jax.experiments import brax_jax_compat  # noqa: E402,F401  (jax.device_put_replicated for brax's ppo.train)
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
@@ -199,13 +199,13 @@ def dance_sets(impl: str, num_envs: int, num_evals: int, extra: list[str]) -> li
 
 
 def bench_dance(impl: str, num_envs: int, physics_steps: int, num_timesteps: int, num_evals: int, tiny_sizes: bool,
-                extra: list[str], run_dir: pathlib.Path) -> dict:
+                extra: list[str], run_dir: pathlib.Path, robot: str = robots.DEFAULT_ROBOT) -> dict:
   sets = dance_sets(impl, num_envs, num_evals, extra)
   env_sets = [s for s in sets if s.startswith("env.")]
-  config = overrides.apply_all({"env": cfg_lib.DanceEnvConfig()}, env_sets)["env"]
+  config = overrides.apply_all({"env": cfg_lib.DanceEnvConfig(robot=robot)}, env_sets)["env"]
   # Physics does not depend on the table's contents: synthetic clips, stand-in latents (as bench_env).
-  table = reference.build_reference_table(tiny.synthetic_clips(4, 600), config, model="standin",
-                                          rep=tiny.standin_representation())
+  table = reference.build_reference_table(tiny.synthetic_clips(4, 600, spec=config.spec), config, model="standin",
+                                          rep=tiny.standin_representation(spec=config.spec))
   env = env_lib.DanceEnv(config, table)
   data = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs)).pipeline_state
   result = {"impl": impl, "num_envs": num_envs, "train_dance_set": sets,
@@ -213,7 +213,7 @@ def bench_dance(impl: str, num_envs: int, physics_steps: int, num_timesteps: int
   del data, env, table
 
   # No end-of-run evaluation of the 170 clips: Playground's run has none, and it is outside every figure here.
-  argv = ["--out", str(run_dir), "--num-timesteps", str(num_timesteps), "--no-eval", "--set", *sets]
+  argv = ["--out", str(run_dir), "--robot", robot, "--num-timesteps", str(num_timesteps), "--no-eval", "--set", *sets]
   argv += ["--tiny"] if tiny_sizes else []
   if train_dance.main(argv) != 0:
     raise RuntimeError(f"train_dance {' '.join(argv)} failed")
@@ -265,11 +265,16 @@ def main(argv=None) -> int:
                       help="more train_dance --set assignments, e.g. env.reset_pool_size=2048")
   parser.add_argument("--tiny", action="store_true",
                       help="tiny sizes on CPU (tests): train_dance --tiny, a small Go1 PPO batch")
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=robots.known_robots(),
+                      help="our side's robot (train_dance --robot); the peer's side is Playground's Go1")
   args = parser.parse_args(argv)
+  if args.tiny and args.robot != robots.DEFAULT_ROBOT:
+    parser.error(f"--robot {args.robot}: --tiny's synthetic clips are aibo's; drop --tiny")
   backends = [b for b in args.backends if b != "warp" or have("warp")]
   command = ["python -m dfm_jax.experiments.bench_peer"] + (argv if argv is not None else sys.argv[1:])
   results = {"device": str(jax.devices()[0]), "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-             "command": " ".join(command), "versions": versions(), "num_envs": args.envs, "skipped": [], "runs": []}
+             "command": " ".join(command), "versions": versions(), "robot": args.robot, "num_envs": args.envs,
+             "skipped": [], "runs": []}
   if set(args.backends) - set(backends):
     results["skipped"].append("warp: the warp module does not import")
   tasks = list(args.tasks)
@@ -284,7 +289,7 @@ def main(argv=None) -> int:
           run = bench_go1(impl, args.envs, args.physics_steps, args.peer_timesteps, args.peer_evals, args.tiny)
         else:
           run = bench_dance(impl, args.envs, args.physics_steps, args.dance_timesteps, args.dance_evals, args.tiny,
-                            args.dance_set, args.out / f"dance_{impl}")
+                            args.dance_set, args.out / f"dance_{impl}", args.robot)
       except Exception as e:  # pylint: disable=broad-except  (one failing run must not lose the others' figures)
         traceback.print_exc()
         run = {"impl": impl, "error": f"{type(e).__name__}: {e}"}

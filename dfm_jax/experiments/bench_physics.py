@@ -28,12 +28,11 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from dfm_jax import atomic, robot  # noqa: E402
+from dfm_jax import atomic, motion, robots  # noqa: E402
 from dfm_jax.experiments import bench_env, cli, timing  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
-from dfm_jax.motion import library  # noqa: E402
 
 # Paper physics first (robots/aibo/scene.xml: implicitfast, Newton, 2 iterations, 400 Hz, 18 contact pairs); then
 # each option MJX's performance notes name alone, then all three (MuJoCo Playground's Go1 runs Euler with 1 iteration
@@ -54,14 +53,16 @@ DEFAULT_VARIANTS = [name for name in VARIANTS if not name.startswith("warp")]  #
 
 
 def playback(env: env_lib.DanceEnv, steps: int, batch: int = 24) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-  """(q [clips, steps, 14], q_ref [clips, steps, 14], fallen [clips, steps]): every clip of the table from its
+  """(q [clips, steps, J], q_ref [clips, steps, J], fallen [clips, steps]): every clip of the table from its
   reference pose at frame 0, the PD targets set to the reference frame by frame (control step k tracks frame k, as
   in DanceEnv.step), physics only; fallen from the trunk's tilt (DanceEnvConfig.tilt_limit_rad) or non-finite qpos.
   `batch` clips per compiled rollout, as evaluate.py (XLA's CPU runtime stalls on all 170 at once)."""
   n, m = env.table.q_ref.shape[0], env.mjx_model
-  if env.mj_model.nu != robot.NUM_JOINTS:
-    raise ValueError(f"{env.config.scene_xml}: {env.mj_model.nu} actuators; expected {robot.NUM_JOINTS}, one per joint")
-  trunk = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+  joints = env.robot.num_joints
+  if env.mj_model.nu != joints:
+    raise ValueError(f"{env.config.scene_xml}: {env.mj_model.nu} actuators; expected {joints}, one per joint")
+  trunk = robots.model_id(env.mj_model, mujoco.mjtObj.mjOBJ_BODY, env.robot.trunk_body, env.config.scene_xml,
+                          env.robot.name)
   q_ref = np.asarray(env.table.q_ref)[:, 1:steps + 1]
   batch = min(batch, n)
 
@@ -112,14 +113,16 @@ def main(argv=None) -> int:
   parser.add_argument("--repeats", type=int, default=3)
   parser.add_argument("--playback-steps", type=int, default=200, help="control steps (2 s at 100 Hz)")
   parser.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
+                      help="robots/<name>/: the robot and the library clips it plays back")
   args = parser.parse_args(argv)
   if "paper" not in args.variants:
     parser.error("--variants: expected 'paper' among them (the drift is measured against it)")
   # MJX-JAX unless a variant names Warp: the variants compare options of one backend.
-  base = cfg_lib.DanceEnvConfig(conditioning="deepmimic", noise_level=0.0, physics_impl="jax")
-  clips = library.all_clips()
+  base = cfg_lib.DanceEnvConfig(conditioning="deepmimic", noise_level=0.0, physics_impl="jax", robot=args.robot)
+  clips = motion.library_for(args.robot).all_clips()
   table = reference.build_reference_table(clips, base)
-  results = {"device": str(jax.devices()[0]), "envs": args.envs, "steps": args.steps,
+  results = {"device": str(jax.devices()[0]), "robot": args.robot, "envs": args.envs, "steps": args.steps,
              "playback_clips": len(clips), "playback_steps": args.playback_steps, "variants": {}}
   print(f"physics variants on {jax.devices()[0]}: {args.envs} envs x {args.steps} env steps; playback of "
         f"{len(clips)} clips x {args.playback_steps} steps", flush=True)

@@ -9,22 +9,21 @@ import tqdm
 
 from dfm_jax import robots
 
-from dfm_jax.motion import LIBRARIES, io, library, processing
+from dfm_jax.motion import LIBRARIES, io, library_for, processing
 from dfm_jax.motion.clip import SPEEDS, WINDOW, MotionError, check_clip, speed_report
 
 
 def _cmd_list(args) -> int:
-  print(f"{'name':22s} {'tag':10s} {'cycle s':>7s}  description")
-  for name in library.dance_names():
-    d = library.get(name)
-    print(f"{name:22s} {d.tag:10s} {d.cycle_s:7.2f}  {d.description}")
+  print(f"{'name':26s} {'tag':10s} {'cycle s':>7s}  description")
+  for name, tag, cycle_s, description in library_for(args.robot).describe():
+    print(f"{name:26s} {tag:10s} {cycle_s:7.2f}  {description}")
   return 0
 
 
 def _cmd_export(args) -> int:
   out = pathlib.Path(args.out)
-  speeds = tuple(args.speeds) if args.speeds else SPEEDS
-  clips = library.all_clips(speeds=speeds, duration_s=args.duration)
+  speeds = {"speeds": tuple(args.speeds)} if args.speeds else {}  # The library's own default speeds otherwise.
+  clips = library_for(args.robot).all_clips(duration_s=args.duration, **speeds)
   for clip in tqdm.tqdm(clips, desc="export", unit="clip", disable=args.quiet):
     io.save_npz(clip, out / f"{clip.name}_x{clip.speed:g}.npz")
   print(f"wrote {len(clips)} clips to {out}")
@@ -33,10 +32,14 @@ def _cmd_export(args) -> int:
 
 def _cmd_plot(args) -> int:
   from dfm_jax.motion.plot import plot_clip  # matplotlib only when plotting.
+  library = library_for(args.robot)
   if args.name in library.dance_names():
     clip = library.build_clip(args.name, speed=args.speed, duration_s=args.duration)
+  elif not pathlib.Path(args.name).suffix:
+    raise MotionError(f"{args.name}: not a dance of robot '{args.robot}' (python -m dfm_jax.motion list --robot "
+                      f"{args.robot}) nor a .npz/.csv file; expected one of those")
   else:
-    clip = io.read(args.name, fps=args.fps)
+    clip = io.read(args.name, fps=args.fps, spec=robots.load_robot(args.robot))
     if args.speed != 1.0:
       clip = processing.change_speed(clip, args.speed)
   out = args.out or f"{pathlib.Path(args.name).stem}_x{args.speed:g}.png"  # Next to where it was asked for.
@@ -168,7 +171,8 @@ def _cmd_check(args) -> int:
 def _cmd_retarget(args) -> int:
   from dfm_jax.motion import retarget  # pylint: disable=import-outside-toplevel  (scipy only when retargeting)
   notes = []
-  clip = retarget.retarget(args.source, retarget.load_mapping(args.map), args.map, notes=notes)
+  spec = robots.load_robot(args.robot)
+  clip = retarget.retarget(args.source, retarget.load_mapping(args.map, spec), args.map, notes=notes, robot_spec=spec)
   for note in notes:
     print(f"note: {note}")
   io.save_npz(clip, args.out)
@@ -188,15 +192,20 @@ def _cmd_retarget_example(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="python -m dfm_jax.motion", description=__doc__)
   sub = parser.add_subparsers(dest="command", required=True)
-  sub.add_parser("list", help="dance names, periodicity tags and descriptions").set_defaults(fn=_cmd_list)
+  robot_help = "the robot whose library (and joints) the command uses (robots/<name>/robot.json)"
+  p = sub.add_parser("list", help="dance names, periodicity tags and descriptions")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES), help=robot_help)
+  p.set_defaults(fn=_cmd_list)
   p = sub.add_parser("export", help="write every dance at every speed as .npz")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES), help=robot_help)
   p.add_argument("--out", required=True)
-  p.add_argument("--speeds", type=float, nargs="*", help=f"default {SPEEDS}")
+  p.add_argument("--speeds", type=float, nargs="*", help=f"default: aibo {SPEEDS}, mit_humanoid (1.0,)")
   p.add_argument("--duration", type=float, default=6.0)
   p.add_argument("--quiet", action="store_true")
   p.set_defaults(fn=_cmd_export)
   p = sub.add_parser("plot", help="joint angles of a dance (or a clip file) over time, as PNG")
   p.add_argument("name", help="dance name or a .npz/.csv file")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES), help=robot_help)
   p.add_argument("--out", help="PNG file (default: NAME_xSPEED.png in the current folder)")
   p.add_argument("--speed", type=float, default=1.0)
   p.add_argument("--duration", type=float, default=6.0)
@@ -224,6 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("source", help=".npz of named channels: [T] angles, [T, 4] quaternions, fps")
   p.add_argument("--map", required=True, help="JSON mapping: robot joint -> source channel, sign, offset, limits")
   p.add_argument("--out", required=True, help="the robot clip (.npz, at the source rate)")
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES), help=robot_help)
   p.set_defaults(fn=_cmd_retarget)
   p = sub.add_parser("retarget-example", help="write the worked example: a library dance as a skeleton + mapping")
   p.add_argument("--out", required=True)

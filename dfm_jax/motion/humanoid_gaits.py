@@ -294,6 +294,12 @@ def library(spec: robots.RobotSpec, strides: int = 3) -> list[GaitClip]:
   return [generate(spec, gait, strides) for gait in gaits()]
 
 
+def describe() -> list[tuple[str, str, float, str]]:
+  """(name, tag, stride s, description) of every gait, as the dance library's `describe` (each gait is periodic)."""
+  return [(g.name, "periodic", g.period, f"vx {g.vx:+.2f} m/s, vy {g.vy:+.2f} m/s, yaw {g.yaw_rate:+.2f} rad/s")
+          for g in gaits()]
+
+
 def dance_names() -> tuple[str, ...]:
   """The gait names, in library order (named as in the dance library, so either library serves the stages)."""
   return tuple(g.name for g in gaits())

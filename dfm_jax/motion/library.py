@@ -252,6 +252,11 @@ def get(name: str) -> Dance:
   return table[name]
 
 
+def describe() -> list[tuple[str, str, float, str]]:
+  """(name, periodicity tag, cycle s, description) of every dance, for `python -m dfm_jax.motion list`."""
+  return [(n, get(n).tag, get(n).cycle_s, get(n).description) for n in dance_names()]
+
+
 def periodicity(name: str) -> str:
   """'periodic', 'mixed' (periodic phrases with pauses, accents or tempo changes) or 'aperiodic'."""
   return get(name).tag

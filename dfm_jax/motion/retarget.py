@@ -11,7 +11,7 @@ rotation per frame as a quaternion ([T, 4], scalar last as scipy's Rotation, or 
 
 each with optional "sign" (+1/-1), "offset" (rad, added after the sign), "scale" and "limits" [lo, hi] (rad, the
 angle is clamped into them). Top-level keys: "fps", "loop", "degrees" (angle channels in degrees), "quat_order",
-"joints". A robot joint the mapping leaves out holds its home angle (`robot.HOME_QPOS`), with a note. The result is
+"joints". A robot joint the mapping leaves out holds its home angle (the robot's home pose), with a note. The result is
 a `MotionClip` at the source rate; `io.load`/`check` then resample, check speeds and extend it as any import.
 
     python -m dfm_jax.motion retarget SOURCE.npz --map MAP.json --out CLIP.npz
@@ -30,15 +30,17 @@ import pathlib
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dfm_jax import robot
+from dfm_jax import robot, robots
 from dfm_jax.motion.clip import MotionClip, MotionError, fail, finite_difference_velocity
 
 JOINT_KEYS = {"source", "rotation", "constant", "euler", "axis", "sign", "offset", "scale", "limits"}
 TOP_KEYS = {"fps", "loop", "degrees", "quat_order", "joints"}
 
 
-def load_mapping(path: str | os.PathLike) -> dict:
-  """The mapping file, its keys and values checked (unknown joints or keys are errors, not ignored)."""
+def load_mapping(path: str | os.PathLike, robot_spec: robots.RobotSpec | None = None) -> dict:
+  """The mapping file, its keys and values checked against the joints of `robot_spec` (None: aibo's; unknown joints
+  or keys are errors, not ignored)."""
+  names = (robot_spec or robots.load_robot()).joint_names
   path = pathlib.Path(path)
   src = str(path)
   if not path.is_file():
@@ -54,8 +56,8 @@ def load_mapping(path: str | os.PathLike) -> dict:
     raise fail(src, "mapping", f"unknown keys {unknown}", f"only {sorted(TOP_KEYS)}")
   for joint, spec in mapping["joints"].items():
     field = f"joints.{joint}"
-    if joint not in robot.JOINT_NAMES:
-      raise fail(src, field, "not a robot joint", f"one of {list(robot.JOINT_NAMES)}")
+    if joint not in names:
+      raise fail(src, field, "not a robot joint", f"one of {list(names)}")
     if not isinstance(spec, dict) or len({"source", "rotation", "constant"} & set(spec)) != 1:
       raise fail(src, field, repr(spec), 'an object with exactly one of "source", "rotation", "constant"')
     bad = sorted(set(spec) - JOINT_KEYS)
@@ -89,8 +91,11 @@ def _channels(path: pathlib.Path) -> dict[str, np.ndarray]:
 
 
 def retarget(source: str | os.PathLike, mapping: dict, mapping_src: str = "mapping",
-             notes: list[str] | None = None) -> MotionClip:
-  """The robot clip for a source motion under `mapping` (see the module docstring), at the source frame rate."""
+             notes: list[str] | None = None, robot_spec: robots.RobotSpec | None = None) -> MotionClip:
+  """The clip of robot `robot_spec` (None: aibo) for a source motion under `mapping` (see the module docstring), at
+  the source frame rate."""
+  robot_spec = robot_spec or robots.load_robot()
+  names = robot_spec.joint_names
   path = pathlib.Path(source)
   src = str(path)
   channels = _channels(path)
@@ -105,8 +110,8 @@ def retarget(source: str | os.PathLike, mapping: dict, mapping_src: str = "mappi
     raise fail(src, "channels", f"frame counts {lengths}", "channels of one length T ([T] angles, [T, 4] quaternions)")
   num_frames = next(iter(lengths.values()))
   degrees = bool(mapping.get("degrees", False))
-  qpos = np.tile(np.asarray(robot.HOME_QPOS, np.float64), (num_frames, 1))
-  left_out = [j for j in robot.JOINT_NAMES if j not in mapping["joints"]]
+  qpos = np.tile(np.asarray(robot_spec.home_qpos, np.float64), (num_frames, 1))
+  left_out = [j for j in names if j not in mapping["joints"]]
   if left_out and notes is not None:
     notes.append(f"{mapping_src}: joints {left_out} are not mapped; they hold their home angles")
   for joint, spec in mapping["joints"].items():
@@ -140,11 +145,11 @@ def retarget(source: str | os.PathLike, mapping: dict, mapping_src: str = "mappi
     angle = spec.get("sign", 1) * spec.get("scale", 1.0) * angle + spec.get("offset", 0.0)
     if "limits" in spec:
       angle = np.clip(angle, *spec["limits"])
-    qpos[:, robot.JOINT_NAMES.index(joint)] = angle
+    qpos[:, names.index(joint)] = angle
   loop = bool(mapping.get("loop", False))
   try:
-    return MotionClip(name=path.stem, joint_names=robot.JOINT_NAMES, fps=float(fps), qpos=qpos,
-                      qvel=finite_difference_velocity(qpos, float(fps), loop), loop=loop)
+    return MotionClip(name=path.stem, joint_names=names, fps=float(fps), qpos=qpos,
+                      qvel=finite_difference_velocity(qpos, float(fps), loop), loop=loop, robot=robot_spec)
   except MotionError as e:
     raise MotionError(f"{src} retargeted with {mapping_src}: {str(e).split(': ', 1)[1]} (adjust that joint's "
                       "sign, offset or limits in the mapping)") from None
