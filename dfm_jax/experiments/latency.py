@@ -21,12 +21,10 @@ import sys  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, motion, policy_io, readers, robots  # noqa: E402
-from dfm_jax.experiments import cli  # noqa: E402
+from dfm_jax.experiments import cli, pieces  # noqa: E402
 from dfm_jax.inference import bundle as bundle_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
-# The dances of the full-size random bundle, per robot.
-RANDOM_DANCES = {"aibo": ("head_bob", "side_sway", "bounce"), "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2")}
 
 
 def measure(b: bundle_lib.ControllerBundle, steps: int = 2000) -> dict:
@@ -68,7 +66,7 @@ def full_size_random_bundle(robot: str = robots.DEFAULT_ROBOT) -> bundle_lib.Con
   params, _ = untrained.random_policy(policy_io.observation_size("dfm", spec=spec), hidden=(256, 256, 256),
                                       action_size=spec.num_joints)
   return bundle_lib.make_bundle(NumpyPAE.from_model(model), bundle_lib.NumpyPolicy.from_brax_params(params),
-                                DanceEnvConfig(robot=robot), bundle_lib.dance_tracks(RANDOM_DANCES[robot], robot))
+                                DanceEnvConfig(robot=robot), bundle_lib.dance_tracks(pieces.FEW_DANCES[robot], robot))
 
 
 def main(argv=None) -> int:

@@ -11,6 +11,10 @@ from dfm_jax.experiments import cli
 from dfm_jax.inference import bundle as bundle_lib
 
 
+# Per robot, a few library dances for the tiny untrained bundles and the random full-size one (latency).
+FEW_DANCES = {"aibo": ("head_bob", "side_sway", "bounce"), "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2")}
+
+
 @dataclasses.dataclass(frozen=True)
 class Pieces:
   model: Any  # rep.PAEModel
@@ -69,14 +73,15 @@ def load_policy_params(policy_dir: Optional[pathlib.Path], name: str = "dfm",
 
 
 def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir: Optional[pathlib.Path] = None,
-         bundle_path: Optional[pathlib.Path] = None, dances=("head_bob", "side_sway", "bounce"),
+         bundle_path: Optional[pathlib.Path] = None, dances=None,
          robot: str = robots.DEFAULT_ROBOT) -> Pieces:
-  """The pieces of `robot`; a bundle exported for another robot is refused (readers.FileFormatError)."""
+  """The pieces of `robot`; a bundle exported for another robot is refused (readers.FileFormatError). `dances`: of the
+  tiny bundle (default FEW_DANCES[robot])."""
   if tiny:
     from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
     from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
     env_config = DanceEnvConfig(robot=robot)
-    b, model, params = untrained.tiny_bundle(dances, env_config=env_config)
+    b, model, params = untrained.tiny_bundle(dances or FEW_DANCES[robot], env_config=env_config)
     _, inference = untrained.random_policy(b.policy.observation_size, action_size=b.policy.action_size)
     return Pieces(model, params, inference, env_config, b, True, {"tiny_untrained": True})
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
@@ -90,7 +95,7 @@ def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir:
 
 
 def load_without_bundle(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None,
-                        policy_dir: Optional[pathlib.Path] = None, dances=("head_bob", "side_sway", "bounce"),
+                        policy_dir: Optional[pathlib.Path] = None, dances=None,
                         robot: str = robots.DEFAULT_ROBOT):
   """As `load` for experiments that run only in MJX (no exported bundle needed; the tiny bundle is built anyway)."""
   if tiny:

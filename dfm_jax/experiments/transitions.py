@@ -88,8 +88,6 @@ class Measured:
 # its left leg's hip pitch and knee, the joints that swing fastest in its gaits.
 MEASURED = {"aibo": Measured("head", ("head_pitch", "head_yaw"), ("HP", "HY")),
             "mit_humanoid": Measured("left_leg", ("left_hip_pitch", "left_knee"), ("left hip pitch", "left knee"))}
-# --tiny's dances: a few of the robot's library, for the untrained tiny bundle that the pipeline check plays.
-TINY_DANCES = {"aibo": ("head_bob", "side_sway", "bounce"), "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2")}
 
 
 def measured_indices(robot: str = robots.DEFAULT_ROBOT) -> tuple[int, ...]:
@@ -308,7 +306,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
 def _load(args):
   """(pieces, deepmimic (params-free inference fn, env config) or None, note)."""
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
-  names = TINY_DANCES[args.robot] if args.tiny else motion.library_for(args.robot).dance_names()
+  names = pieces_lib.FEW_DANCES[args.robot] if args.tiny else motion.library_for(args.robot).dance_names()
   if args.motions:
     names = tuple(c.name for c in args.clips)
   pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy[0] if args.policy else None, names,
