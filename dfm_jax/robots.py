@@ -255,6 +255,11 @@ def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
 DEFAULT_ROBOT = "aibo"  # The paper's robot; every stage takes it unless told otherwise.
 
 
+def robot_flag(robot: str) -> str:
+  """The ` --robot NAME` that a printed command needs for `robot` (empty for the default robot)."""
+  return "" if robot == DEFAULT_ROBOT else f" --robot {robot}"
+
+
 def model_id(model, kind, name: str, source: Any, robot: str) -> int:
   """The id of element `name` of `kind` (a mujoco.mjtObj) in `model`, loaded from `source`; a missing one is refused
   with the contract it breaks (the names in robots/<robot>/robot.json)."""

@@ -146,6 +146,14 @@ def test_play_never_raises(tiny, tmp_path):
   assert c.play("head_bob").accepted
   c.step(Sensors()())
   assert {"dance_invalid", "unknown_dance"} <= set(c.status.faults) and c.status.mode == "dancing"
+  # A start time that is not a finite number is refused; the dance that plays keeps playing.
+  for start in (float("nan"), float("inf"), "soon", None):
+    assert not c.play("side_sway", start_s=start).accepted
+  c.step(Sensors()())
+  assert "start_s_invalid" in c.status.faults and c.status.mode == "dancing" and c.status.dance == "head_bob"
+  assert c.play("side_sway", start_s=1.25).accepted
+  c.step(Sensors()())
+  assert c.status.dance == "side_sway" and c.status.tau == pytest.approx(1.25 + c.dt)
   # Saved, the same bundle is refused at load, naming the dance.
   path = bundle_lib.save_bundle(bad, tmp_path / "nan.npz")
   with pytest.raises(ValueError, match="dance/2/qpos"):

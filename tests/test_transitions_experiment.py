@@ -1,6 +1,7 @@
 """Transition experiment: metrics on known signals, references on hand-checked cases, a tiny end-to-end run."""
 
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -98,18 +99,77 @@ def test_harder_scenarios_cover_every_dance_and_sweep_tempo():
 @pytest.mark.slow
 def test_tiny_harder_benchmark_runs(tmp_path):
   rc = tr.main(["--out", str(tmp_path), "--tiny", "--harder", "--pairs", "6", "--seconds-after", "0.5",
-                "--tempo-seconds", "1.0"])
+                "--tempo-seconds", "1.0", "--sim2sim"])
   assert rc == 0
   s = json.loads((tmp_path / "summary.json").read_text())
   groups = s["groups"]
-  for cond in ("latent_interpolation", "hard_switch", "deepmimic_hard_switch"):
+  for cond in ("latent_interpolation", "hard_switch", "deepmimic_hard_switch", tr.MUJOCO):
     g = groups[cond]["switch"]
-    assert g["count"] == 6 and 0 <= g["falls"] <= 6 and np.isfinite(g["velocity_peak_head"])
-  for cond in ("latent_interpolation", "deepmimic_hard_switch"):
+    assert g["count"] == 6 and 0 <= g["falls_before_switch"] <= g["falls"] <= 6 and np.isfinite(g["velocity_peak_head"])
+  for cond in ("latent_interpolation", "deepmimic_hard_switch", tr.MUJOCO):
     assert groups[cond]["tempo_ramp"]["count"] == groups[cond]["tempo_step"]["count"] == 3
   assert "tempo_ramp" not in groups["hard_switch"] and s["num_switches"] == 6
   assert (tmp_path / "fig7_aperiodic_switch.png").stat().st_size > 0
-  assert (tmp_path / "per_scenario.csv").read_text().count("\n") == 1 + 12 + 6 + 12
+  assert (tmp_path / "per_scenario.csv").read_text().count("\n") == 1 + 12 + 6 + 12 + 12
+  # The figure's switch in MuJoCo as a GIF, or the one line that says how to get it.
+  assert ("gif" in s and pathlib.Path(s["gif"]).stat().st_size > 0) or "apt-get install -y lib" in s["gif_skipped"]
+  assert s["mujoco_controller_held"]["steps"] >= 0
+
+
+def test_falls_before_the_switch_are_told_apart():
+  """A fall in the source's lead-in (before the switch step) counts as a fall and as one before the switch; a fall
+  after the switch, or in a tempo sweep, only as a fall."""
+  n, j = 12, 14
+  scen = [{"kind": "switch", "switch_step": 5}, {"kind": "switch", "switch_step": 5}, {"kind": "tempo_ramp",
+                                                                                      "switch_step": -1}]
+  fallen = np.zeros((3, n), bool)
+  fallen[0, 3:] = fallen[1, 7:] = fallen[2, 2:] = True
+  seqs = {"played": np.zeros((3, n, j))}
+  m = tr._scenario_metrics(np.zeros((3, n, j)), np.zeros((3, n, j)), fallen, scen, seqs, 0.01, n - 1, "aibo")
+  assert list(m["fell"]) == [True, True, True] and list(m["fell_before_switch"]) == [True, False, False]
+
+
+def test_sim2sim_flag_needs_the_harder_benchmark_and_a_bundle(tmp_path, capsys):
+  for extra, says in ((["--sim2sim"], "--sim2sim: with --harder only"),
+                      (["--bundle", "b.npz"], "--bundle: only with --sim2sim"),
+                      (["--harder", "--sim2sim", "--tiny", "--bundle", "b.npz"], "--bundle: only with --sim2sim"),
+                      (["--harder", "--sim2sim", "--robot", "mit_humanoid"], "no committed bundle"),
+                      (["--harder", "--sim2sim", "--policy", str(tmp_path)], "pass --bundle")):
+    with pytest.raises(SystemExit):
+      tr.parse_args(["--out", str(tmp_path / "o"), *extra])
+    assert says in capsys.readouterr().err, extra
+
+
+def test_the_runtime_started_mid_dance_follows_the_harder_benchmarks_reference():
+  """The exported controller's q* under the harder scenarios (a start mid-dance, the switch, tempo steps) is the
+  live reference's that the MJX side tracks: the MuJoCo condition measures the same reference."""
+  from dfm_jax.experiments import sim2sim, untrained
+  from dfm_jax.inference import runtime
+  from dfm_jax.learning import live_reference
+  bundle, model, _ = untrained.tiny_bundle()
+  names = bundle.dance_names
+  dt, num_steps = robot.CTRL_DT, 130
+  live = live_reference.from_tracks(model, bundle.dances)
+  scen = tr.harder_scenarios(bundle.dances, 6, 0, num_steps, dt)
+  inside = max((s for s in scen if s["kind"] == "switch"), key=lambda s: s["tau0"])  # A started well into its dance
+  scen = [inside, next(s for s in scen if s["kind"] == "tempo_step")]
+  assert inside["tau0"] > 0.5
+  seqs = tr.live_sequences(live, scen, num_steps, dt, blend=True)
+  spec = bundle.spec
+  home = np.asarray(bundle.header["home_qpos"], np.float32)
+  # Readings that move a little, as a live robot's do (bit-identical ones for 1 s are a dead sensor to the runtime).
+  reading = lambda k: runtime.SensorReading(home + 1e-4 * (k % 5), np.zeros(spec.num_joints), np.ones(len(spec.feet)),
+                                            np.array([0.0, 0.0, 9.81]), np.zeros(3))
+  for i, s in enumerate(scen):
+    controller = runtime.DanceController(bundle)
+    for k in range(1, num_steps + 1):
+      sim2sim.scenario_commands(controller, names, s, k)  # What sim2sim.scenario_rollouts sends at step k.
+      controller.step(reading(k))
+      assert controller.status.mode in ("dancing", "transition"), controller.status
+      np.testing.assert_allclose(controller.q_star, seqs["q_star"][i, k], atol=2e-4, err_msg=f"scenario {i}, k {k}")
+      assert controller.status.tau == pytest.approx(float(seqs["tau"][i, k]), abs=1e-4)
+  with pytest.raises(ValueError, match="refused the command"):
+    sim2sim.scenario_commands(runtime.DanceController(bundle), names, {**scen[0], "tau0": float("inf")}, 1)
 
 
 def test_reference_sequences_of_a_motion_set_play_each_clip_at_its_own_length():

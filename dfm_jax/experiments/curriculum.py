@@ -189,7 +189,7 @@ def main(task: str, argv=None) -> int:
   if args.eval_only:
     policy = args.policy or policy_lib.committed_dir(robot) / task
     baseline = args.baseline or policy_lib.committed_dir(robot) / "dfm"
-    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
+    flag = robots.robot_flag(robot)
     if not (policy / policy_lib.META_FILE).exists():
       parser.error(f"--eval-only: no policy at {policy}; train one with python -m dfm_jax.experiments.{task}{flag} "
                    "--out DIR and pass --policy DIR/2_<task>/policy")

@@ -24,8 +24,6 @@ from dfm_jax import xla_flags  # before jax: XLA reads XLA_FLAGS once
 xla_flags.set_defaults()
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, motion, robots  # noqa: E402
@@ -33,6 +31,7 @@ from dfm_jax.experiments import cli, compile_cache  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
+from dfm_jax.learning import rollout as rollout_lib  # noqa: E402
 
 # Per robot, the clip and joints of the tracking figure (aibo: a rear-leg-lift dance, paper Fig. 4).
 PLOT = {"aibo": ("rear_leg_alternate", ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")),
@@ -89,10 +88,7 @@ def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False, moti
 def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False,
             batch: int = ROLLOUT_BATCH, motions: list | None = None, dances=None, speeds=None) -> dict:
   """Simulated joints [N, T, J] (and full qpos [N, T, 7 + J]; aibo J = 14) with reference and reconstruction, for
-  every clip, noise off, no resets.
-
-  Clips run `batch` at a time through one compiled rollout (the last batch padded): on the 2-core CPU machine one
-  rollout of all 170 clips at once never returned (XLA's CPU runtime sat idle waiting on it, 2026-12-13)."""
+  every clip, noise off, no resets; clips run `batch` at a time (learning.rollout says why)."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
   clips, model, rep = _inputs(meta, num_clips, trained_clips, motions, dances, speeds, env_cfg.robot)
   if motions is not None and model is not None:
@@ -106,36 +102,13 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   env = env_lib.DanceEnv(env_cfg, table)
   n = len(clips)
-  batch = min(batch, n)
-
-  @jax.jit
-  def run(keys, clip_ids):
-    zeros = jnp.zeros(batch, jnp.int32)
-    state = jax.vmap(env.reset_to)(keys, clip_ids, zeros, zeros)
-
-    def body(state, key):
-      action, _ = jax.vmap(policy)(state.obs, jax.random.split(key, batch))
-      state = jax.vmap(env.step)(state, action)
-      return state, (state.pipeline_state.qpos, state.done)
-
-    _, (q, done) = jax.lax.scan(body, state, jax.random.split(keys[0], num_frames - 1))
-    return state.pipeline_state.qpos, q, done
-
-  keys = jax.random.split(jax.random.key(0), n)
-  qpos, fell = [], []
-  for start in range(0, n, batch):
-    ids = np.minimum(np.arange(start, start + batch), n - 1)  # Pad the last batch with the last clip.
-    keep = min(batch, n - start)
-    q0, q, done = run(keys[ids], jnp.asarray(ids, jnp.int32))
-    qpos.append(np.concatenate([np.asarray(q0)[:, None], np.swapaxes(np.asarray(q), 0, 1)], axis=1)[:keep])
-    fell.append(np.swapaxes(np.asarray(done), 0, 1)[:keep] > 0)  # [keep, T - 1]
-    if n > batch:
-      print(f"      clips {start + keep}/{n}", flush=True)
+  progress = (lambda done, total: print(f"      clips {done}/{total}", flush=True)) if n > batch else None
+  first, steps = rollout_lib.rollout(env, policy, np.arange(n), num_frames - 1, batch=batch, progress=progress)
   fld = env_cfg.conditioning == "fld"  # FLD's reference from frame 0 is the held-theta one of start 0.
   q_star = np.asarray(table.fld_q_star[:, 0, :num_frames] if fld else table.q_star)
   mask = np.asarray(reference.valid_mask(table))  # [N, T]; step k ends on frame k + 1.
-  fell = (np.concatenate(fell) & mask[:, 1:]).any(axis=1)
-  qpos = np.concatenate(qpos)
+  fell = ((steps["done"] > 0) & mask[:, 1:]).any(axis=1)
+  qpos = np.concatenate([first["qpos"][:, None], steps["qpos"]], axis=1)
   q_sim = qpos[..., qpos.shape[-1] - env.robot.num_joints:]  # the joints follow the free base.
   return {"clips": clips, "qpos": qpos, "q_sim": q_sim, "q_ref": np.asarray(table.q_ref), "q_star": q_star,
           "fell": fell, "mask": mask, "conditioning": env_cfg.conditioning, "robot": env_cfg.robot}

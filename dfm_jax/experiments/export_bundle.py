@@ -29,7 +29,7 @@ def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
   model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
   policy_dir = pathlib.Path(policy_dir or policy_lib.committed_dir(robot) / "dfm")
   if not (policy_dir / policy_lib.META_FILE).exists():
-    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
+    flag = robots.robot_flag(robot)
     raise FileNotFoundError(f"{policy_dir}: no trained policy folder (missing {policy_lib.META_FILE}); create it "
                             f"with: python -m dfm_jax.experiments.train_dance{flag} --out runs/train-dance, then copy "
                             f"runs/train-dance/policy to {policy_dir}")

@@ -4,7 +4,7 @@ naming the path and the command that creates it. `tiny=True` gives untrained tin
 
 import dataclasses
 import pathlib
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, Sequence
 
 from dfm_jax import readers, robots
 from dfm_jax.experiments import cli
@@ -30,7 +30,7 @@ def _policy_folder(policy_dir: Optional[pathlib.Path], name: str, robot: str = r
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
   folder = pathlib.Path(policy_dir or policy_lib.committed_dir(robot) / name)
   if not (folder / policy_lib.META_FILE).exists():
-    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
+    flag = robots.robot_flag(robot)
     raise FileNotFoundError(
         f"{folder}: no trained '{name}' policy (missing {policy_lib.META_FILE}). Create it on a GPU with "
         f"`python -m dfm_jax.experiments.train_dance{flag} --out runs/train-dance` (conditioning {name}) and copy "
@@ -38,13 +38,15 @@ def _policy_folder(policy_dir: Optional[pathlib.Path], name: str, robot: str = r
   return folder
 
 
-def robot_mismatch(robot: str, policy_dir: Optional[pathlib.Path] = None,
-                   pae_dir: Optional[pathlib.Path] = None) -> Optional[str]:
-  """The error for a --policy trained for another robot than `robot`, or a --pae of another joint count, else None
-  (a folder that is not a policy or PAE at all is left to loading, which names what is missing)."""
-  problem = policy_dir is not None and cli.wrong_robot_policy("--policy", policy_dir, robot)
-  if problem:
-    return problem
+def robot_mismatch(robot: str, policy_dir: Optional[pathlib.Path] = None, pae_dir: Optional[pathlib.Path] = None,
+                   policies: Sequence[tuple[str, Optional[pathlib.Path]]] = ()) -> Optional[str]:
+  """The error for a --policy (or each (flag, folder) of `policies`) trained for another robot than `robot`, or a
+  --pae of another joint count, else None (a folder that is not a policy or PAE at all is left to loading, which
+  names what is missing)."""
+  for flag, folder in [("--policy", policy_dir), *policies]:
+    problem = folder is not None and cli.wrong_robot_policy(flag, folder, robot)
+    if problem:
+      return problem
   config = pathlib.Path(pae_dir or "") / "config.json"
   if pae_dir is not None and config.is_file():
     try:

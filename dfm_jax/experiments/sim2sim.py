@@ -87,7 +87,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def mjx_rollout(pieces, dances, speed: float, steps: int):
   """(env, table, q [D, steps, J], done [D, steps], reset states) of the policy in MJX, one env per dance."""
-  import jax  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import rollout as rollout_lib  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
   cfg = pieces.env_config.replace(noise_level=0.0, episode_length=max(steps, 1))
@@ -95,20 +95,14 @@ def mjx_rollout(pieces, dances, speed: float, steps: int):
   clips = [library.build_clip(name, speed, 6.0) for name in dances]
   table = build_reference_table(clips, cfg, pieces.model)
   env = DanceEnv(cfg, table)
-  policy = pieces.policy
+  first, rest = rollout_lib.rollout(env, pieces.policy, np.arange(len(dances)), steps, record=_mjx_record)
+  return env, table, rest["q"], rest["done"] > 0.5, first["qpos"], first["qvel"]
 
-  def one(clip):
-    state = env.reset_to(jax.random.PRNGKey(0), clip, 0, 0)
 
-    def body(s, _):
-      nxt = env.step(s, policy(s.obs, jax.random.PRNGKey(0))[0])
-      return nxt, (nxt.pipeline_state.qpos[env._qadr], nxt.done)  # pylint: disable=protected-access
-
-    _, (qs, done) = jax.lax.scan(body, state, None, length=steps)
-    return qs, done, state.pipeline_state.qpos, state.pipeline_state.qvel
-
-  q, done, qpos0, qvel0 = jax.jit(jax.vmap(one))(jax.numpy.arange(len(dances)))
-  return env, table, np.asarray(q), np.asarray(done) > 0.5, np.asarray(qpos0), np.asarray(qvel0)
+def _mjx_record(env, state) -> dict:
+  """Joint positions, done, and the full qpos and qvel that a MuJoCo reset takes, of an MJX state."""
+  data = state.pipeline_state
+  return {"q": env.joint_state(data)[0], "done": state.done, "qpos": data.qpos, "qvel": data.qvel}
 
 
 class MujocoRobot:
@@ -135,12 +129,26 @@ class MujocoRobot:
     self.fall = np.array([sensor(f"fall_{g}") for g in spec.fall_geoms])
     self.accel, self.gyro = sensor("imu_accel"), sensor("imu_gyro")
     self.imu_site = need(mujoco.mjtObj.mjOBJ_SITE, spec.imu_site)
+    self.feet = np.array([need(mujoco.mjtObj.mjOBJ_GEOM, f) for f in spec.feet])
+    self.home_key = need(mujoco.mjtObj.mjOBJ_KEY, "home")
 
   def reset(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
     self.mujoco.mj_resetData(self.model, self.data)
     self.data.qpos[:], self.data.qvel[:] = qpos, qvel
     self.data.ctrl[self.act] = qpos[self.qadr]
     self.mujoco.mj_forward(self.model, self.data)
+
+  def place(self, q: np.ndarray, qd: np.ndarray) -> None:
+    """The home root pose with joints (q, qd), lowered so the lowest foot rests on the floor, as DanceEnv's resets
+    place the robot (a start mid-dance, where no MJX reset state is at hand)."""
+    mj, m, d = self.mujoco, self.model, self.data
+    mj.mj_resetDataKeyframe(m, d, self.home_key)
+    d.qvel[:] = 0.0
+    d.qpos[self.qadr], d.qvel[self.dadr] = q, qd
+    mj.mj_kinematics(m, d)
+    d.qpos[2] -= np.min(d.geom_xpos[self.feet, 2]) - np.max(m.geom_size[self.feet, 0])
+    d.ctrl[self.act] = q
+    mj.mj_forward(m, d)
 
   def read(self) -> runtime.SensorReading:
     d = self.data
@@ -177,6 +185,51 @@ def mujoco_rollout(bundle, scene_xml, dance, speed, steps, qpos0, qvel0, tilt_li
     true_g = -sim.data.site_xmat[sim.imu_site].reshape(3, 3)[2, :]
     g_err.append(float(np.arccos(np.clip(np.dot(true_g, controller.gravity.gravity), -1, 1))))
   return np.array(qs), np.array(falls), np.array(ms), np.array(g_err)
+
+
+def scenario_commands(controller: runtime.DanceController, names, scenario: dict, k: int) -> None:
+  """The commands of control step k >= 1 of a harder scenario (`transitions.harder_scenarios`), in the runtime's
+  order, which `transitions.live_sequences` follows on the MJX side: A at its dance time tau0 and speeds[1] at step
+  1, then speeds[k], then B from its beginning where k is the switch step. A refused command raises ValueError."""
+  if k == 1:
+    result = controller.play(names[scenario["a"]], speed=float(scenario["speeds"][1]), start_s=float(scenario["tau0"]))
+  else:
+    result = controller.set_speed(float(scenario["speeds"][k]))
+    if result.accepted and k == scenario["switch_step"]:
+      result = controller.play(names[scenario["b"]])
+  if not result.accepted:
+    raise ValueError(f"scenario {names[scenario['a']]} -> {names[scenario['b']]}, step {k}: the controller refused "
+                     f"the command: {result.message}")
+
+
+def scenario_rollouts(bundle, scene_xml, names, scenarios: list[dict], num_steps: int, q0: np.ndarray,
+                      qd0: np.ndarray, tilt_limit: float, config: runtime.RuntimeConfig | None = None,
+                      progress_every: int = 50) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+  """The exported controller in MuJoCo over `transitions`' harder scenarios (dicts with a, b, tau0, switch_step and
+  speeds [num_steps + 1]; a and b index `names`; commands as `scenario_commands`): (q, qd [P, num_steps + 1, J],
+  fallen [P, num_steps + 1], the full qpos [P, num_steps + 1, nq] for videos, and held [P], the steps the
+  controller spent neither dancing nor in a transition, i.e. held on a fault), index k control step k and index 0
+  the start pose (q0, qd0 [P, J], placed on the floor)."""
+  sim = MujocoRobot(scene_xml, bundle.spec)
+  shape = (len(scenarios), num_steps + 1)
+  q, qd = np.zeros(shape + (bundle.spec.num_joints,)), np.zeros(shape + (bundle.spec.num_joints,))
+  fallen = np.zeros(shape, bool)
+  qpos = np.zeros(shape + (sim.model.nq,), np.float32)
+  held = np.zeros(len(scenarios), int)
+  t0 = time.time()
+  for i, s in enumerate(scenarios):
+    sim.place(q0[i], qd0[i])
+    controller = runtime.DanceController(bundle, config)
+    q[i, 0], qd[i, 0], qpos[i, 0] = sim.data.qpos[sim.qadr], sim.data.qvel[sim.dadr], sim.data.qpos
+    for k in range(1, num_steps + 1):
+      scenario_commands(controller, names, s, k)
+      sim.step(controller.step(sim.read()))
+      held[i] += controller.status.mode not in ("dancing", "transition")
+      q[i, k], qd[i, k], qpos[i, k] = sim.data.qpos[sim.qadr], sim.data.qvel[sim.dadr], sim.data.qpos
+      fallen[i, k] = sim.fallen(tilt_limit)
+    if progress_every and ((i + 1) % progress_every == 0 or i + 1 == len(scenarios)):
+      print(f"  MuJoCo: {i + 1}/{len(scenarios)} scenarios ({time.time() - t0:.0f} s)", flush=True)
+  return q, qd, fallen, qpos, held
 
 
 def tracking_mae(q: np.ndarray, q_ref: np.ndarray, fallen: np.ndarray) -> float:

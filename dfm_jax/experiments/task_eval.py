@@ -15,14 +15,13 @@ commanded-vs-achieved sweeps.
 import pathlib
 from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from dfm_jax import atomic, robots
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning import reference
+from dfm_jax.learning import rollout as rollout_lib
 
 # Per robot, the figures' clip: aibo's is the paper's Figs. 8-10 dance (rear legs lift in turn, forelegs still).
 PLOT_DANCE = {"aibo": "rear_leg_alternate", "mit_humanoid": "walk_0.6"}
@@ -72,32 +71,16 @@ def rollout(folder: pathlib.Path, clips: list, model, rep, clip_idx: np.ndarray,
   env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_steps, command_resample_mean_s=float("inf"))
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   env = env_lib.DanceEnv(env_cfg, table)
-  n = len(clip_idx)
-  set_cmd = jax.vmap(lambda s, c: env.with_command(s, c[0], c[1:]))
+  first, steps = rollout_lib.rollout(env, policy, clip_idx, num_steps, commands=commands, record=_record)
+  qpos = np.concatenate([first["qpos"][:, None], steps["qpos"]], axis=1)
+  return {"q": qpos[..., 7:], "qpos": qpos, "yaw_rate": steps["yaw_rate"], "head": steps["head"],
+          "fell": steps["done"].any(axis=1), "task": env_cfg.task}
 
-  @jax.jit
-  def run(keys, idx, cmds):
-    state = jax.vmap(env.reset_to)(keys, idx, jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.int32))
 
-    def body(state, inputs):
-      key, cmd = inputs
-      state = set_cmd(state, cmd)
-      action, _ = jax.vmap(policy)(state.obs, jax.random.split(key, n))
-      state = jax.vmap(env.step)(state, action)
-      data = state.pipeline_state
-      return state, (data.qpos, jax.vmap(env.yaw_rate)(data), jax.vmap(env.head_orientation)(data), state.done)
-
-    q0 = state.pipeline_state.qpos
-    _, (q, yaw, head, done) = jax.lax.scan(body, state, (jax.random.split(keys[0], num_steps),
-                                                         jnp.swapaxes(cmds, 0, 1)))
-    return q0, q, yaw, head, done
-
-  q0, q, yaw, head, done = run(jax.random.split(jax.random.key(0), n), jnp.asarray(clip_idx, jnp.int32),
-                               jnp.asarray(commands))
-  sw = lambda x: np.swapaxes(np.asarray(x), 0, 1)
-  qpos = np.concatenate([np.asarray(q0)[:, None], sw(q)], axis=1)
-  return {"q": qpos[..., 7:], "qpos": qpos, "yaw_rate": sw(yaw), "head": sw(head),
-          "fell": np.asarray(done).any(axis=0), "task": env_cfg.task}
+def _record(env: env_lib.DanceEnv, state) -> dict[str, Any]:
+  """qpos, the trunk's yaw rate, the head's orientation in the heading frame and done of a state."""
+  data = state.pipeline_state
+  return {"qpos": data.qpos, "yaw_rate": env.yaw_rate(data), "head": env.head_orientation(data), "done": state.done}
 
 
 def _metrics(task: str, r: dict, q_ref: np.ndarray, commands: np.ndarray, settle: int,

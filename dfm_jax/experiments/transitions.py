@@ -4,6 +4,7 @@
     python -m dfm_jax.experiments.transitions --out runs/tr-tiny --tiny --pairs 2 --seconds-after 0.6
     python -m dfm_jax.experiments.transitions --out runs/transitions-noisy --set env.noise_level=1
     python -m dfm_jax.experiments.transitions --out runs/tr-harder --harder --pairs 200 --policy A --policy B
+    python -m dfm_jax.experiments.transitions --out runs/tr-mujoco --harder --sim2sim       # also in plain MuJoCo
     python -m dfm_jax.experiments.transitions --out runs/tr-mine --motions my_clips/ --pae DIR/dfm --policy P
     python -m dfm_jax.experiments.transitions --out runs/tr-h --robot mit_humanoid   # the humanoid's committed ones
 
@@ -43,10 +44,15 @@ the 0.5 s blend, q* decoded from it), in MJX:
 - tempo sweeps, per dance: a ramp 0.5 -> 1.5 -> 0.5 and steps 1.0, 1.5, 0.5, 1.0 over --tempo-seconds;
 - conditions: latent_interpolation and hard_switch per DFM policy (prefixed `LABEL:` when several are given),
   deepmimic_hard_switch (q_ref the played pose, its clip phase from the dance time).
-Metrics: falls, peak and RMS velocity and jerk of the measured joints (switch: [t_s, t_s + 1 s); tempo: after
+Metrics: falls (and, of them, those before the switch, in the source's lead-in), peak and RMS velocity and jerk of
+the measured joints (switch: [t_s, t_s + 1 s); tempo: after
 0.5 s), tracking MAE against the played (time-warped) pose from 0.5 s after the switch, or over the sweep after
 0.5 s; per group (switch, switch_aperiodic, switch_periodic, tempo_ramp, tempo_step) in summary.json, per scenario
 in per_scenario.csv, and fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one).
+With `--sim2sim [--bundle FILE]` the same scenarios also run through the exported NumPy controller
+(`runtime.DanceController`, the first DFM policy's bundle) in plain MuJoCo, each from its MJX run's start pose, with
+the runtime's own IMU-filtered gravity: condition `mujoco:latent_interpolation`, the path a robot runs; plus
+switch_<A>_to_<B>_mujoco.gif, the figure's switch in MuJoCo beside the q* it tracks.
 """
 
 import argparse
@@ -74,6 +80,7 @@ from dfm_jax.experiments import cli  # noqa: E402
 
 WINDOW_S = 1.0  # Transition window after the switch: the 0.5 s blend plus 0.5 s of settling (dfm_jax choice).
 CLIP_S = 6.0  # The library clips of the reference table; a run must end inside them.
+MUJOCO = "mujoco:latent_interpolation"  # --sim2sim's condition: the exported controller in plain MuJoCo.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +123,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                  help="the harder benchmark (issue 40): pairs over every dance as source and target, switch times "
                       "over the whole dance, tempo ramps and steps, through the runtime's live reference")
   p.add_argument("--tempo-seconds", type=float, default=TEMPO_S, help="length of the tempo sweeps (--harder), s")
+  p.add_argument("--sim2sim", action="store_true",
+                 help="--harder: the same scenarios also through the exported NumPy controller in plain MuJoCo "
+                      "(condition mujoco:latent_interpolation), the path a robot runs")
+  p.add_argument("--bundle", type=pathlib.Path, default=None,
+                 help="--sim2sim: the controller bundle of the (first) DFM policy (default: the robot's committed)")
   p.add_argument("--set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                  help="override any DanceEnvConfig field of the evaluation envs (after noise off), e.g. "
                       "env.noise_level=1 env.tilt_limit_rad=1.0 (section: env)")
@@ -132,16 +144,27 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error(f"--pairs: found {args.pairs}; expected >= 1")
   if args.policy and len(args.policy) > 1 and not args.harder:
     p.error("several --policy folders are compared by --harder only")
+  if args.sim2sim and not args.harder:
+    p.error("--sim2sim: with --harder only (the harder benchmark's scenarios run through the runtime)")
+  if args.bundle is not None and (args.tiny or not args.sim2sim):
+    p.error("--bundle: only with --sim2sim, without --tiny (the tiny pieces bring their own bundle)")
+  if args.sim2sim and not args.tiny and args.bundle is None:
+    from dfm_jax.inference import bundle as bundle_lib  # pylint: disable=import-outside-toplevel
+    if not bundle_lib.committed_bundle(args.robot).exists():
+      p.error(f"--sim2sim: robot '{args.robot}' has no committed bundle ({bundle_lib.committed_bundle(args.robot)});"
+              f" export it with {bundle_lib.create_command(args.robot)}, or pass --bundle FILE.npz")
+  if args.sim2sim and args.policy and not args.tiny and args.bundle is None:
+    p.error("--sim2sim with --policy: pass --bundle, the controller exported from the first --policy "
+            "(python -m dfm_jax.experiments.export_bundle --policy DIR --out FILE.npz)")
   spec = robots.load_robot(args.robot)
   if abs(spec.ctrl_dt * spec.motion_fps - 1.0) > 1e-9:  # The references advance one motion frame per control step.
     p.error(f"--robot {args.robot}: {spec.mjcf.parent / robots.ROBOT_FILE} has ctrl_dt {spec.ctrl_dt} s and "
             f"motion_fps {spec.motion_fps}; the transition experiment expects one motion frame per control step")
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
-  problems = [cli.wrong_robot_policy(flag, folder, args.robot) for flag, folder in
-              [("--policy", f) for f in args.policy or []] + [("--deepmimic-policy", args.deepmimic_policy)]
-              if folder is not None] + [pieces_lib.robot_mismatch(args.robot, pae_dir=args.pae)]
-  if any(problems):
-    p.error(next(e for e in problems if e))
+  problem = pieces_lib.robot_mismatch(args.robot, pae_dir=args.pae, policies=[
+      ("--policy", f) for f in args.policy or []] + [("--deepmimic-policy", args.deepmimic_policy)])
+  if problem:
+    p.error(problem)
   try:  # The policies' configs load later; names, values and the config's checks are tried on the defaults now.
     _env_overrides(args, _default_env_config(args.robot))
   except ValueError as e:
@@ -250,57 +273,24 @@ def _latent_features(latents: np.ndarray) -> np.ndarray:
   return policy_io.latent_features(*(latents[..., i, :] for i in range(4))).astype(np.float32)
 
 
-def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_a: np.ndarray, start_pose=None):
-  """Closed loop in MJX with per-step references: (q, qd [P, T, J], fallen [P, T]).
+def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_a: np.ndarray, start_pose=None,
+                 latents=None):
+  """Closed loop in MJX with per-step references: (q, qd [P, T + 1, J], fallen [P, T + 1]), index k control step k.
 
-  Each rollout starts on frame 0 of its table clip `clips_a`, or where given on start_pose = (q0, qd0) [P, J].
-  At control step k (1..T) the policy sees the proprioception after step k-1 and the reference features of step
-  k; the target is env.joint_targets(q_target_k, action), as in DanceEnv.step. Proprioception comes from the env's
-  own `_observation` (its first entries, policy_io.proprio_layout of the env's robot), so the layout is the env's."""
-  import jax  # pylint: disable=import-outside-toplevel
-  import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
-  from mujoco import mjx  # pylint: disable=import-outside-toplevel
-  cfg = env.config
-  key = jax.random.PRNGKey(0)
-  proprio_size = sum(width for _, width in policy_io.proprio_layout(env.robot))
-
-  def one(clip, q_tgt, feats, q0, qd0):
-    state = env.reset_to(key, clip, 0, 0)
-    if start_pose is not None:
-      data = env._initial_data(q0, qd0)  # pylint: disable=protected-access
-      state = state.replace(pipeline_state=data, obs=env._observation(data, state.info["dance"], key))  # pylint: disable=protected-access
-    info = state.info["dance"]
-    obs = jnp.concatenate([state.obs[:proprio_size], feats[1]])
-
-    def body(carry, k):
-      data, info, obs = carry
-      action = policy(obs, key)[0]
-      target = env.joint_targets(q_tgt[k], action)
-      data = data.replace(ctrl=data.ctrl.at[env._act].set(target))  # pylint: disable=protected-access
-      data = jax.lax.fori_loop(0, cfg.n_substeps, lambda _, d: mjx.step(env.mjx_model, d), data)
-      info = info.replace(step=k, last_action=action)
-      proprio = env._observation(data, info, key)[:proprio_size]  # pylint: disable=protected-access
-      nxt = jnp.minimum(k + 1, feats.shape[0] - 1)
-      gravity = env._gravity(data)  # pylint: disable=protected-access
-      fallen = (env.fall_contact(data) | (jnp.arccos(jnp.clip(-gravity[2], -1.0, 1.0)) > cfg.tilt_limit_rad))
-      q = data.qpos[env._qadr]  # pylint: disable=protected-access
-      qd = data.qvel[env._dadr]  # pylint: disable=protected-access
-      return (data, info, jnp.concatenate([proprio, feats[nxt]])), (q, qd, fallen)
-
-    steps = jnp.arange(1, q_tgt.shape[0])
-    _, (q, qd, fallen) = jax.lax.scan(body, (state.pipeline_state, info, obs), steps)
-    return q, qd, fallen
-
+  Rollout p plays clip p of reference.scripted_table(q_target, features, latents) ([P, T + 1, ...]; latents, which
+  a latent-conditioned policy's env needs, [P, T + 1, 4, c]) through env's DanceEnv.step: at control step k (1..T)
+  the policy sees the proprioception after step k-1 and features[p, k], and the PD target is
+  env.joint_targets(q_target[p, k], action). Each starts on frame 0 of env.table's clip `clips_a`, or where given
+  on start_pose = (q0, qd0) [P, J]."""
+  from dfm_jax.learning import rollout as rollout_lib  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.reference import scripted_table  # pylint: disable=import-outside-toplevel
   if start_pose is None:
-    q0, qd0 = np.asarray(env.table.q_ref)[clips_a, 0], np.asarray(env.table.qvel_ref)[clips_a, 0]
-  else:
-    q0, qd0 = (np.asarray(x, np.float32) for x in start_pose)
-  q, qd, fallen = jax.jit(jax.vmap(one))(jnp.asarray(clips_a), jnp.asarray(q_target, jnp.float32),
-                                         jnp.asarray(features, jnp.float32), jnp.asarray(q0), jnp.asarray(qd0))
-  # Prepend step 0 (the reset state) so index k is control step k, like the references.
-  q0, qd0 = q0[:, None], qd0[:, None]
-  return (np.concatenate([q0, np.asarray(q)], 1), np.concatenate([qd0, np.asarray(qd)], 1),
-          np.concatenate([np.zeros((len(clips_a), 1), bool), np.asarray(fallen)], 1))
+    start_pose = (np.asarray(env.table.q_ref)[clips_a, 0], np.asarray(env.table.qvel_ref)[clips_a, 0])
+  first, steps = rollout_lib.rollout(env, policy, np.arange(len(q_target)), q_target.shape[1] - 1,
+                                     start_pose=start_pose, record=rollout_lib.joints_and_done,
+                                     table=scripted_table(q_target, features, latents))
+  with_start = lambda key: np.concatenate([first[key][:, None], steps[key]], axis=1)
+  return with_start("q"), with_start("qd"), with_start("done") > 0.5
 
 
 def _load(args):
@@ -309,8 +299,11 @@ def _load(args):
   names = pieces_lib.FEW_DANCES[args.robot] if args.tiny else motion.library_for(args.robot).dance_names()
   if args.motions:
     names = tuple(c.name for c in args.clips)
-  pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, args.policy[0] if args.policy else None, names,
-                                          args.robot)
+  policy = args.policy[0] if args.policy else None
+  if args.sim2sim and not args.tiny:  # The tiny pieces come with their bundle.
+    pieces = pieces_lib.load(False, args.pae, policy, args.bundle, names, args.robot)
+  else:
+    pieces = pieces_lib.load_without_bundle(args.tiny, args.pae, policy, names, args.robot)
   if args.tiny:
     from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
     spec = robots.load_robot(args.robot)
@@ -378,7 +371,8 @@ def main(argv=None) -> int:
   # Both DFM conditions in one batch: one compiled rollout.
   stacked = mjx_rollouts(env, pieces.policy, np.concatenate([refs[f"{n}/q_star"] for n in dfm_conditions]),
                          np.concatenate([_latent_features(refs[f"{n}/latents"]) for n in dfm_conditions]),
-                         np.concatenate([clips_a] * len(dfm_conditions)))
+                         np.concatenate([clips_a] * len(dfm_conditions)),
+                         latents=np.concatenate([refs[f"{n}/latents"] for n in dfm_conditions]))
   for i, name in enumerate(dfm_conditions):
     results[name] = tuple(x[i * len(pairs):(i + 1) * len(pairs)] for x in stacked)
   reference_level["hard_switch_raw_q_ref"] = _mean(window_metrics(derivative(refs["q_ref"], dt, axis=1), dt, start,
@@ -431,7 +425,7 @@ def _summary(metrics, reference_level, pairs, names, pieces, note, wall_s, dt, r
   }
 
 
-_FIG7_ORDER = ("deepmimic_hard_switch", "hard_switch", "latent_interpolation")
+_FIG7_ORDER = ("deepmimic_hard_switch", "hard_switch", "latent_interpolation", MUJOCO)
 
 
 def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, robot: str = robots.DEFAULT_ROBOT, index: int = 0,
@@ -445,14 +439,14 @@ def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, robot: str = robots
   for ax, name in zip(axes[0], order):
     qd = results[name][1][index]
     t = np.arange(qd.shape[0]) * dt
-    blend_end = ks * dt + (latent_blend_s() if name == "latent_interpolation" else 0.0)
+    blend_end = ks * dt + (latent_blend_s() if name.endswith("latent_interpolation") else 0.0)
     ax.axvspan(0, ks * dt, color="tab:blue", alpha=0.12, label=f"A: {names[a]}")
     if blend_end > ks * dt:
       ax.axvspan(ks * dt, blend_end, color="tab:purple", alpha=0.12, label="A -> B blend")
     ax.axvspan(blend_end, t[-1], color="tab:orange", alpha=0.12, label=f"B: {names[b]}")
     for j, label in zip(measured_indices(robot), MEASURED[robot].labels):
       ax.plot(t, qd[:, j], label=label)
-    ax.set_title(name.replace("_", " "))
+    ax.set_title(name.replace("_", " ").replace(":", ": "))
     ax.set_xlabel("time [s]")
   axes[0, 0].set_ylabel(f"{MEASURED[robot].group.replace('_', ' ')} joint velocity [rad/s]")
   for ax in axes[0]:  # A legend on every panel: each condition's shading differs.
@@ -613,6 +607,8 @@ def _scenario_metrics(q, qd, fallen, scen, seqs, dt, num_steps, robot) -> dict[s
   err = np.abs(q - seqs["played"]).mean(-1)
   m["tracking_mae"] = np.where(late.any(1), (err * late).sum(1) / np.maximum(late.sum(1), 1), np.nan)
   m["fell"] = fallen.any(1)
+  # A fall in the lead-in, before the command to switch, belongs to the source dance's start, not to the switch.
+  m["fell_before_switch"] = (fallen & (steps < np.where(is_switch, ks, 0)[:, None])).any(1)
   return m
 
 
@@ -622,8 +618,9 @@ def latent_blend_s() -> float:
 
 
 def _harder_summary(metrics: dict, scen: list[dict], robot: str) -> dict:
-  """Per condition and scenario group: falls (count), means of peak/RMS velocity and jerk of the measured joints (aibo:
-  the head) and of tracking MAE."""
+  """Per condition and scenario group: falls (count; falls_before_switch of them in the source dance's lead-in, before
+  the switch was commanded), means of peak/RMS velocity and jerk of the measured joints (aibo: the head) and of
+  tracking MAE."""
   kinds = np.array([s["kind"] for s in scen])
   aperiodic = np.array([s["aperiodic"] for s in scen])
   groups = {"switch": kinds == "switch", "switch_aperiodic": (kinds == "switch") & aperiodic,
@@ -640,18 +637,25 @@ def _harder_summary(metrics: dict, scen: list[dict], robot: str) -> dict:
       if not sel.any():
         continue
       out[cond][group] = {"count": int(sel.sum()), "falls": int(m["fell"][sel].sum()),
+                          "falls_before_switch": int(m["fell_before_switch"][sel].sum()),
                           **{k: float(np.nanmean(m[k][sel])) for k in keys}}
   return out
 
 
 def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   """The harder benchmark: see `harder_scenarios`; writes summary.json, per_scenario.csv, config.json and
-  fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one)."""
+  fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one); with --sim2sim also the
+  MuJoCo condition and the figure switch's GIF."""
   from dfm_jax.inference import bundle as bundle_lib  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning import live_reference  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.env import DanceEnv  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import build_reference_table  # pylint: disable=import-outside-toplevel
   spec = robots.load_robot(args.robot)
+  missing = [n for n in names if n not in pieces.bundle.dance_names] if args.sim2sim else []
+  if missing:  # Before any rollout runs or any file is written.
+    cli.fail(f"{pieces.sources.get('bundle', 'the bundle')}: lacks the dances {missing}; export it with all of them "
+             f"(python -m dfm_jax.experiments.export_bundle{robots.robot_flag(args.robot)} --out FILE.npz) or run "
+             "without --sim2sim")
   dt = spec.ctrl_dt
   num_steps = int(round(max(LEAD_S + args.seconds_after, args.tempo_seconds) / dt))
   t0 = time.time()
@@ -684,9 +688,12 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
     prefix = f"{label}:" if many else ""
     # Both conditions in one batch: the blended reference for every scenario, the hard switch for the switches.
     q_tgt = np.concatenate([seq_blend["q_star"], seq_hard["q_star"]])
-    feats = _latent_features(np.concatenate([seq_blend["latents"], seq_hard["latents"]]))
+    latents = np.concatenate([seq_blend["latents"], seq_hard["latents"]])
     pose = tuple(np.concatenate([seq_blend[k], seq_hard[k]]) for k in ("q0", "qd0"))
-    stacked = mjx_rollouts(env, policy, q_tgt, feats, np.zeros(len(q_tgt), int), start_pose=pose)
+    print(f"MJX: {label}, {len(q_tgt)} rollouts x {num_steps} steps (latent interpolation and hard switch)",
+          flush=True)
+    stacked = mjx_rollouts(env, policy, q_tgt, _latent_features(latents), np.zeros(len(q_tgt), int), start_pose=pose,
+                           latents=latents)
     n = len(scen)
     results[f"{prefix}latent_interpolation"] = tuple(x[:n] for x in stacked)
     valid[f"{prefix}latent_interpolation"], seqs_of[f"{prefix}latent_interpolation"] = everything, seq_blend
@@ -699,9 +706,14 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
     frame = seq_blend["tau"] * spec.motion_fps
     frame = np.mod(frame, table.num_frames)  # The clip phase DeepMimic trained with: frame of the 6 s clip.
     feats = policy_io.deepmimic_features(seq_blend["played"], frame, table.num_frames).astype(np.float32)
+    print(f"MJX: deepmimic, {len(scen)} rollouts x {num_steps} steps ({time.time() - t0:.0f} s so far)", flush=True)
     results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, deepmimic[0], seq_blend["played"], feats, clips0,
                                                     start_pose=(seq_blend["q0"], seq_blend["qd0"]))
     valid["deepmimic_hard_switch"], seqs_of["deepmimic_hard_switch"] = everything, seq_blend
+  if args.sim2sim:
+    mujoco = _mujoco_scenarios(pieces, names, scen, num_steps, seq_blend, configs[policies[0][0]])
+    results[MUJOCO], (mujoco_qpos, held) = mujoco[:3], mujoco[3:]
+    valid[MUJOCO], seqs_of[MUJOCO] = everything, seq_blend
   metrics, rows = {}, []
   for cond, (q, qd, fallen) in results.items():
     m = _scenario_metrics(q, qd, fallen, scen, seqs_of[cond], dt, num_steps, args.robot)
@@ -725,20 +737,59 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
       "figure_scenario": shown, "tiny_untrained": pieces.tiny, "note": note, "sources": pieces.sources,
       "wall_s": time.time() - t0,
   }
+  if args.sim2sim:  # Steps the exported controller held a safe pose on a fault (none: it danced throughout).
+    summary["mujoco_controller_held"] = {"steps": int(held.sum()), "scenarios": int((held > 0).sum())}
   pairs = [(s["a"], s["b"], s["switch_step"]) for s in scen]
   first = f"{policies[0][0]}:" if many else ""
   shown_results = {k[len(first):] if k.startswith(first) else k: v for k, v in results.items()
-                   if k.startswith(first) or k == "deepmimic_hard_switch"}
+                   if k.startswith(first) or k in ("deepmimic_hard_switch", MUJOCO)}
   _plot_fig7(args.out, shown_results, pairs, names, dt, args.robot, index=shown, filename="fig7_aperiodic_switch.png")
   atomic.write_csv(args.out / "per_scenario.csv", rows)
   atomic.write_json(args.out / "summary.json", summary)
+  if args.sim2sim:  # After the figures are safe on disk: rendering is the step most likely to fail.
+    summary.update(_switch_gif(args.out, mujoco_qpos[shown], seq_blend["q_star"][shown], names[scen[shown]["a"]],
+                               names[scen[shown]["b"]], args.robot, scen[shown]["switch_step"], dt))
+    atomic.write_json(args.out / "summary.json", summary)
   group = MEASURED[args.robot].group
-  shown_keys = {"falls": "falls", f"velocity_peak_{group}": f"peak_{group}_velocity_rad_s",
+  shown_keys = {"falls": "falls", "falls_before_switch": "falls_before_switch",
+                f"velocity_peak_{group}": f"peak_{group}_velocity_rad_s",
                 "tracking_mae": "tracking_mae_rad"}
   print(json.dumps({"robot": args.robot, "measured_joints": summary["measured_joints"],
                     **{c: {g: {label: v[k] for k, label in shown_keys.items()} for g, v in gs.items()}
                        for c, gs in summary["groups"].items()}}, indent=1))
   return 0
+
+
+def _mujoco_scenarios(pieces, names, scen, num_steps, seq_blend, env_config):
+  """(q, qd, fallen, qpos, held) of the exported controller (the first DFM policy's bundle) over the scenarios in
+  plain MuJoCo (`sim2sim.scenario_rollouts`), started from the MJX runs' start poses; the MJX side's tilt limit and
+  scene."""
+  from dfm_jax.experiments import sim2sim  # pylint: disable=import-outside-toplevel
+  t0 = time.time()
+  print(f"MuJoCo: {len(scen)} scenarios x {num_steps} steps through the exported controller", flush=True)
+  out = sim2sim.scenario_rollouts(pieces.bundle, env_config.scene_xml, names, scen, num_steps, seq_blend["q0"],
+                                  seq_blend["qd0"], env_config.tilt_limit_rad)
+  print(f"MuJoCo: done in {time.time() - t0:.0f} s", flush=True)
+  return out
+
+
+def _switch_gif(out: pathlib.Path, qpos: np.ndarray, q_star: np.ndarray, a: str, b: str, robot: str, switch_step: int,
+                dt: float, fps: float = 12.5, size: tuple[int, int] = (160, 120)) -> dict:
+  """{"gif": path} of the figure's switch in MuJoCo beside the reference it tracks (q* of the blended latents), from
+  0.5 s before the switch to 2 s after it, or {"gif_skipped": the one line with the fix} where no GL library is
+  installed."""
+  from dfm_jax import viz  # pylint: disable=import-outside-toplevel
+  try:
+    viz.gl.ensure_headless()
+  except viz.gl.RenderUnavailable as e:
+    print(f"GIF skipped: {e}")
+    return {"gif_skipped": str(e)}
+  shown = slice(max(switch_step - int(round(0.5 / dt)), 0), switch_step + int(round(2.0 / dt)))
+  frames = viz.render_rollout(qpos[shown], q_star[shown], fps=fps, size=size, source_fps=1.0 / dt, robot_name=robot,
+                              labels=("MuJoCo, exported controller", f"q*: {a} -> {b}"))
+  path = viz.write_gif(frames, out / f"switch_{a}_to_{b}_mujoco.gif", fps=fps)
+  print(f"GIF: {path}")
+  return {"gif": str(path)}
 
 
 def jax_tree_take(tree: dict) -> dict:

@@ -150,6 +150,14 @@ class _Playback:
     self.window[-1] = sample(self.clip, np.array([self.tau]))[0][0]
 
 
+def _number(value) -> float:
+  """A command's argument as a float; NaN where it is not a number at all (None, a string, a list)."""
+  try:
+    return float(value)
+  except (TypeError, ValueError, OverflowError):
+    return float("nan")
+
+
 def _finite(x, size: int) -> Optional[np.ndarray]:
   """`x` as a finite float64 vector of `size`, or None (missing, wrong shape, not numbers, NaN or inf)."""
   if x is None:
@@ -192,15 +200,22 @@ class DanceController:
     self.reset()
 
   # --- Commands (return CommandResult; never raise).
-  def play(self, name: str, speed: Optional[float] = None) -> CommandResult:
-    """Starts `name` at its beginning; if a dance is playing, blends from it over `transition_s`."""
+  def play(self, name: str, speed: Optional[float] = None, start_s: float = 0.0) -> CommandResult:
+    """Starts `name` at its beginning (or `start_s` s of dance time into it); if a dance is playing, blends from it
+    over `transition_s`."""
     if not isinstance(name, str) or name not in self._tracks:
       msg = f"unknown dance {name!r}; known: {', '.join(self._tracks)}"
       self._raise_fault("unknown_dance", msg)
       return CommandResult(False, msg)
+    start = _number(start_s)
+    if not np.isfinite(start):
+      msg = f"dance {name!r}: start_s {start_s!r} is not a finite number of seconds"
+      self._raise_fault("start_s_invalid", msg)
+      return CommandResult(False, msg)
     result = self.set_speed(self.command.speed if speed is None else speed)
     try:
-      new = _Playback(self._tracks[name], self.bundle.pae.window, self.dt, self.command.speed, spec=self.spec)
+      new = _Playback(self._tracks[name], self.bundle.pae.window, self.dt, self.command.speed, tau=start,
+                      spec=self.spec)
     except (ValueError, TypeError) as e:  # A track that is not a valid clip (NaN, out of limits): keep playing.
       msg = f"dance {name!r} cannot be played: {e}"
       self._raise_fault("dance_invalid", msg)
@@ -396,10 +411,7 @@ class DanceController:
     return True
 
   def _clamp(self, field: str, value, lo: float, hi: float, fallback: float) -> tuple[float, str]:
-    try:
-      v = float(value)
-    except (TypeError, ValueError):
-      v = float("nan")
+    v = _number(value)
     if not np.isfinite(v):
       msg = f"{field}: found {value!r}; expected a finite number in [{lo}, {hi}]; kept {fallback}"
       self._raise_fault(f"{field}_invalid", msg)

@@ -30,6 +30,7 @@ Choices (the issue left them open):
   action scale (config.GAZE_HEAD_ACTION_GAIN): with the legs' 0.25 rad the head could not reach a 0.5 rad command.
 """
 
+import copy
 from typing import Any, Optional
 
 import flax.struct
@@ -121,22 +122,13 @@ class DanceEnv(brax_base.Env):
     if config.live_reference and live is None:
       raise ValueError("DanceEnv: switch_rate_hz / tempo_change_rate_hz > 0 need live=live_reference.from_library("
                        "pae_model); or set env.switch_rate_hz=0 env.tempo_change_rate_hz=0")
-    if config.conditioning == "fld" and table.fld_starts.shape[0] == 0:
-      raise ValueError("DanceEnv: conditioning 'fld' needs a table built with conditioning 'fld' (fld_starts empty)")
-    if config.conditioning != "deepmimic" and table.channels == 0:
-      raise ValueError(f"DanceEnv: conditioning '{config.conditioning}' needs latents; the table has c = 0")
-    if config.conditioning == "fld" and table.fld_q_star.shape[2] < config.episode_length + 1:
-      raise ValueError(f"DanceEnv: FLD table covers {table.fld_q_star.shape[2]} steps; expected >= "
-                       f"episode_length + 1 = {config.episode_length + 1}")
+    _check_table(config, table)
     config = resolve_physics_impl(config)[0]  # "auto": Warp or JAX, as train.py says at start.
     self.config = config
     self.robot = config.spec
     if config.task == "gaze" and not self.robot.head_joints:
       raise ValueError(f"DanceEnv: task 'gaze' needs head joints; robot '{self.robot.name}' has none "
                        f"(robots/{self.robot.name}/robot.json: head_joints)")
-    if table.q_ref.shape[-1] != self.robot.num_joints:
-      raise ValueError(f"DanceEnv: the reference table has {table.q_ref.shape[-1]} joints; robot "
-                       f"'{self.robot.name}' has {self.robot.num_joints} (build the table from its clips)")
     if live is not None and live.qpos.shape[-1] != self.robot.num_joints:
       raise ValueError(f"DanceEnv: the live reference has {live.qpos.shape[-1]} joints; robot '{self.robot.name}' "
                        f"has {self.robot.num_joints} (build it from the robot's dances: "
@@ -210,23 +202,28 @@ class DanceEnv(brax_base.Env):
       start = jax.random.randint(key_start, (), 0, clip_length(self.table, clip))  # a clip's own frames, no padding.
     return self.reset_to(rng, clip, start, fld_start)
 
-  def reset_to(self, rng: jax.Array, clip: jax.Array, start: jax.Array, fld_start: jax.Array) -> brax_base.State:
+  def reset_to(self, rng: jax.Array, clip: jax.Array, start: jax.Array, fld_start: jax.Array,
+               pose: Optional[tuple[jax.Array, jax.Array]] = None) -> brax_base.State:
     """Deterministic reset to a given clip and start frame (evaluation uses it with start 0). Live reference:
-    `clip` is the live dance, started at frame `start` of its track at speed 1."""
+    `clip` is the live dance, started at frame `start` of its track at speed 1. `pose` = (q0, qd0) [J] each: the
+    joints start there instead of on the reference (a scripted start mid-motion)."""
     live = None
     if self.live is not None:
       live = live_reference.start(self.live, clip, jnp.asarray(start, jnp.float32) / self.robot.motion_fps, 1.0,
                                   self.config.ctrl_dt)
-    return self._reset_to(rng, clip, start, fld_start, live)
+    return self._reset_to(rng, clip, start, fld_start, live, pose)
 
   def _reset_to(self, rng: jax.Array, clip: jax.Array, start: jax.Array, fld_start: jax.Array,
-                live: Optional[live_reference.LiveState]) -> brax_base.State:
+                live: Optional[live_reference.LiveState],
+                pose: Optional[tuple[jax.Array, jax.Array]] = None) -> brax_base.State:
     clip, start, fld_start = (jnp.asarray(x, jnp.int32) for x in (clip, start, fld_start))
     q0 = self.table.q_ref[clip, start]
     qd0 = self.table.qvel_ref[clip, start]
     if live is not None:  # On the live dance's pose, one advance before the first target (as the table's s, s + 1).
       q0, qd0 = live_reference.sample_pose(self.live, live.dance, live.tau - live.speed * self.config.ctrl_dt)
       qd0 = qd0 * live.speed
+    if pose is not None:
+      q0, qd0 = pose
     data = self._initial_data(q0, qd0)
     rng, key_cmd = jax.random.split(rng)
     yaw_rate_cmd, head_cmd = self._sample_command(key_cmd)
@@ -330,6 +327,17 @@ class DanceEnv(brax_base.Env):
     return state.replace(pipeline_state=data, obs=obs, reward=jnp.where(finite, reward, 0.0),
                          done=done.astype(jnp.float32), metrics=metrics, info={**state.info, "dance": info})
 
+  def with_table(self, table: ReferenceTable) -> "DanceEnv":
+    """This env playing `table` instead of its own, with the same observation size; the table may be traced, so
+    that one compiled program serves every table of its shape (learning.rollout)."""
+    _check_table(self.config, table)
+    env = copy.copy(self)
+    env.table = table
+    if env.observation_size != self.observation_size:
+      raise ValueError(f"DanceEnv.with_table: the table (c = {table.channels} latent channels) gives observations "
+                       f"of {env.observation_size}; the env's are {self.observation_size}")
+    return env
+
   def joint_targets(self, q_star: jax.Array, action: jax.Array) -> jax.Array:
     """PD targets (policy_io.joint_targets): q* (residual mode) or the home pose, plus the per-joint action scale
     times the action, clipped to the joint limits."""
@@ -344,12 +352,15 @@ class DanceEnv(brax_base.Env):
     return self.table.q_star[info.clip, frame]
 
   def _reference_obs(self, info: DanceInfo) -> jax.Array:
-    """Reference part of the observation for the next target frame (start + step + 1), or the live reference's."""
+    """Reference part of the observation for the next target frame (start + step + 1), as a scripted table gives
+    it (reference.scripted_table), or the live reference's."""
     if info.live is not None:
       return policy_io.latent_features(info.live.latents.phase, info.live.latents.frequency,
                                        info.live.latents.amplitude, info.live.latents.offset, jnp)
     k = info.step + 1
     frame = frame_index(self.table, info.clip, info.start + k)
+    if self.table.features is not None:
+      return self.table.features[info.clip, frame]
     if self.config.conditioning == "deepmimic":
       return policy_io.deepmimic_features(self.table.q_ref[info.clip, frame], frame, self.table.num_frames, jnp)
     if self.config.conditioning == "fld":
@@ -376,6 +387,10 @@ class DanceEnv(brax_base.Env):
     x, y = c * fwd[0] + s * fwd[1], -s * fwd[0] + c * fwd[1]
     # Angles in the head's own chain order (pitch, then yaw on the pitched head): f = (cy cp, sy, cy sp).
     return jnp.stack([jnp.arctan2(fwd[2], x), jnp.arctan2(y, jnp.hypot(x, fwd[2]))])
+
+  def joint_state(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+    """Joint positions and velocities [J] each, in the robot's joint order."""
+    return data.qpos[self._qadr], data.qvel[self._dadr]
 
   def yaw_rate(self, data: mjx.Data) -> jax.Array:
     """Trunk angular velocity about the body z axis (free-joint qvel[3:6] is already in the body frame)."""
@@ -433,6 +448,26 @@ class DanceEnv(brax_base.Env):
         "feet_air_time": rewards.feet_air_time(air_time, first_contact, self.config.air_time_threshold_s),
     }
     return terms, air_time * ~contact_filt
+
+
+def _check_table(config: DanceEnvConfig, table: ReferenceTable) -> None:
+  """Raises ValueError where `table` cannot serve an env of `config` (its conditioning, episode and robot)."""
+  if config.conditioning == "fld" and table.fld_starts.shape[0] == 0:
+    raise ValueError("DanceEnv: conditioning 'fld' needs a table built with conditioning 'fld' (fld_starts empty)")
+  if config.conditioning != "deepmimic" and table.channels == 0:
+    raise ValueError(f"DanceEnv: conditioning '{config.conditioning}' needs latents; the table has c = 0")
+  if config.conditioning == "fld" and table.fld_q_star.shape[2] < config.episode_length + 1:
+    raise ValueError(f"DanceEnv: FLD table covers {table.fld_q_star.shape[2]} steps; expected >= "
+                     f"episode_length + 1 = {config.episode_length + 1}")
+  spec = config.spec
+  if table.q_ref.shape[-1] != spec.num_joints:
+    raise ValueError(f"DanceEnv: the reference table has {table.q_ref.shape[-1]} joints; robot "
+                     f"'{spec.name}' has {spec.num_joints} (build the table from its clips)")
+  if table.features is not None:
+    width = sum(w for _, w in policy_io.reference_layout(config.conditioning, table.channels, spec))
+    if table.features.shape[-1] != width:
+      raise ValueError(f"DanceEnv: the scripted table's features are {table.features.shape[-1]} wide; conditioning "
+                       f"'{config.conditioning}' (c = {table.channels}) observes {width} (policy_io.reference_layout)")
 
 
 def _is_data(x: Any) -> bool:

@@ -13,6 +13,8 @@ control step at 8192 envs on an H100, far more than the physics).
   (a loop continues, a non-looping clip holds its last frame), so every padded frame equals what `frame_index` reads
   for it. `length` [N] carries each T_i; `frame_index` wraps and holds at T_i, so the env never leaves a clip's own
   frames, and `valid_mask` [N, T] masks the padding out of metrics.
+- A scripted table (`scripted_table`, the transition experiment's) holds one rollout's per-step reference per clip
+  and the observation's reference `features` [N, T, F] as given, which the env then reads instead of computing them.
 """
 
 import types
@@ -41,6 +43,7 @@ class ReferenceTable:
   fld_q_star: jax.Array  # [N, S, L, J]
   fld_latents0: jax.Array  # [N, S, 4, c]: phase, frequency, amplitude, offset at the start frame
   length: Optional[jax.Array] = None  # [N] int32 frames of each clip before padding (None: all num_frames)
+  features: Optional[jax.Array] = None  # [N, T, F] reference features as scripted (None: from q_ref or the latents)
 
   @property
   def num_clips(self) -> int:
@@ -77,6 +80,29 @@ def pad_index(length: int, num_frames: int, loop: bool) -> np.ndarray:
   """Source frame of each of num_frames padded frames: a loop continues, a non-looping clip holds its last frame."""
   t = np.arange(num_frames)
   return np.mod(t, length) if loop else np.minimum(t, length - 1)
+
+
+def scripted_table(q_star: Any, features: Any, latents: Optional[Any] = None) -> ReferenceTable:
+  """A table whose clip p is rollout p's scripted reference, frame k for control step k: the PD targets' q*
+  [P, T, J] and the reference features [P, T, F] the policy observes (policy_io.latent_features or
+  deepmimic_features, computed by the caller), with the latents [P, T, 4, c] (phase, frequency, amplitude, offset)
+  they come from, which size a latent-conditioned observation (None: c = 0, DeepMimic). q_ref is q*, the clips hold
+  their last frame and have no velocities, so their rollouts start on a pose of their own (DanceEnv.reset_to).
+  The features are taken as given because DeepMimic's clip phase follows the script (the switched clips, the played
+  dance time), which no frame of this table gives, and NumPy's sin and cos differ from XLA's in the last bit."""
+  q_star = jnp.asarray(q_star, jnp.float32)
+  features = jnp.asarray(features, jnp.float32)
+  p, t, j = q_star.shape
+  lat = jnp.zeros((p, t, 4, 0), jnp.float32) if latents is None else jnp.asarray(latents, jnp.float32)
+  if features.shape[:2] != (p, t) or lat.shape[:3] != (p, t, 4):
+    raise ValueError(f"scripted_table: q_star {q_star.shape}, features {features.shape}, latents {lat.shape}; "
+                     f"expected [{p}, {t}, ...] each and latents [{p}, {t}, 4, c]")
+  c = lat.shape[-1]
+  return ReferenceTable(q_ref=q_star, qvel_ref=jnp.zeros_like(q_star), q_star=q_star, phase=lat[:, :, 0],
+                        frequency=lat[:, :, 1], amplitude=lat[:, :, 2], offset=lat[:, :, 3],
+                        loop=jnp.zeros((p,), bool), fld_starts=jnp.zeros((0,), jnp.int32),
+                        fld_q_star=jnp.zeros((p, 0, 1, j)), fld_latents0=jnp.zeros((p, 0, 4, c)),
+                        length=jnp.full((p,), t, jnp.int32), features=features)
 
 
 def _default_representation() -> Any:

@@ -116,7 +116,7 @@ def quality_warning(names: Sequence[str], maes: Sequence[float], baseline_mae: f
   if not bad:
     return None
   listed = ", ".join(f"{n} {m:.3f} rad ({m / baseline_mae:.1f}x)" for n, m in bad)
-  flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
+  flag = robots.robot_flag(robot)
   return (f"warning: the representation reconstructs {len(bad)} of {len(names)} clips more than {factor:g}x worse "
           f"than its own training clips ({baseline_mae:.3f} rad): {listed}. A policy conditioned on its latents can "
           f"only follow the reconstruction; fine-tune it first (encode{flag} --motions ... --finetune) or train it on "

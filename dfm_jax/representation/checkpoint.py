@@ -128,7 +128,7 @@ def load_committed(name: str, robot: str = robots.DEFAULT_ROBOT) -> PAEModel:
   folder = committed_dir(robot)
   path = folder / name
   if not (path / _CONFIG).exists():
-    flag = "" if robot == robots.DEFAULT_ROBOT else f" --robot {robot}"
+    flag = robots.robot_flag(robot)
     raise FileNotFoundError(
         f"No committed {name!r} PAE model at {path}. Create both with (GPU, a few minutes): "
         f"python -m dfm_jax.experiments.encode{flag} --out runs/encode --save-models {folder}")

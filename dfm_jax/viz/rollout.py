@@ -7,9 +7,7 @@ compares against, all at the 100 Hz control rate.
 """
 
 import dataclasses
-import functools
 import pathlib
-from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -17,10 +15,10 @@ import numpy as np
 
 from dfm_jax import robot, robots
 from dfm_jax.learning import policy as policy_lib
+from dfm_jax.learning import rollout as rollout_lib
 from dfm_jax.learning.env import DanceEnv
 from dfm_jax.learning.reference import ReferenceTable, frame_index
 
-Policy = Callable[[jax.Array, jax.Array], tuple[jax.Array, Any]]
 TRAIN_COMMAND = "make train-dance  (python -m dfm_jax.experiments.train_dance --out runs/train-dance)"
 
 
@@ -57,7 +55,8 @@ def load_committed_policy(name: str = "dfm", robot: str = robots.DEFAULT_ROBOT):
   return policy_lib.load_policy(folder)
 
 
-def untrained_policy(observation_size: int, seed: int = 0, hidden: tuple[int, ...] = (32, 32)) -> Policy:
+def untrained_policy(observation_size: int, seed: int = 0,
+                     hidden: tuple[int, ...] = (32, 32)) -> rollout_lib.Policy:
   """A freshly initialised brax PPO policy (deterministic mean action): what the pipeline looks like untrained."""
   from brax.training.agents.ppo import networks as ppo_networks  # pylint: disable=import-outside-toplevel
   networks = policy_lib.network_factory(hidden)(observation_size, robot.NUM_JOINTS)
@@ -65,21 +64,13 @@ def untrained_policy(observation_size: int, seed: int = 0, hidden: tuple[int, ..
   return ppo_networks.make_inference_fn(networks)((None, params), deterministic=True)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "policy", "num_steps"))
-def _scan(env: DanceEnv, policy: Policy, clip: jax.Array, start: jax.Array, key: jax.Array, num_steps: int):
-  key_reset, key_policy = jax.random.split(key)
-  state = env.reset_to(key_reset, clip, start, jnp.int32(0))
-
-  def step(carry, key_step):
-    action, _ = policy(carry.obs, key_step)
-    nxt = env.step(carry, action)
-    return nxt, (nxt.pipeline_state.qpos, nxt.reward, nxt.done)
-
-  _, (qpos, reward, done) = jax.lax.scan(step, state, jax.random.split(key_policy, num_steps))
-  return jnp.concatenate([state.pipeline_state.qpos[None], qpos]), reward, done
+def _record(env: DanceEnv, state) -> dict[str, jax.Array]:
+  """What a viewing rollout keeps of each state: qpos, reward and done."""
+  del env
+  return {"qpos": state.pipeline_state.qpos, "reward": state.reward, "done": state.done}
 
 
-def rollout(env: DanceEnv, policy: Policy, clip: int = 0, num_steps: int = 300, start: int = 0,
+def rollout(env: DanceEnv, policy: rollout_lib.Policy, clip: int = 0, num_steps: int = 300, start: int = 0,
             seed: int = 0) -> Rollout:
   """Runs `num_steps` control steps of `policy` on clip `clip` of the env's table from frame `start`."""
   table: ReferenceTable = env.table
@@ -87,11 +78,11 @@ def rollout(env: DanceEnv, policy: Policy, clip: int = 0, num_steps: int = 300, 
     raise ValueError(f"rollout: clip {clip} not in the table's {table.num_clips} clips")
   if num_steps < 1:
     raise ValueError(f"rollout: num_steps {num_steps}; expected >= 1")
-  qpos, reward, done = _scan(env, policy, jnp.int32(clip), jnp.int32(start), jax.random.PRNGKey(seed), num_steps)
+  first, steps = rollout_lib.rollout(env, policy, [clip], num_steps, starts=[start], record=_record, seed=seed)
   frames = frame_index(table, jnp.int32(clip), start + jnp.arange(num_steps + 1))
-  return Rollout(qpos=np.asarray(qpos), q_ref=np.asarray(table.q_ref[clip, frames]),
-                 q_star=np.asarray(table.q_star[clip, frames]), reward=np.asarray(reward), done=np.asarray(done),
-                 fps=1.0 / env.config.ctrl_dt)
+  return Rollout(qpos=np.concatenate([first["qpos"], steps["qpos"][0]]),
+                 q_ref=np.asarray(table.q_ref[clip, frames]), q_star=np.asarray(table.q_star[clip, frames]),
+                 reward=steps["reward"][0], done=steps["done"][0], fps=1.0 / env.config.ctrl_dt)
 
 
 def transition_table(model, clip_a, clip_b, switch_s: float, rep=None, duration_s: float | None = None

@@ -118,6 +118,8 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
              --time-limit $(( $(left) - ${HMARGIN:-30} )) ${HTRAIN_ARGS:-} > "$OUT/train_h_$mode.log" 2>&1 &
          done
          wait; for mode in ${MODES:-dfm fld}; do echo "--- $mode"; tail -8 "$OUT/train_h_$mode.log"; done ;;
+    bench-scaling) timeout $(left) python3 -m dfm_jax.experiments.bench_scaling --out "$RUNS/scaling" ${SCALING_ARGS:-} 2>&1 | tee "$OUT/scaling.log" | tail -30 ;;
+    transitions) timeout $(left) python3 -m dfm_jax.experiments.transitions --out "$RUNS/transitions" ${TRANSITIONS_ARGS:-} 2>&1 | tee "$OUT/transitions.log" | tail -30 ;;
     evaluate) timeout $(left) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;
     *) echo "unknown step $s" ;;
   esac
