@@ -12,8 +12,14 @@ single source; each robot's README gives every number's source, and each robot's
    "joints": [{"name": str, "range": [lo, hi], "speed_limit": rad/s, "home": rad, "kp": N*m/rad, "kv": N*m*s/rad,
                "mirror": joint, "mirror_sign": 1 | -1}, ...],
    "reward_scales": {term: scale, ...},   (optional: where the robot's differ from DFM Table III's, which are aibo's)
-   "imu_filter": {"time_constant_s": s, "accel_tolerance": fraction of g, "start": "first_reading" | "upright"}}
+   "imu_filter": {"time_constant_s": s, "accel_tolerance": fraction of g, "start": "first_reading" | "upright"},
                                           (optional, each key too: the runtime's gravity filter, inference/imu.py)
+   "figures": {"dance": dance, "speed_dance": dance, "reconstruction_joints": [joint, ...],
+               "tracking_joints": [joint, ...], "paper_table_iv": str, "joint_groups": {group: [joint, ...], ...},
+               "gaze_joints": [joint, ...], "transition": {"group": str, "joints": [joint, ...], "labels": [str, ...]},
+               "sim2sim_dances": [dance, ...], "sim2sim_joints": [joint, ...], "demo_dances": [dance, ...],
+               "demo_transition": [dance A, dance B], "few_dances": [dance, ...]}}
+                                          (optional, each key too: what the experiments' figures show, FigureSpec)
 """
 
 import dataclasses
@@ -31,10 +37,16 @@ ROBOT_FILE = "robot.json"
 
 _TOP_FIELDS = ("name", "mjcf", "scene", "range_unit", "sim_dt", "ctrl_dt", "motion_fps", "trunk_body", "imu_site",
                "feet", "fall_geoms", "head_joints", "joints")
-_OPTIONAL_FIELDS = ("reward_scales", "imu_filter")
+_OPTIONAL_FIELDS = ("reward_scales", "imu_filter", "figures")
 IMU_FILTER_FIELDS = ("time_constant_s", "accel_tolerance", "start")  # = imu.GravityFilterConfig's fields.
 IMU_FILTER_STARTS = ("first_reading", "upright")
 _JOINT_FIELDS = ("name", "range", "speed_limit", "home", "kp", "kv", "mirror", "mirror_sign")
+# The dance fields of `figures`, each with how many of the library's first dances stand in when robot.json omits it.
+FIGURE_DANCES = {"dance": 1, "speed_dance": 1, "sim2sim_dances": 4, "demo_dances": 3, "demo_transition": 2,
+                 "few_dances": 3}
+# The joint-list fields of `figures`, each with how many of the first joints stand in when robot.json omits it.
+_FIGURE_JOINTS = {"reconstruction_joints": 3, "tracking_joints": 3, "gaze_joints": 4, "sim2sim_joints": 2}
+_FIGURE_FIELDS = (*FIGURE_DANCES, *_FIGURE_JOINTS, "paper_table_iv", "joint_groups", "transition")
 _RANGE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 
 
@@ -46,6 +58,55 @@ def _read_only(values, dtype) -> np.ndarray:
   arr = np.array(values, dtype=dtype)
   arr.setflags(write=False)
   return arr
+
+
+@dataclasses.dataclass(frozen=True)
+class MeasuredJoints:
+  """The joints whose velocity and jerk the transition experiment measures and its Fig. 7 shows."""
+  group: str  # Their pooled metrics' name: velocity_peak_<group>, summary.json's peak_<group>_velocity.
+  joints: tuple[str, ...]  # Names from the robot's joint_names; each also gets metrics of its own.
+  labels: tuple[str, ...]  # Fig. 7's legend, one per joint.
+
+
+@dataclasses.dataclass(frozen=True)
+class FigureSpec:
+  """What the experiments' figures and default runs show of one robot (robot.json's optional `figures`), so that a
+  new robot needs no code for them. A field that robot.json leaves out takes the default in brackets. An empty dance
+  field stands for the first dances of the robot's motion library, which `dfm_jax.motion.figure_dances` resolves and
+  checks at use time (the library is code, and the motion package imports this module).
+
+  Attributes:
+    reconstruction_joints: Fig. 4's joints of the representation and of the demo's policy [the first 3 joints].
+    tracking_joints: the joints of evaluate's tracking figure [the first 3 joints].
+    gaze_joints: the joints under the head pitch in task_eval's gaze figure, Fig. 10 [the first 4 joints].
+    sim2sim_joints: the joints of sim2sim's figure [the first 2 joints].
+    joint_groups: (group, joint names) pairs of task_eval's per-group imitation MAE [one group 'all', every joint].
+    transition: the transition experiment's measured joints (MeasuredJoints), also the demo's Fig. 7 [the head
+      joints as group 'head'; without head joints the first 2 joints as group 'measured'; labels: the joint names].
+    dance: the clip of Fig. 4 (encode and demo: reconstruction; evaluate: tracking) and of task_eval's Figs. 8-10
+      [the library's first dance].
+    speed_dance: the clip of Fig. 6, frequency vs playback speed (encode, demo) [the library's first dance].
+    sim2sim_dances: the dances sim2sim runs without --dances [the library's first 4].
+    demo_dances: the clips the demo shows without --dances [the library's first 3].
+    demo_transition: the demo's transition, dances A and B [the library's first 2].
+    few_dances: the dances of the tiny untrained bundles and of latency's random full-size one [the library's first
+      3].
+    paper_table_iv: the paper's Table IV line that evaluate's mae.md quotes for comparison [none].
+  """
+
+  reconstruction_joints: tuple[str, ...]
+  tracking_joints: tuple[str, ...]
+  gaze_joints: tuple[str, ...]
+  sim2sim_joints: tuple[str, ...]
+  joint_groups: tuple[tuple[str, tuple[str, ...]], ...]
+  transition: MeasuredJoints
+  dance: str = ""
+  speed_dance: str = ""
+  sim2sim_dances: tuple[str, ...] = ()
+  demo_dances: tuple[str, ...] = ()
+  demo_transition: tuple[str, ...] = ()
+  few_dances: tuple[str, ...] = ()
+  paper_table_iv: str = ""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -71,6 +132,7 @@ class RobotSpec:
       paper's torque cost, tuned for a 1.6 kg quadruped, would outweigh the imitation reward of a 24 kg biped.
     imu_filter: (field, value) pairs that replace the gravity filter's defaults (`GravityFilterConfig.for_robot`):
       a biped's foot impacts shake its accelerometer far more than a dancing quadruped's steps.
+    figures: what the experiments' figures show of this robot (FigureSpec), data so that a new robot needs no code.
   """
 
   name: str
@@ -93,6 +155,7 @@ class RobotSpec:
   motion_fps: float
   mjcf: pathlib.Path
   scene: pathlib.Path
+  figures: FigureSpec
   reward_scales: tuple[tuple[str, float], ...] = ()
   imu_filter: tuple[tuple[str, float | str], ...] = ()
 
@@ -174,6 +237,60 @@ def _imu_filter(path, value) -> tuple[tuple[str, float | str], ...]:
   return tuple(pairs)
 
 
+def _some_names(path, field, value) -> tuple[str, ...]:
+  names = _names(path, field, value)
+  if not names:
+    raise _fail(path, field, value, "expected at least one name; leave the field out for its default")
+  return names
+
+
+def _joints_of(path, field, value, joints: tuple[str, ...]) -> tuple[str, ...]:
+  names = _some_names(path, field, value)
+  for name in names:
+    if name not in joints:
+      raise _fail(path, field, name, f"expected joint names from 'joints' ({', '.join(joints)})")
+  return names
+
+
+def _transition(path, value, joints: tuple[str, ...]) -> MeasuredJoints:
+  _check_keys(path, "figures.transition", value, ("group", "joints"), ("labels",))
+  measured = _joints_of(path, "figures.transition.joints", value["joints"], joints)
+  labels = value.get("labels", list(measured))
+  if (not isinstance(labels, list) or len(labels) != len(measured)
+      or not all(isinstance(label, str) and label for label in labels)):
+    raise _fail(path, "figures.transition.labels", labels,
+                f"expected one non-empty label per joint of figures.transition.joints ({len(measured)})")
+  return MeasuredJoints(_text(path, "figures.transition.group", value["group"]), measured, tuple(labels))
+
+
+def _figures(path, value, joints: tuple[str, ...], head: tuple[str, ...]) -> FigureSpec:
+  if not isinstance(value, dict):
+    raise _fail(path, "figures", value, f"expected an object with some of {', '.join(_FIGURE_FIELDS)}")
+  _check_keys(path, "figures", value, (), _FIGURE_FIELDS)
+  found = {}
+  for field in FIGURE_DANCES:
+    if field in value:
+      parse = _text if FIGURE_DANCES[field] == 1 else _some_names
+      found[field] = parse(path, f"figures.{field}", value[field])
+  if "demo_transition" in found and len(found["demo_transition"]) != 2:
+    raise _fail(path, "figures.demo_transition", value["demo_transition"], "expected two dances, [A, B]")
+  for field, count in _FIGURE_JOINTS.items():
+    found[field] = _joints_of(path, f"figures.{field}", value[field], joints) if field in value else joints[:count]
+  if "paper_table_iv" in value:
+    found["paper_table_iv"] = _text(path, "figures.paper_table_iv", value["paper_table_iv"])
+  groups = value.get("joint_groups", {"all": list(joints)})
+  if not isinstance(groups, dict) or not groups:
+    raise _fail(path, "figures.joint_groups", groups, "expected an object of group -> joint names, e.g. "
+                "{\"head\": [\"head_pitch\", \"head_yaw\"]}")
+  found["joint_groups"] = tuple((_text(path, "figures.joint_groups", group),
+                                 _joints_of(path, f"figures.joint_groups.{group}", names, joints))
+                                for group, names in groups.items())
+  first = joints[:2]
+  default = MeasuredJoints("head", head, head) if head else MeasuredJoints("measured", first, first)
+  found["transition"] = _transition(path, value["transition"], joints) if "transition" in value else default
+  return FigureSpec(**found)
+
+
 def _parse_joints(path: pathlib.Path, joints: Any, scale: float) -> dict[str, np.ndarray | tuple]:
   if not isinstance(joints, list) or not joints:
     raise _fail(path, "joints", joints, "expected a non-empty list of joint objects")
@@ -248,6 +365,7 @@ def parse_robot(path: pathlib.Path, raw: Any) -> RobotSpec:
       head_joints=head, trunk_body=_text(path, "trunk_body", raw["trunk_body"]),
       imu_site=_text(path, "imu_site", raw["imu_site"]), sim_dt=sim_dt, ctrl_dt=ctrl_dt,
       motion_fps=_number(path, "motion_fps", raw["motion_fps"], positive=True), **files,
+      figures=_figures(path, raw.get("figures", {}), joints["joint_names"], head),
       reward_scales=_reward_scales(path, raw["reward_scales"]) if "reward_scales" in raw else (),
       imu_filter=_imu_filter(path, raw["imu_filter"]) if "imu_filter" in raw else ())
 

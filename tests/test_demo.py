@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from dfm_jax import robots
 from dfm_jax.viz import gl
 
 
@@ -48,7 +49,8 @@ def test_demo_shows_a_motion_set_and_refuses_bad_input(tmp_path, capsys):
   assert [c.name for c in clips] == ["gait", "hop"] and [c.name for c in pair] == ["gait", "hop"]
   assert [c.num_frames for c in clips] == [148, 120]
   one = demo.parse_args(["--motions", str(folder / "gait.npz"), "--out", str(tmp_path / "o")])
-  assert [c.name for c in demo.demo_clips(one)[1]] == list(demo.TRANSITION["aibo"])  # A set of one: the library's pair.
+  pair = robots.load_robot("aibo").figures.demo_transition
+  assert [c.name for c in demo.demo_clips(one)[1]] == list(pair)  # A set of one: the robot's pair.
   for argv, message in [(["--motions", str(folder), "--dances", "head_bob"], "expected no --dances"),
                         (["--extend", "hold"], "only with --motions"),
                         (["--models-dir", str(tmp_path / "nowhere")], "no PAE model at"),
@@ -69,8 +71,9 @@ def test_demo_takes_the_robot(tmp_path, capsys):
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
   args = demo.parse_args(["--robot", "mit_humanoid", "--out", str(tmp_path / "o")])
   clips, pair = demo.demo_clips(args)
-  assert [c.name for c in clips] == list(demo.DEFAULT_DANCES["mit_humanoid"])
-  assert [c.name for c in pair] == list(demo.TRANSITION["mit_humanoid"])
+  figures = robots.load_robot("mit_humanoid").figures
+  assert [c.name for c in clips] == list(figures.demo_dances)
+  assert [c.name for c in pair] == list(figures.demo_transition)
   assert all(c.robot.name == "mit_humanoid" and c.qpos.shape[1] == 18 for c in clips + list(pair))
   for argv, message in [(["--policy", str(policy_lib.committed_dir() / "dfm")], "trained for robot 'aibo'"),
                         (["--dances", "head_bob"], "unknown ['head_bob']")]:

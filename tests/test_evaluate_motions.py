@@ -40,3 +40,13 @@ def test_motion_flags_and_bad_sets_are_refused(tmp_path, capsys):
   assert e.value.code == 2
   assert "set: field 'folder': found no .npz or .csv files" in capsys.readouterr().err
   assert not (tmp_path / "o").exists()
+
+
+def test_a_policy_trained_with_switches_is_evaluated_on_whole_clips():
+  """Table IV plays each clip whole: a policy trained with dance switches, tempo changes, noise and Warp physics is
+  evaluated without any of them (its env would otherwise need a live reference that evaluation does not build)."""
+  from dfm_jax.learning.config import DanceEnvConfig
+  trained = DanceEnvConfig(switch_rate_hz=0.5, tempo_change_rate_hz=0.3, noise_level=1.0, physics_impl="warp")
+  cfg = evaluate.evaluation_config(trained, 600)
+  assert not cfg.live_reference and cfg.noise_level == 0.0 and cfg.physics_impl == "jax"
+  assert cfg.episode_length == 599 and cfg.conditioning == trained.conditioning

@@ -89,7 +89,7 @@ def _gaits_in_mujoco(bundle_path: str, tilt_limit: float) -> dict:
   aibo's (the runtime's defaults), each as sim2sim's MuJoCo side from the env's reset state."""
   b = bundle_lib.load_bundle(bundle_path)
   tracks = {t.name: t for t in b.dances}
-  runs = [(d, d, None, 500) for d in sim2sim.DEFAULT_DANCES[HUMANOID]] + [
+  runs = [(d, d, None, 500) for d in robots.load_robot(HUMANOID).figures.sim2sim_dances] + [
       ("jog_1.2 aibo filter", "jog_1.2", runtime.RuntimeConfig(), 150)]
   out = {}
   for label, dance, config, steps in runs:
@@ -113,7 +113,7 @@ def test_humanoid_gravity_estimate_keeps_its_default_gaits_up_for_5_s(humanoid_b
   assert done.returncode == 0, done.stderr
   runs = json.loads(done.stdout.strip().splitlines()[-1])
   assert runs.pop("jog_1.2 aibo filter")[0], "the check no longer tells the two filters apart"
-  assert sorted(runs) == sorted(sim2sim.DEFAULT_DANCES[HUMANOID])
+  assert sorted(runs) == sorted(robots.load_robot(HUMANOID).figures.sim2sim_dances)
   for dance, (fell, gravity_error) in runs.items():
     assert not fell and gravity_error < 0.05, (dance, fell, gravity_error)
 

@@ -87,6 +87,15 @@ def _set(path: str, value):
     ("name", "dog", "expected 'aibo', the folder's name"),
     ("reward_scales", {"torque": "small"}, "field 'reward_scales.torque': found 'small'; expected a finite number"),
     ("reward_scales", [-1e-5], "field 'reward_scales'"),
+    ("figures/tracking_joints", ["RR_knee", "tail"],
+     "field 'figures.tracking_joints': found 'tail'; expected joint names from 'joints' (FL_hip_pitch, FL_hip_roll"),
+    ("figures/joint_groups", {"head": ["head_pitch", "neck"]}, "field 'figures.joint_groups.head': found 'neck'"),
+    ("figures/transition", {"group": "head", "joints": ["head_pitch"], "labels": ["HP", "HY"]},
+     "field 'figures.transition.labels'"),
+    ("figures/transition", {"group": "head", "joints": ["jaw"]}, "field 'figures.transition.joints': found 'jaw'"),
+    ("figures/demo_transition", ["head_bob"], "field 'figures.demo_transition'"),
+    ("figures/gaze_joints", [], "expected at least one name"),
+    ("figures/colour", "white", "field 'figures.colour': found 'an unknown field'"),
 ])
 def test_bad_robot_json_names_file_field_and_fix(tmp_path, path, value, message):
   root = _edited_copy(tmp_path, _set(path, value) if path != "colour" else lambda raw: None)
@@ -132,3 +141,49 @@ def test_every_config_for_a_robot_trains_with_its_reward_scales():
   walking = config.curriculum_env_config(humanoid, "locomotion").reward_scales
   assert (walking.yaw_rate_tracking, walking.torque) == (1.0, -1e-5)  # Table III column 2 over the robot's costs
   assert config.curriculum_env_config(config.DanceEnvConfig(), "gaze").reward_scales == config.RewardScales.gaze()
+
+
+def test_committed_figures_are_the_experiments_choices(aibo):
+  from dfm_jax import motion  # pylint: disable=import-outside-toplevel
+  assert aibo.figures.transition == robots.MeasuredJoints("head", ("head_pitch", "head_yaw"), ("HP", "HY"))
+  assert [(g, [aibo.joint_index(n) for n in names]) for g, names in aibo.figures.joint_groups] == [
+      ("front_legs", list(range(6))), ("rear_legs", list(range(6, 12))), ("head", [12, 13])]
+  assert aibo.figures.tracking_joints == ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")
+  assert aibo.figures.gaze_joints == ("FL_hip_pitch", "FL_hip_roll", "FL_knee", "head_pitch")
+  assert aibo.figures.paper_table_iv == "Paper (hardware): FLD 0.132, DFM 0.094."
+  assert (motion.figure_dance("aibo"), motion.figure_dance("aibo", "speed_dance")) == ("rear_leg_alternate", "head_bob")
+  assert motion.figure_dances("aibo", "demo_transition") == ("head_bob", "side_sway")
+  humanoid = robots.load_robot("mit_humanoid")
+  assert dict(humanoid.figures.joint_groups) == {"legs": humanoid.joint_names[:10], "arms": humanoid.joint_names[10:]}
+  assert humanoid.figures.transition.joints == ("left_hip_pitch", "left_knee")
+  assert humanoid.figures.transition.group == "left_leg"
+  assert motion.figure_dances("mit_humanoid", "sim2sim_dances") == ("walk_0.6", "jog_1.2", "side_left_0.2",
+                                                                     "turn_left_0.4")
+
+
+def test_figures_left_out_take_the_defaults(tmp_path):
+  from dfm_jax import motion  # pylint: disable=import-outside-toplevel
+  spec = robots.load_robot("aibo", _edited_copy(tmp_path, _set("figures", KeyError)))
+  figures, names = spec.figures, spec.joint_names
+  assert (figures.reconstruction_joints, figures.tracking_joints, figures.gaze_joints, figures.sim2sim_joints) == (
+      names[:3], names[:3], names[:4], names[:2])
+  assert figures.joint_groups == (("all", names),) and figures.paper_table_iv == ""
+  assert figures.transition == robots.MeasuredJoints("head", spec.head_joints, spec.head_joints)
+  library = motion.library_for("aibo").dance_names()
+  assert motion.figure_dance(spec) == library[0] and motion.figure_dances(spec, "sim2sim_dances") == library[:4]
+  assert motion.figure_dances(spec, "demo_transition") == library[:2]
+  headless = robots.load_robot("aibo", _edited_copy(tmp_path / "headless", lambda raw: raw.update(
+      head_joints=[], figures={"dance": "head_bob"})))
+  assert headless.figures.transition == robots.MeasuredJoints("measured", names[:2], names[:2])
+  assert headless.figures.dance == "head_bob" and headless.figures.few_dances == ()
+
+
+def test_an_unknown_figure_dance_names_the_field(tmp_path):
+  from dfm_jax import motion  # pylint: disable=import-outside-toplevel
+  root = _edited_copy(tmp_path, _set("figures/sim2sim_dances", ["head_bob", "moonwalk"]))
+  spec = robots.load_robot("aibo", root)  # Dances are the library's, code: checked where they are used.
+  with pytest.raises(robots.RobotSpecError) as err:
+    motion.figure_dances(spec, "sim2sim_dances")
+  assert str(root / "aibo" / "robot.json") in str(err.value)
+  assert "field 'figures.sim2sim_dances': found unknown dances ['moonwalk']; expected dances of the aibo library" in (
+      str(err.value))

@@ -1,6 +1,7 @@
 """dfm_jax.learning.rollout on the tiny env: shapes, batching with padding, a scripted per-step reference table (the
 transition experiment's) against the same reference read from the env's table, commands and start poses."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -72,3 +73,23 @@ def test_commands_and_start_poses_reach_the_env():
   np.testing.assert_array_equal(steps["observed"], commands[..., 0])
   with pytest.raises(ValueError, match="commands"):
     rollout.rollout(env, policy, [0, 1], STEPS, commands=commands[:, 1:])
+
+
+def test_a_start_from_a_whole_state_replays_the_start_on_joints(dfm):
+  """A start pose given as whole MuJoCo states (qpos [nq], qvel [nv], as state_and_done records them) that are the
+  env's own placement of a joint pose plays as the start on those joints did; a state recorded mid-rollout is
+  taken as it is, root included; a start pose of neither shape is refused."""
+  env, policy, _, (first, steps) = dfm
+  q0, qd0 = np.asarray(env.table.q_ref)[CLIPS, STARTS], np.asarray(env.table.qvel_ref)[CLIPS, STARTS]
+  qpos, qvel = (np.asarray(x) for x in jax.jit(jax.vmap(env.placed_state))(q0, qd0))
+  np.testing.assert_array_equal(qpos, first["qpos"])
+  first_w, steps_w = rollout.rollout(env, policy, CLIPS, STEPS, starts=STARTS, start_pose=(qpos, qvel),
+                                     record=rollout.state_and_done)
+  np.testing.assert_array_equal(first_w["qpos"], first["qpos"])
+  np.testing.assert_array_equal(steps_w["qpos"], steps["qpos"])
+  mid = (steps_w["qpos"][:, 2], steps_w["qvel"][:, 2])
+  first_m, _ = rollout.rollout(env, policy, CLIPS, 1, starts=STARTS, start_pose=mid, record=rollout.state_and_done)
+  np.testing.assert_array_equal(first_m["qpos"], mid[0])
+  np.testing.assert_array_equal(first_m["qvel"], mid[1])
+  with pytest.raises(ValueError, match="start_pose"):
+    rollout.rollout(env, policy, CLIPS, 1, start_pose=(qpos, qvel[:, :-1]))

@@ -9,6 +9,7 @@ import types
 import pytest
 import folder_state
 
+from dfm_jax import robots
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import train as train_lib
 
@@ -17,9 +18,9 @@ ARGS = ["--tiny", "--conditioning", "deepmimic"]
 
 def test_clips_name_dances_and_a_count_takes_the_first_dances():
   from dfm_jax.experiments import evaluate  # pylint: disable=import-outside-toplevel
-  clips = [types.SimpleNamespace(name=n, speed=s) for n in ("head_bob", evaluate.PLOT["aibo"][0], "side_sway")
-           for s in (0.5, 1.0)]
-  assert {c.name for c in evaluate.select_clips(clips, 2)} == {evaluate.PLOT["aibo"][0], "head_bob"}
+  figure_dance = robots.load_robot("aibo").figures.dance
+  clips = [types.SimpleNamespace(name=n, speed=s) for n in ("head_bob", figure_dance, "side_sway") for s in (0.5, 1.0)]
+  assert {c.name for c in evaluate.select_clips(clips, 2)} == {figure_dance, "head_bob"}
   assert len(evaluate.select_clips(clips, 2)) == 4  # Every speed of each dance.
   chosen = evaluate.select_clips(clips, ["side_sway"], [1.0])
   assert [(c.name, c.speed) for c in chosen] == [("side_sway", 1.0)]

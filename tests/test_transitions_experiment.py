@@ -114,6 +114,9 @@ def test_tiny_harder_benchmark_runs(tmp_path):
   # The figure's switch in MuJoCo as a GIF, or the one line that says how to get it.
   assert ("gif" in s and pathlib.Path(s["gif"]).stat().st_size > 0) or "apt-get install -y lib" in s["gif_skipped"]
   assert s["mujoco_controller_held"]["steps"] >= 0
+  # Every switch starts from its policy's own settled state: falls on the way there are counted per policy.
+  assert sorted(s["settling_falls"]) == ["deepmimic", "dfm"] and all(0 <= v <= 6 for v in s["settling_falls"].values())
+  assert json.loads((tmp_path / "config.json").read_text())["start"].startswith("settled")
 
 
 def test_falls_before_the_switch_are_told_apart():
@@ -206,3 +209,11 @@ def test_motions_flag_refuses_what_it_cannot_do(tmp_path, capsys):
   with pytest.raises(SystemExit):
     tr.main(["--out", str(tmp_path / "o"), "--motions", str(tmp_path / "bounce.npz")])
   assert "a switch needs two" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_settling_reaches_each_start_from_the_dances_beginning():
+  """A switch scenario starts where its source dance, played from its beginning, is at the scenario's start (one
+  cycle on for a start before the beginning); a tempo sweep starts at the beginning."""
+  scen = [{"a": 0, "tau0": 1.25, "switch_step": 100}, {"a": 1, "tau0": -0.5, "switch_step": 100},
+          {"a": 1, "tau0": 0.0, "switch_step": 100}, {"a": 0, "tau0": 0.0, "switch_step": -1}]
+  np.testing.assert_array_equal(tr.settling_steps(scen, np.array([3.0, 2.0]), 0.01), [125, 150, 0, 0])

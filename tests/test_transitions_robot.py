@@ -16,8 +16,8 @@ GAITS = ("walk_0.6", "jog_1.2", "side_left_0.2")  # A few of the 42: the referen
 
 def test_measured_joints_follow_the_robot():
   aibo, humanoid = robots.load_robot("aibo"), robots.load_robot("mit_humanoid")
-  assert tr.MEASURED["aibo"].joints == aibo.head_joints and tr.MEASURED["aibo"].group == "head"
-  assert not humanoid.head_joints and tr.MEASURED["mit_humanoid"].joints == ("left_hip_pitch", "left_knee")
+  assert aibo.figures.transition.joints == aibo.head_joints and aibo.figures.transition.group == "head"
+  assert not humanoid.head_joints and humanoid.figures.transition.joints == ("left_hip_pitch", "left_knee")
   assert tr.measured_indices("mit_humanoid") == (humanoid.joint_index("left_hip_pitch"),
                                                  humanoid.joint_index("left_knee"))
   qd = np.zeros((1, 20, humanoid.num_joints))

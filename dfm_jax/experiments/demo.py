@@ -32,12 +32,7 @@ import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, motion, overrides, robots  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
-from dfm_jax.experiments.transitions import MEASURED  # noqa: E402  the joints of Fig. 7, as the transition experiment's
 
-# Per robot: the clips shown and the transition A -> B.
-DEFAULT_DANCES = {"aibo": ("rear_leg_alternate", "paw_wave_left", "head_bob"),
-                  "mit_humanoid": ("walk_0.6", "jog_1.2_turn_left_0.5", "side_left_0.2")}
-TRANSITION = {"aibo": ("head_bob", "side_sway"), "mit_humanoid": ("walk_0.6", "jog_1.2")}
 ENCODE_COMMAND = ("python -m dfm_jax.experiments.encode --out runs/encode --save-models "
                   "dfm_jax/representation/models")
 
@@ -49,7 +44,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                  help="robots/<name>/: the robot, its library and its committed PAE and DFM policy")
   p.add_argument("--policy", type=pathlib.Path, default=None,
                  help="a DFM policy folder, e.g. a train_dance run's DIR/policy (default: the committed one)")
-  p.add_argument("--dances", nargs="+", default=None, help="library clips to show (default: three of the robot's)")
+  p.add_argument("--dances", nargs="+", default=None,
+                 help="library clips to show (default: robot.json's figures.demo_dances)")
   p.add_argument("--seconds", type=float, default=4.0, help="length of each video")
   p.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of one video panel")
   p.add_argument("--fps", type=float, default=25.0, help="video frame rate (GIF: 25 or 50 are exact)")
@@ -68,7 +64,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error(str(e))
   if args.motions and args.dances is not None:
     p.error("--motions shows your clips: expected no --dances with it")
-  args.dances = list(DEFAULT_DANCES[args.robot]) if args.dances is None else args.dances
+  args.dances = list(motion.figure_dances(args.robot, "demo_dances")) if args.dances is None else args.dances
   if not args.motions and (args.csv_fps or args.extend):
     p.error("--csv-fps, --extend: only with --motions PATH...")
   problem = args.models_dir is not None and cli.missing_models(args.models_dir, ("dfm", "fld"))
@@ -103,7 +99,7 @@ def _save_figure(fig, path: pathlib.Path) -> pathlib.Path:
 
 def demo_clips(args) -> tuple[list, tuple]:
   """(the clips to show, the transition's pair of clips): the user's set with --motions (its first two clips, or the
-  library's pair for a set of one), else the library dances of --dances."""
+  robot's figures.demo_transition for a set of one), else the library dances of --dances."""
   library = motion.library_for(args.robot)
   clips = cli.load_motion_set(args, "[demo] ")
   if clips is None:
@@ -111,7 +107,7 @@ def demo_clips(args) -> tuple[list, tuple]:
   elif args.tiny:
     clips = clips[:1]
   pair = (tuple(clips[:2]) if args.motions and len(clips) >= 2 else
-          tuple(library.build_clip(n) for n in TRANSITION[args.robot]))
+          tuple(library.build_clip(n) for n in motion.figure_dances(args.robot, "demo_transition")))
   return clips, pair
 
 
@@ -134,21 +130,21 @@ def load_representation(models_dir: pathlib.Path | None = None, robot: str = rob
 
 def representation_figures(models, out: pathlib.Path, clip=None, robot: str = robots.DEFAULT_ROBOT) -> list[str]:
   """Figs. 4-6 of the representation stage, drawn by the encode experiment's own plotting code: Figs. 4-5 on `clip`
-  (default the robot's Fig. 4 clip, aibo: rear_leg_alternate), Fig. 6 on its speed clip (aibo: head_bob)."""
+  (default robot.json's figures.dance, aibo: rear_leg_alternate), Fig. 6 on its figures.speed_dance (aibo:
+  head_bob)."""
   from dfm_jax.experiments import encode  # pylint: disable=import-outside-toplevel
   library = motion.library_for(robot)
-  fig_clip, speed_clip = encode.FIGURE_CLIPS[robot]
-  clip = clip if clip is not None else library.build_clip(fig_clip)
-  data = encode.frequency_vs_speed(models, library, speed_clip)
-  return [str(encode.plot_reconstruction(models, clip, out, encode.FIG4_JOINTS[robot],
-                                         robots.load_robot(robot).joint_names)),
+  spec = robots.load_robot(robot)
+  clip = clip if clip is not None else library.build_clip(motion.figure_dance(spec))
+  data = encode.frequency_vs_speed(models, library, motion.figure_dance(spec, "speed_dance"))
+  return [str(encode.plot_reconstruction(models, clip, out, spec.figures.reconstruction_joints, spec.joint_names)),
           str(encode.plot_latents(models, clip, out)), str(encode.plot_frequency_vs_speed(data, out))]
 
 
 def plot_policy_tracking(result, clip_name: str, out: pathlib.Path, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   """Fig. 4 with the policy: reference (blue), reconstruction q* (orange), simulated joint angle (green)."""
-  from dfm_jax.experiments.encode import FIG4_JOINTS  # pylint: disable=import-outside-toplevel
-  joints, names = FIG4_JOINTS[robot], robots.load_robot(robot).joint_names
+  spec = robots.load_robot(robot)
+  joints, names = spec.figures.reconstruction_joints, spec.joint_names
   t = np.arange(result.qpos.shape[0]) / result.fps
   fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.2 * len(joints)), sharex=True)
   for ax, joint in zip(axes, joints):
@@ -167,12 +163,14 @@ def plot_policy_tracking(result, clip_name: str, out: pathlib.Path, robot: str =
 
 def plot_transition(result, switch_s: float, names: tuple[str, str], out: pathlib.Path,
                     robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
-  """Fig. 7: velocities of the transition experiment's measured joints through A -> B (aibo: head pitch and yaw);
-  reference switched hard vs DFM policy (latent blend)."""
+  """Fig. 7: velocities of the transition experiment's measured joints (robot.json's figures.transition) through
+  A -> B (aibo: head pitch and yaw); reference switched hard vs DFM policy (latent blend)."""
   t = np.arange(result.qpos.shape[0]) / result.fps
-  joint_names = robots.load_robot(robot).joint_names
-  fig, axes = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True)
-  for ax, joint in zip(axes, MEASURED[robot].joints):
+  spec = robots.load_robot(robot)
+  joint_names, joints = spec.joint_names, spec.figures.transition.joints
+  fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.25 * len(joints)), sharex=True, squeeze=False)
+  axes = axes[:, 0]
+  for ax, joint in zip(axes, joints):
     j = joint_names.index(joint)
     ax.plot(t, np.gradient(result.q_ref[:, j], 1 / result.fps), color="tab:gray", label="reference, hard switch")
     ax.plot(t, np.gradient(result.joint_qpos[:, j], 1 / result.fps), color="tab:green",

@@ -41,17 +41,12 @@ MODELS = ("dfm", "fld")
 UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)  # Fig. 6: speeds not in the training library.
 # Library clips spread over the dances whose reconstruction MAE is the quality gate's baseline.
 BASELINE_CLIPS = 10
-# Per robot: the joints of Fig. 4 (aibo: the rear-right leg whose lift the paper measures) and the default clips of
-# Fig. 4/5 and Fig. 6.
-FIG4_JOINTS = {"aibo": ("RR_hip_pitch", "RR_hip_roll", "RR_knee"),
-               "mit_humanoid": ("left_hip_pitch", "left_knee", "left_ankle")}
-FIGURE_CLIPS = {"aibo": ("rear_leg_alternate", "head_bob"), "mit_humanoid": ("walk_0.6", "walk_0.6")}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(p, "encode", "run folder (rerun with the same one to resume)")
-  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(FIGURE_CLIPS),
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=robots.known_robots(),
                  help="whose motion library to encode (the PAE's input width is its joint count)")
   p.add_argument("--eval-only", action="store_true", help="load models instead of training them")
   p.add_argument("--models-dir", type=pathlib.Path, default=None,
@@ -61,8 +56,8 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--clips", type=int, default=None, help="evaluate N clips spread over the library (default all)")
   p.add_argument("--synthetic-dances", type=int, default=0,
                  help="use N synthetic dances instead of dfm_jax.motion (smoke runs only)")
-  p.add_argument("--dance", default=None, help="dance for Fig. 4/5 (default: rear_leg_alternate)")
-  p.add_argument("--speed-dance", default=None, help="dance for Fig. 6 (default: head_bob)")
+  p.add_argument("--dance", default=None, help="dance for Fig. 4/5 (default: robot.json's figures.dance)")
+  p.add_argument("--speed-dance", default=None, help="dance for Fig. 6 (default: robot.json's figures.speed_dance)")
   p.add_argument("--no-progress", action="store_true")
   m = cli.add_motion_set(p)
   m.add_argument("--include-library", action="store_true", help="with --motions: train on the library as well")
@@ -278,7 +273,8 @@ def _legend_on_top(ax, ncol: int, extend: bool = True, room: float = 0.4, **kwar
   ax.legend(loc="upper center", ncol=ncol, fontsize=7, title_fontsize=7, **kwargs)
 
 
-def plot_reconstruction(models, clip, out: pathlib.Path, joints: tuple[str, ...] = FIG4_JOINTS["aibo"],
+def plot_reconstruction(models, clip, out: pathlib.Path,
+                        joints: tuple[str, ...] = robots.load_robot().figures.reconstruction_joints,
                         joint_names: tuple[str, ...] = robots.load_robot().joint_names) -> pathlib.Path:
   """Fig. 4's orange curves: designed reference vs DFM and FLD reconstructions of `joints` (aibo: the rear-right
   leg)."""
@@ -383,7 +379,13 @@ def main(argv=None) -> dict:
 def run(args: argparse.Namespace, argv=None) -> dict:
   library = clip_library(args)
   names = library.dance_names()
-  fig_default, speed_default = FIGURE_CLIPS[args.robot]
+  if args.synthetic_dances:  # Stand-ins: _pick_dance takes the one nearest the robot's figure dances.
+    figures = robots.load_robot(args.robot).figures
+    fig_default, speed_default = figures.dance or names[0], figures.speed_dance or names[0]
+  else:
+    import dfm_jax.motion  # pylint: disable=import-outside-toplevel  # as clip_library: synthetic runs need none.
+    fig_default = dfm_jax.motion.figure_dance(args.robot)
+    speed_default = dfm_jax.motion.figure_dance(args.robot, "speed_dance")
   dance = _pick_dance(names, args.dance, fig_default)  # Before training, so a typo costs nothing.
   speed_dance = _pick_dance(names, args.speed_dance, speed_default)
   user_clips = load_motions(args)
@@ -418,7 +420,7 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)
   spec = robots.load_robot(args.robot)
-  figures = [plot_reconstruction(models, fig_clip, out, FIG4_JOINTS[args.robot], spec.joint_names),
+  figures = [plot_reconstruction(models, fig_clip, out, spec.figures.reconstruction_joints, spec.joint_names),
              plot_latents(models, fig_clip, out),
              plot_frequency_vs_speed(speed_data, out)]
   mean = lambda key: float(np.mean([r[key] for r in rows]))

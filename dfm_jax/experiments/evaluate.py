@@ -33,19 +33,15 @@ from dfm_jax.learning import policy as policy_lib  # noqa: E402
 from dfm_jax.learning import reference  # noqa: E402
 from dfm_jax.learning import rollout as rollout_lib  # noqa: E402
 
-# Per robot, the clip and joints of the tracking figure (aibo: a rear-leg-lift dance, paper Fig. 4).
-PLOT = {"aibo": ("rear_leg_alternate", ("RR_hip_pitch", "RR_knee", "FL_hip_pitch")),
-        "mit_humanoid": ("walk_0.6", ("left_hip_pitch", "left_knee", "left_ankle"))}
-PAPER_TABLE_IV = {"aibo": "Paper (hardware): FLD 0.132, DFM 0.094.",
-                  "mit_humanoid": "Paper (simulation): FLD 0.125, DFM 0.103."}
 ROLLOUT_BATCH = 24  # clips per compiled rollout (envs in one vmap)
 
 
-def select_clips(clips: list, dances=None, speeds=None, first: str = PLOT[robots.DEFAULT_ROBOT][0]) -> list:
-  """The clips of `dances` (names, or an int N: the first N dances, the figure's dance `first`) at `speeds` (None:
-  all)."""
+def select_clips(clips: list, dances=None, speeds=None, first: str | None = None) -> list:
+  """The clips of `dances` (names, or an int N: the first N dances, the figure's dance `first`, default the default
+  robot's figures.dance) at `speeds` (None: all)."""
   names = list(dict.fromkeys(c.name for c in clips))
   if isinstance(dances, int):
+    first = first or motion.figure_dance(robots.DEFAULT_ROBOT)
     dances = sorted(names, key=lambda n: n != first)[:dances]
   elif dances is not None:
     unknown = sorted(set(dances) - set(names))
@@ -78,11 +74,21 @@ def _inputs(meta: dict, num_clips: int | None, trained_clips: bool = False, moti
   if motions is not None:
     clips = motions
   if dances is not None or speeds is not None:
-    clips = select_clips(clips, dances, speeds, PLOT[robot][0])
+    clips = select_clips(clips, dances, speeds, motion.figure_dance(robot))
   if num_clips:
-    plot = [c for c in clips if getattr(c, "name", "") == PLOT[robot][0] and c.speed == 1.0]
+    plot = [c for c in clips if getattr(c, "name", "") == motion.figure_dance(robot) and c.speed == 1.0]
     clips = (plot + [c for c in clips if not any(c is p for p in plot)])[:num_clips]  # identity: clips hold arrays
   return clips, model, rep
+
+
+def evaluation_config(env_cfg, num_frames: int):
+  """A policy's env config as Table IV evaluates it: clips of `num_frames` played whole from frame 0, noise off."""
+  # Every rollout starts at frame 0, so FLD's held-latent reference is needed for that start only (the training
+  # grid of starts would decode a whole clip per start and clip: over an hour for 170 clips on CPU).
+  # Table IV's simulator is MJX's JAX physics for every policy, whichever backend trained it (physics_impl).
+  # Each clip plays at its own speed: no switches or tempo changes, whatever the policy trained with.
+  return env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1, fld_start_stride=num_frames,
+                         physics_impl="jax", warp_graph_mode="", switch_rate_hz=0.0, tempo_change_rate_hz=0.0)
 
 
 def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False,
@@ -94,11 +100,7 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   if motions is not None and model is not None:
     _quality_gate(model, clips, env_cfg.robot)
   num_frames = max(c.qpos.shape[0] for c in clips)
-  # Every rollout starts at frame 0, so FLD's held-latent reference is needed for that start only (the training
-  # grid of starts would decode a whole clip per start and clip: over an hour for 170 clips on CPU).
-  # Table IV's simulator is MJX's JAX physics for every policy, whichever backend trained it (physics_impl).
-  env_cfg = env_cfg.replace(noise_level=0.0, episode_length=num_frames - 1, fld_start_stride=num_frames,
-                            physics_impl="jax", warp_graph_mode="")
+  env_cfg = evaluation_config(env_cfg, num_frames)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
   env = env_lib.DanceEnv(env_cfg, table)
   n = len(clips)
@@ -150,9 +152,9 @@ def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
   lines.append("| **all** | " + " | ".join(f"**{overall[n]:.4f}**" for n in names) + " |")
   falls = {n: int(sum(r["fell"] for r in rows if r["policy"] == n)) for n in names}
   first = next(iter(results.values()))
-  joints, robot = first["q_ref"].shape[-1], first["robot"]
+  joints, paper = first["q_ref"].shape[-1], robots.load_robot(first["robot"]).figures.paper_table_iv
   text = (f"# Tracking MAE (rad), designer reference vs simulated joints, all {joints} joints, whole clip\n\n"
-          + "\n".join(lines) + f"\n\nClips with a fall: {falls}. {PAPER_TABLE_IV[robot]}\n")
+          + "\n".join(lines) + f"\n\nClips with a fall: {falls}." + (f" {paper}" if paper else "") + "\n")
   atomic.write(out / "mae.md", text)
   summary = {"mae_rad": overall, "falls": falls, "num_clips": {n: len(r["clips"]) for n, r in results.items()}}
   atomic.write_json(out / "summary.json", summary)
@@ -165,7 +167,8 @@ def _plot(path: pathlib.Path, results: dict[str, dict]) -> None:
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
-  plot_dance, plot_joints = PLOT[next(iter(results.values()))["robot"]]  # main() evaluates one robot at a time.
+  robot = next(iter(results.values()))["robot"]  # main() evaluates one robot at a time.
+  plot_dance, plot_joints = motion.figure_dance(robot), robots.load_robot(robot).figures.tracking_joints
   fig, axes = plt.subplots(len(plot_joints), len(results), figsize=(4 * len(results), 2.5 * len(plot_joints)),
                            squeeze=False)
   for col, (name, r) in enumerate(results.items()):
@@ -236,7 +239,7 @@ def end_of_run(run_dir: pathlib.Path, num_clips: int | None = None, gif_clips: i
 def main(argv=None) -> int:
   compile_cache.enable()
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(PLOT),
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
                       help="the robot whose policies are evaluated (each --policy must be trained for it)")
   parser.add_argument("--policy", type=pathlib.Path, action="append",
                       help="policy folder (repeatable); default: the robot's committed dfm, fld (and aibo's deepmimic)")

@@ -21,7 +21,7 @@ import sys  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, motion, policy_io, readers, robots  # noqa: E402
-from dfm_jax.experiments import cli, pieces  # noqa: E402
+from dfm_jax.experiments import cli  # noqa: E402
 from dfm_jax.inference import bundle as bundle_lib  # noqa: E402
 from dfm_jax.inference import runtime  # noqa: E402
 
@@ -65,8 +65,9 @@ def full_size_random_bundle(robot: str = robots.DEFAULT_ROBOT) -> bundle_lib.Con
   model = rep.init_model(rep.PAEConfig(state_dim=spec.num_joints), jax.random.PRNGKey(0))
   params, _ = untrained.random_policy(policy_io.observation_size("dfm", spec=spec), hidden=(256, 256, 256),
                                       action_size=spec.num_joints)
+  tracks = bundle_lib.dance_tracks(motion.figure_dances(robot, "few_dances"), robot)
   return bundle_lib.make_bundle(NumpyPAE.from_model(model), bundle_lib.NumpyPolicy.from_brax_params(params),
-                                DanceEnvConfig(robot=robot), bundle_lib.dance_tracks(pieces.FEW_DANCES[robot], robot))
+                                DanceEnvConfig(robot=robot), tracks)
 
 
 def main(argv=None) -> int:

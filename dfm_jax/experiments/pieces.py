@@ -11,10 +11,6 @@ from dfm_jax.experiments import cli
 from dfm_jax.inference import bundle as bundle_lib
 
 
-# Per robot, a few library dances for the tiny untrained bundles and the random full-size one (latency).
-FEW_DANCES = {"aibo": ("head_bob", "side_sway", "bounce"), "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2")}
-
-
 @dataclasses.dataclass(frozen=True)
 class Pieces:
   model: Any  # rep.PAEModel
@@ -78,12 +74,14 @@ def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir:
          bundle_path: Optional[pathlib.Path] = None, dances=None,
          robot: str = robots.DEFAULT_ROBOT) -> Pieces:
   """The pieces of `robot`; a bundle exported for another robot is refused (readers.FileFormatError). `dances`: of the
-  tiny bundle (default FEW_DANCES[robot])."""
+  tiny bundle (default robot.json's figures.few_dances)."""
   if tiny:
+    from dfm_jax import motion  # pylint: disable=import-outside-toplevel
     from dfm_jax.experiments import untrained  # pylint: disable=import-outside-toplevel
     from dfm_jax.learning.config import DanceEnvConfig  # pylint: disable=import-outside-toplevel
     env_config = DanceEnvConfig(robot=robot)
-    b, model, params = untrained.tiny_bundle(dances or FEW_DANCES[robot], env_config=env_config)
+    b, model, params = untrained.tiny_bundle(dances or motion.figure_dances(robot, "few_dances"),
+                                             env_config=env_config)
     _, inference = untrained.random_policy(b.policy.observation_size, action_size=b.policy.action_size)
     return Pieces(model, params, inference, env_config, b, True, {"tiny_untrained": True})
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel

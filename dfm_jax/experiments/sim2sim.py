@@ -49,10 +49,6 @@ from dfm_jax.inference import runtime  # noqa: E402
 
 TOLERANCE_ABS_RAD = 0.01
 TOLERANCE_REL = 0.2
-# Per robot: the dances run by default and the two joints of the tracking figure (aibo: its head).
-DEFAULT_DANCES = {"aibo": ("head_bob", "side_sway", "bounce", "rear_leg_alternate"),
-                  "mit_humanoid": ("walk_0.6", "jog_1.2", "side_left_0.2", "turn_left_0.4")}
-PLOT_JOINTS = {"aibo": ("head_pitch", "head_yaw"), "mit_humanoid": ("left_hip_pitch", "left_knee")}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -64,7 +60,8 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: the robot's committed dfm)")
   p.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: the robot's committed dfm)")
   p.add_argument("--bundle", type=pathlib.Path, default=None, help="controller bundle (default: the robot's committed)")
-  p.add_argument("--dances", nargs="+", default=None, help="dances of the bundle (default: four of the robot's)")
+  p.add_argument("--dances", nargs="+", default=None,
+                 help="dances of the bundle (default: robot.json's figures.sim2sim_dances)")
   p.add_argument("--speed", type=float, default=1.0)
   p.add_argument("--seconds", type=float, default=5.0, help="per dance (<= 5 s: the env's 6 s clips)")
   p.add_argument("--cpu", type=int, default=None, help="core to pin the MuJoCo loop to (default: the first allowed)")
@@ -81,7 +78,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     problem = pieces_lib.robot_mismatch(args.robot, args.policy, args.pae)
     if problem:
       p.error(problem)
-  args.dances = list(args.dances or DEFAULT_DANCES[args.robot])
+  args.dances = list(args.dances or motion.figure_dances(args.robot, "sim2sim_dances"))
   return args
 
 
@@ -140,7 +137,11 @@ class MujocoRobot:
 
   def place(self, q: np.ndarray, qd: np.ndarray) -> None:
     """The home root pose with joints (q, qd), lowered so the lowest foot rests on the floor, as DanceEnv's resets
-    place the robot (a start mid-dance, where no MJX reset state is at hand)."""
+    place the robot (a start mid-dance, where no MJX reset state is at hand); a whole state (q [nq], qd [nv]), such
+    as an MJX rollout recorded, is taken as it is."""
+    if len(q) == self.model.nq:
+      self.reset(q, qd)
+      return
     mj, m, d = self.mujoco, self.model, self.data
     mj.mj_resetDataKeyframe(m, d, self.home_key)
     d.qvel[:] = 0.0
@@ -209,7 +210,7 @@ def scenario_rollouts(bundle, scene_xml, names, scenarios: list[dict], num_steps
   speeds [num_steps + 1]; a and b index `names`; commands as `scenario_commands`): (q, qd [P, num_steps + 1, J],
   fallen [P, num_steps + 1], the full qpos [P, num_steps + 1, nq] for videos, and held [P], the steps the
   controller spent neither dancing nor in a transition, i.e. held on a fault), index k control step k and index 0
-  the start pose (q0, qd0 [P, J], placed on the floor)."""
+  the start pose (q0, qd0 [P, J], placed on the floor, or whole states [P, nq] and [P, nv]: `MujocoRobot.place`)."""
   sim = MujocoRobot(scene_xml, bundle.spec)
   shape = (len(scenarios), num_steps + 1)
   q, qd = np.zeros(shape + (bundle.spec.num_joints,)), np.zeros(shape + (bundle.spec.num_joints,))
@@ -314,8 +315,10 @@ def main(argv=None) -> int:
 
 def _plot(path, name, q_ref, q_mj, q_mjx, spec: robots.RobotSpec):
   t = np.arange(1, q_ref.shape[0] + 1) * spec.ctrl_dt
-  fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-  for ax, joint in zip(axes, PLOT_JOINTS[spec.name]):
+  joints = spec.figures.sim2sim_joints
+  fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.5 * len(joints)), sharex=True, squeeze=False)
+  axes = axes[:, 0]
+  for ax, joint in zip(axes, joints):
     j = spec.joint_index(joint)
     ax.plot(t, q_ref[:, j], "k", label="reference")
     ax.plot(t, q_mj[:, j], label="MuJoCo + exported controller")

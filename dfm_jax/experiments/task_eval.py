@@ -8,8 +8,8 @@ same clips.
 - Gaze (robots with head joints): `head_angle_rmse_rad` between commanded and achieved head pitch/yaw in the heading
   frame (what the reward sees); `imitation_mae_rad` over the other joints (the head is commanded).
 The imitation-only policy's figures under the same commands say how much of the tracking the curriculum learned.
-Figures: a command schedule on the robot's `PLOT_DANCE` (aibo: a rear-leg lift; Fig. 8 / Fig. 10 style) and
-commanded-vs-achieved sweeps.
+Figures: a command schedule on the robot's figure dance (robot.json's `figures.dance`; aibo: a rear-leg lift; Fig. 8 /
+Fig. 10 style) and commanded-vs-achieved sweeps; per-group MAE over its `figures.joint_groups`.
 """
 
 import pathlib
@@ -17,20 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from dfm_jax import atomic, robots
+from dfm_jax import atomic, motion, robots
 from dfm_jax.learning import env as env_lib
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning import reference
 from dfm_jax.learning import rollout as rollout_lib
 
-# Per robot, the figures' clip: aibo's is the paper's Figs. 8-10 dance (rear legs lift in turn, forelegs still).
-PLOT_DANCE = {"aibo": "rear_leg_alternate", "mit_humanoid": "walk_0.6"}
 SETTLE_S = 1.0
-# Per robot, the joint groups of `by_group` (indices into its joint order, robots/<name>/robot.json).
-GROUPS = {"aibo": {"front_legs": list(range(6)), "rear_legs": list(range(6, 12)), "head": [12, 13]},
-          "mit_humanoid": {"legs": list(range(10)), "arms": list(range(10, 18))}}
-# Fig. 10's joints: fore left shoulder pitch / roll, fore left foot (knee) pitch, head pitch.
-GAZE_PLOT_JOINTS = ("FL_hip_pitch", "FL_hip_roll", "FL_knee", "head_pitch")
 
 
 def sweep_commands(task: str, env_cfg: Any) -> np.ndarray:
@@ -92,7 +85,7 @@ def _metrics(task: str, r: dict, q_ref: np.ndarray, commands: np.ndarray, settle
   mae = np.abs(q_ref - r["q"])  # [B, T+1, J]
   head = {spec.joint_index(n) for n in spec.head_joints} if task == "gaze" else set()
   joints = [j for j in range(spec.num_joints) if j not in head]
-  groups = GROUPS.get(spec.name, {"all": list(range(spec.num_joints))})
+  groups = {g: [spec.joint_index(n) for n in names] for g, names in spec.figures.joint_groups}
   return {"tracking_rmse": float(np.sqrt(np.mean(np.square(err)))),
           "imitation_mae_rad": float(mae[..., joints].mean()),
           "by_group": {g: float(mae[..., j].mean()) for g, j in groups.items()},
@@ -116,7 +109,7 @@ def evaluate(task: str, policy: pathlib.Path, baseline: pathlib.Path | None, out
   num_steps = clips[0].qpos.shape[0] - 1
   settle = min(int(SETTLE_S / cur_cfg.ctrl_dt), num_steps // 2)
   cmds = sweep_commands(task, cur_cfg)
-  plot_dance = PLOT_DANCE.get(spec.name, clips[0].name)
+  plot_dance = motion.figure_dance(spec)
   chosen = _eval_clips(clips, num_clips, plot_dance)
   plot_clip = next((i for i in chosen if clips[i].name == plot_dance and clips[i].speed == 1.0), chosen[0])
   clip_idx = np.array([i for i in chosen for _ in cmds] + [plot_clip])
@@ -195,8 +188,9 @@ def _plot(task, out, results, rows, command, q_ref, dt, dance, spec) -> None:
     name = "fig8_yaw_rate.png"
   else:
     fig = plt.figure(figsize=(11, 9))
-    grid = fig.add_gridspec(len(GAZE_PLOT_JOINTS) + 1, 2, width_ratios=[2, 1])
-    left = [fig.add_subplot(grid[row, 0]) for row in range(len(GAZE_PLOT_JOINTS) + 1)]
+    joints = spec.figures.gaze_joints
+    grid = fig.add_gridspec(max(len(joints), 3) + 1, 2, width_ratios=[2, 1])  # The sweeps take 4 rows.
+    left = [fig.add_subplot(grid[row, 0]) for row in range(len(joints) + 1)]
     pitch_ax, yaw_ax = fig.add_subplot(grid[0:2, 1]), fig.add_subplot(grid[2:4, 1])  # Tall: labels don't collide.
     shades = {0.0: "#fff3b0", 0.3: "#ffc9c9", -0.5: "#c9d8ff"}  # Fig. 10: yellow 0.0, red 0.3, blue -0.5.
     for ax in left:
@@ -208,7 +202,7 @@ def _plot(task, out, results, rows, command, q_ref, dt, dance, spec) -> None:
     for name, r in results.items():
       left[0].plot(t, r["head"][-1, :, 0], color=colors[name], label=name, lw=0.8)
     left[0].set(ylabel="head pitch (rad)", title=f"gaze while dancing {dance} (Fig. 10 style)")
-    for row, joint in enumerate(GAZE_PLOT_JOINTS, start=1):
+    for row, joint in enumerate(joints, start=1):
       j = spec.joint_index(joint)
       left[row].plot(t, q_ref[1:, j], "k:", label="reference", lw=0.8)
       for name, r in results.items():

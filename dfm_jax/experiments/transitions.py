@@ -9,9 +9,9 @@
     python -m dfm_jax.experiments.transitions --out runs/tr-h --robot mit_humanoid   # the humanoid's committed ones
 
 `--robot` (default aibo) picks the robot and with it the timing, the library (aibo: 34 dances; mit_humanoid: 42
-gaits), the committed PAE and policies and the joints measured (`MEASURED`: aibo's head pitch and yaw, as the paper's
-Fig. 7; the humanoid has no head, so its left hip pitch and knee); a --policy, --deepmimic-policy or --pae of another
-robot is refused.
+gaits), the committed PAE and policies and the joints measured (robot.json's `figures.transition`: aibo's head pitch
+and yaw, as the paper's Fig. 7; the humanoid has no head, so its left hip pitch and knee, the joints that swing fastest
+in its gaits); a --policy, --deepmimic-policy or --pae of another robot is refused.
 
 With `--motions PATH...` the pairs are drawn from a motion set of your own (dfm_jax.motion.motion_set) instead of the
 34 dances: clips of any length, each played from its start, a loop wrapping at its own length and a non-looping clip
@@ -42,6 +42,9 @@ the 0.5 s blend, q* decoded from it), in MJX:
   (`aperiodic_frames`: the 1 s of motion around the frame repeats nowhere within 0.3-4 s; the library tags only
   whole dances);
 - tempo sweeps, per dance: a ramp 0.5 -> 1.5 -> 0.5 and steps 1.0, 1.5, 0.5, 1.0 over --tempo-seconds;
+- starts (`settled_starts`): a switch scenario starts LEAD_S before its switch, in the state its policy reached itself
+  dancing A from the beginning (a pre-roll per policy and source dance), not on A's reference pose placed mid-motion;
+  a fall on the way counts as one before the switch (summary.json's settling_falls counts them per policy);
 - conditions: latent_interpolation and hard_switch per DFM policy (prefixed `LABEL:` when several are given),
   deepmimic_hard_switch (q_ref the played pose, its clip phase from the dance time).
 Metrics: falls (and, of them, those before the switch, in the source's lead-in), peak and RMS velocity and jerk of
@@ -56,7 +59,6 @@ switch_<A>_to_<B>_mujoco.gif, the figure's switch in MuJoCo beside the q* it tra
 """
 
 import argparse
-import dataclasses
 import json
 import os
 import pathlib
@@ -83,30 +85,16 @@ CLIP_S = 6.0  # The library clips of the reference table; a run must end inside 
 MUJOCO = "mujoco:latent_interpolation"  # --sim2sim's condition: the exported controller in plain MuJoCo.
 
 
-@dataclasses.dataclass(frozen=True)
-class Measured:
-  """The joints whose velocity and jerk a robot's transitions are measured on and Fig. 7 shows."""
-  group: str  # Their pooled metrics' name: velocity_peak_<group>, summary.json's peak_<group>_velocity.
-  joints: tuple[str, ...]  # Names from the robot's joint_names; each also gets metrics of its own.
-  labels: tuple[str, ...]  # Fig. 7's legend.
-
-
-# Per robot (the demo's Fig. 7 shows the same joints): aibo's head, as the paper's Fig. 7; the humanoid has no head, so
-# its left leg's hip pitch and knee, the joints that swing fastest in its gaits.
-MEASURED = {"aibo": Measured("head", ("head_pitch", "head_yaw"), ("HP", "HY")),
-            "mit_humanoid": Measured("left_leg", ("left_hip_pitch", "left_knee"), ("left hip pitch", "left knee"))}
-
-
 def measured_indices(robot: str = robots.DEFAULT_ROBOT) -> tuple[int, ...]:
-  """Indices of MEASURED[robot].joints in the robot's joint order."""
+  """Indices of the measured joints (robot.json's figures.transition.joints) in the robot's joint order."""
   spec = robots.load_robot(robot)
-  return tuple(spec.joint_index(j) for j in MEASURED[robot].joints)
+  return tuple(spec.joint_index(j) for j in spec.figures.transition.joints)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   cli.add_out(p, "transitions")
-  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(MEASURED),
+  p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
                  help="robots/<name>/: the robot, its library, its committed PAE and policies, the joints measured")
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policies (pipeline check only)")
   p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: the robot's committed dfm)")
@@ -199,11 +187,12 @@ def window_metrics(qd: np.ndarray, dt: float, start: np.ndarray, length: int,
   """Per pair [P]: peak and RMS |velocity| and |jerk| over steps [start, start + length) of qd [P, T, J].
 
   Jerk = d^2 qd / dt^2 (second derivative of velocity). Keys: '{velocity,jerk}_{peak,rms}_{JOINT,GROUP,all}' for
-  each joint of MEASURED[robot] and their group (aibo: head_pitch, head_yaw, head), 'all' pooling the joints."""
+  each measured joint of the robot (figures.transition) and their group (aibo: head_pitch, head_yaw, head), 'all'
+  pooling the joints."""
   jerk = derivative(derivative(qd, dt, axis=1), dt, axis=1)
   steps = np.arange(qd.shape[1])[None, :]
   mask = (steps >= start[:, None]) & (steps < start[:, None] + length)  # [P, T]
-  measured, idx = MEASURED[robot], list(measured_indices(robot))
+  measured, idx = robots.load_robot(robot).figures.transition, list(measured_indices(robot))
   groups = [(j, [i]) for j, i in zip(measured.joints, idx)] + [(measured.group, idx), ("all", list(range(qd.shape[2])))]
   out = {}
   for name, x in (("velocity", qd), ("jerk", jerk)):
@@ -296,7 +285,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
 def _load(args):
   """(pieces, deepmimic (params-free inference fn, env config) or None, note)."""
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
-  names = pieces_lib.FEW_DANCES[args.robot] if args.tiny else motion.library_for(args.robot).dance_names()
+  names = motion.figure_dances(args.robot, "few_dances") if args.tiny else motion.library_for(args.robot).dance_names()
   if args.motions:
     names = tuple(c.name for c in args.clips)
   policy = args.policy[0] if args.policy else None
@@ -399,7 +388,7 @@ def main(argv=None) -> int:
   summary = _summary(metrics, reference_level, pairs, names, pieces, note, time.time() - t0, dt, args.robot)
   _plot_fig7(args.out, results, pairs, names, dt, args.robot)
   _write(args.out, summary, rows)
-  peak = f"peak_{MEASURED[args.robot].group}_velocity"
+  peak = f"peak_{robots.load_robot(args.robot).figures.transition.group}_velocity"
   print(json.dumps({"robot": args.robot, "measured_joints": summary["measured_joints"], f"{peak}_rad_s": summary[peak],
                     "falls": summary["falls"]}, indent=1))
   return 0
@@ -410,9 +399,10 @@ def _mean(m: dict[str, np.ndarray]) -> dict[str, float]:
 
 
 def _summary(metrics, reference_level, pairs, names, pieces, note, wall_s, dt, robot) -> dict:
-  group = MEASURED[robot].group
+  measured = robots.load_robot(robot).figures.transition
+  group = measured.group
   return {
-      "robot": robot, "measured_joints": list(MEASURED[robot].joints),
+      "robot": robot, "measured_joints": list(measured.joints),
       f"peak_{group}_velocity": {k: float(np.mean(m[f"velocity_peak_{group}"])) for k, m in metrics.items()},
       "falls": {k: int(np.sum(m["fell"])) for k, m in metrics.items()},
       "physics": {k: _mean(m) for k, m in metrics.items()},
@@ -433,6 +423,7 @@ def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, robot: str = robots
   """Velocities of the measured joints (aibo: the head's) of pair `index` under each condition (the paper's
   Fig. 7)."""
   out.mkdir(parents=True, exist_ok=True)
+  measured = robots.load_robot(robot).figures.transition
   order = [c for c in _FIG7_ORDER if c in results]
   a, b, ks = pairs[index]
   fig, axes = plt.subplots(1, len(order), figsize=(5 * len(order), 3.5), sharey=True, squeeze=False)
@@ -444,11 +435,11 @@ def _plot_fig7(out: pathlib.Path, results, pairs, names, dt, robot: str = robots
     if blend_end > ks * dt:
       ax.axvspan(ks * dt, blend_end, color="tab:purple", alpha=0.12, label="A -> B blend")
     ax.axvspan(blend_end, t[-1], color="tab:orange", alpha=0.12, label=f"B: {names[b]}")
-    for j, label in zip(measured_indices(robot), MEASURED[robot].labels):
+    for j, label in zip(measured_indices(robot), measured.labels):
       ax.plot(t, qd[:, j], label=label)
     ax.set_title(name.replace("_", " ").replace(":", ": "))
     ax.set_xlabel("time [s]")
-  axes[0, 0].set_ylabel(f"{MEASURED[robot].group.replace('_', ' ')} joint velocity [rad/s]")
+  axes[0, 0].set_ylabel(f"{measured.group.replace('_', ' ')} joint velocity [rad/s]")
   for ax in axes[0]:  # A legend on every panel: each condition's shading differs.
     ax.legend(fontsize=7, loc="upper right")
   fig.tight_layout()
@@ -573,11 +564,56 @@ def live_sequences(live, scenarios: list[dict], num_steps: int, dt: float, blend
           "tau": np.asarray(tau), "dance": np.asarray(dance), "q0": np.asarray(q0), "qd0": np.asarray(qd0 * speed0)}
 
 
+def settling_steps(scen: list[dict], cycles: np.ndarray, dt: float) -> np.ndarray:
+  """Per scenario, the control steps that its source dance A plays from its beginning to reach the scenario's start
+  tau0 (mod A's cycle, `cycles` [dances] in s: a start before A's beginning is one cycle on); 0 for a tempo sweep,
+  which starts at the beginning."""
+  return np.array([int(round(np.mod(s["tau0"], cycles[s["a"]]) / dt)) if s["switch_step"] >= 0 else 0 for s in scen],
+                  int)
+
+
+def settled_starts(env, policy, live, scen: list[dict], reference_start: tuple[np.ndarray, np.ndarray], dt: float,
+                   cycles: np.ndarray, features) -> dict:
+  """Where each scenario starts, as whole MuJoCo states: a switch from the state that `policy` reached itself dancing
+  its source dance A from the beginning (the runtime's `play`, speed 1) to the scenario's start tau0 (mod A's cycle),
+  rather than A's reference pose placed level on the floor mid-motion, a state no dancing robot is in (it made every
+  policy fall in a few lead-ins); a tempo sweep, which starts at the beginning, from its `reference_start` (q0, qd0
+  [P, J], live_sequences') placed as a reset places it. Returns {"qpos" [P, nq], "qvel" [P, nv], "preroll_fell" [P]:
+  the policy fell on its way to the start}.
+  `features(seq)` -> (reference features [D, T + 1, F], latents [D, T + 1, 4, c] or None) of a live_sequences
+  output, as the policy observes them; `cycles` [dances] in s."""
+  import jax  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import rollout as rollout_lib  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning.reference import scripted_table  # pylint: disable=import-outside-toplevel
+  switch = np.array([s["switch_step"] >= 0 for s in scen])
+  k0 = settling_steps(scen, cycles, dt)
+  dances = sorted({s["a"] for s, w in zip(scen, switch) if w})
+  steps = max(int(k0.max()), 1)
+  pre = [{"a": a, "b": a, "tau0": 0.0, "switch_step": -1, "speeds": np.ones(steps + 1)} for a in dances]
+  seq = live_sequences(live, pre, steps, dt, blend=True)
+  feats, latents = features(seq)
+  first, after = rollout_lib.rollout(env, policy, np.arange(len(pre)), steps, start_pose=(seq["q0"], seq["qd0"]),
+                                     record=rollout_lib.state_and_done,
+                                     table=scripted_table(seq["q_star"], feats, latents))
+  path = {k: np.concatenate([first[k][:, None], after[k]], axis=1) for k in first}
+  qpos, qvel = (np.array(x) for x in jax.jit(jax.vmap(env.placed_state))(*reference_start))
+  fell = np.zeros(len(scen), bool)
+  row = {a: i for i, a in enumerate(dances)}
+  for i, s in enumerate(scen):
+    if switch[i]:
+      r = row[s["a"]]
+      qpos[i], qvel[i] = path["qpos"][r, k0[i]], path["qvel"][r, k0[i]]
+      fell[i] = bool((path["done"][r, :k0[i] + 1] > 0.5).any())
+  return {"qpos": qpos, "qvel": qvel, "preroll_fell": fell}
+
+
 def _dfm_policies(args, pieces) -> list[tuple[str, object, object]]:
   """(label, inference fn, env config) of each DFM policy: --policy in order (default: the committed one)."""
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
   folders = args.policy or [None]
-  labels = [("dfm" if f is None or args.tiny else pathlib.Path(f).name) for f in folders]
+  # A run's policy folder is RUN/policy: the run's name tells policies apart where the folder's would not.
+  name = lambda f: pathlib.Path(f).resolve().parent.name if pathlib.Path(f).name == "policy" else pathlib.Path(f).name
+  labels = [("dfm" if f is None or args.tiny else name(f)) for f in folders]
   out = [(labels[0], pieces.policy, pieces.env_config)]
   for label, folder in list(zip(labels, folders))[1:]:
     if args.tiny:
@@ -626,7 +662,7 @@ def _harder_summary(metrics: dict, scen: list[dict], robot: str) -> dict:
   groups = {"switch": kinds == "switch", "switch_aperiodic": (kinds == "switch") & aperiodic,
             "switch_periodic": (kinds == "switch") & ~aperiodic, "tempo_ramp": kinds == "tempo_ramp",
             "tempo_step": kinds == "tempo_step"}
-  group = MEASURED[robot].group
+  group = robots.load_robot(robot).figures.transition.group
   keys = (f"velocity_peak_{group}", f"velocity_rms_{group}", f"jerk_peak_{group}", f"jerk_rms_{group}",
           "velocity_peak_all", "jerk_rms_all", "tracking_mae")
   out = {}
@@ -668,7 +704,7 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
       "robot": args.robot, "harder": True, "envs": {k: v.to_json() for k, v in configs.items()},
       "deepmimic_env": None if dm_cfg is None else dm_cfg.to_json(), "overrides": args.set, "pairs": args.pairs,
       "seed": args.seed, "seconds_after": args.seconds_after, "tempo_seconds": args.tempo_seconds,
-      "lead_s": LEAD_S, "window_s": WINDOW_S, "aperiodic": {
+      "lead_s": LEAD_S, "start": "settled (settled_starts)", "window_s": WINDOW_S, "aperiodic": {
           "half_window_s": APERIODIC_HALF_WINDOW_S, "lags_s": list(APERIODIC_LAGS_S),
           "floor_rad": APERIODIC_FLOOR_RAD, "threshold": APERIODIC_THRESHOLD}})
   # The table only sizes the envs and gives DeepMimic's clip phase its period; every reference here is live.
@@ -681,19 +717,27 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   everything = np.ones(len(scen), bool)
   only_switch = np.isin(np.arange(len(scen)), switch_idx)
   clips0 = np.zeros(len(scen), int)
-  results, valid, seqs_of = {}, {}, {}
+  results, valid, seqs_of, preroll_falls, starts_of = {}, {}, {}, {}, {}
   many = len(policies) > 1
+  cycles = np.array([len(t.qpos) / spec.motion_fps for t in tracks])
+  reference_start = (seq_blend["q0"], seq_blend["qd0"])
   for label, policy, _ in policies:
     env = DanceEnv(configs[label], table)
     prefix = f"{label}:" if many else ""
+    print(f"MJX: {label}, settling: each source dance from its beginning to its switches' starts", flush=True)
+    starts = settled_starts(env, policy, live, scen, reference_start, dt, cycles,
+                            lambda seq: (_latent_features(seq["latents"]), seq["latents"]))
+    starts_of[label] = starts
+    preroll_falls[label] = int(starts["preroll_fell"].sum())
     # Both conditions in one batch: the blended reference for every scenario, the hard switch for the switches.
     q_tgt = np.concatenate([seq_blend["q_star"], seq_hard["q_star"]])
     latents = np.concatenate([seq_blend["latents"], seq_hard["latents"]])
-    pose = tuple(np.concatenate([seq_blend[k], seq_hard[k]]) for k in ("q0", "qd0"))
+    pose = tuple(np.concatenate([starts[k], starts[k][switch_idx]]) for k in ("qpos", "qvel"))
     print(f"MJX: {label}, {len(q_tgt)} rollouts x {num_steps} steps (latent interpolation and hard switch)",
           flush=True)
     stacked = mjx_rollouts(env, policy, q_tgt, _latent_features(latents), np.zeros(len(q_tgt), int), start_pose=pose,
                            latents=latents)
+    stacked[2][:, 0] |= np.concatenate([starts["preroll_fell"], starts["preroll_fell"][switch_idx]])
     n = len(scen)
     results[f"{prefix}latent_interpolation"] = tuple(x[:n] for x in stacked)
     valid[f"{prefix}latent_interpolation"], seqs_of[f"{prefix}latent_interpolation"] = everything, seq_blend
@@ -703,15 +747,20 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
     seqs_of[f"{prefix}hard_switch"] = {k: _scatter(v, switch_idx, n) for k, v in seq_hard.items()}
   if deepmimic is not None:
     dm_env = DanceEnv(dm_cfg, table)
-    frame = seq_blend["tau"] * spec.motion_fps
-    frame = np.mod(frame, table.num_frames)  # The clip phase DeepMimic trained with: frame of the 6 s clip.
-    feats = policy_io.deepmimic_features(seq_blend["played"], frame, table.num_frames).astype(np.float32)
+    # The clip phase DeepMimic trained with: the frame of the 6 s clip at the dance time.
+    clip_phase = lambda seq: policy_io.deepmimic_features(
+        seq["played"], np.mod(seq["tau"] * spec.motion_fps, table.num_frames), table.num_frames).astype(np.float32)
+    print(f"MJX: deepmimic, settling ({time.time() - t0:.0f} s so far)", flush=True)
+    dm_starts = settled_starts(dm_env, deepmimic[0], live, scen, reference_start, dt, cycles,
+                               lambda seq: (clip_phase(seq), None))
+    preroll_falls["deepmimic"] = int(dm_starts["preroll_fell"].sum())
     print(f"MJX: deepmimic, {len(scen)} rollouts x {num_steps} steps ({time.time() - t0:.0f} s so far)", flush=True)
-    results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, deepmimic[0], seq_blend["played"], feats, clips0,
-                                                    start_pose=(seq_blend["q0"], seq_blend["qd0"]))
+    results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, deepmimic[0], seq_blend["played"], clip_phase(seq_blend),
+                                                    clips0, start_pose=(dm_starts["qpos"], dm_starts["qvel"]))
+    results["deepmimic_hard_switch"][2][:, 0] |= dm_starts["preroll_fell"]
     valid["deepmimic_hard_switch"], seqs_of["deepmimic_hard_switch"] = everything, seq_blend
   if args.sim2sim:
-    mujoco = _mujoco_scenarios(pieces, names, scen, num_steps, seq_blend, configs[policies[0][0]])
+    mujoco = _mujoco_scenarios(pieces, names, scen, num_steps, starts_of[policies[0][0]], configs[policies[0][0]])
     results[MUJOCO], (mujoco_qpos, held) = mujoco[:3], mujoco[3:]
     valid[MUJOCO], seqs_of[MUJOCO] = everything, seq_blend
   metrics, rows = {}, []
@@ -727,13 +776,15 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   aperiodic_switches = [i for i in switch_idx if scen[i]["aperiodic"]]
   shown = int(aperiodic_switches[0] if aperiodic_switches else switch_idx[0])
   summary = {
-      "benchmark": "harder", "robot": args.robot, "measured_joints": list(MEASURED[args.robot].joints),
+      "benchmark": "harder", "robot": args.robot,
+      "measured_joints": list(robots.load_robot(args.robot).figures.transition.joints),
       "groups": _harder_summary(metrics, scen, args.robot),
       "num_switches": int(len(switch_idx)), "num_aperiodic_switches": len(aperiodic_switches),
       "num_tempo_sweeps": int(len(scen) - len(switch_idx)), "dances": list(names),
       "aperiodic_share_by_tag": _aperiodic_share(tracks, args.robot),
       "units": "rad/s (velocity), rad/s^3 (jerk), rad (tracking MAE against the played, time-warped pose); means "
                f"over scenarios; switch windows [t_s, t_s + {WINDOW_S} s), tempo sweeps after {TEMPO_SETTLE_S} s",
+      "settling_falls": preroll_falls,  # per policy: switch scenarios whose start it fell on its way to
       "figure_scenario": shown, "tiny_untrained": pieces.tiny, "note": note, "sources": pieces.sources,
       "wall_s": time.time() - t0,
   }
@@ -750,7 +801,7 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
     summary.update(_switch_gif(args.out, mujoco_qpos[shown], seq_blend["q_star"][shown], names[scen[shown]["a"]],
                                names[scen[shown]["b"]], args.robot, scen[shown]["switch_step"], dt))
     atomic.write_json(args.out / "summary.json", summary)
-  group = MEASURED[args.robot].group
+  group = robots.load_robot(args.robot).figures.transition.group
   shown_keys = {"falls": "falls", "falls_before_switch": "falls_before_switch",
                 f"velocity_peak_{group}": f"peak_{group}_velocity_rad_s",
                 "tracking_mae": "tracking_mae_rad"}
@@ -760,15 +811,16 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
   return 0
 
 
-def _mujoco_scenarios(pieces, names, scen, num_steps, seq_blend, env_config):
+def _mujoco_scenarios(pieces, names, scen, num_steps, starts, env_config):
   """(q, qd, fallen, qpos, held) of the exported controller (the first DFM policy's bundle) over the scenarios in
-  plain MuJoCo (`sim2sim.scenario_rollouts`), started from the MJX runs' start poses; the MJX side's tilt limit and
-  scene."""
+  plain MuJoCo (`sim2sim.scenario_rollouts`), started from the MJX runs' start states (`settled_starts`; a scenario
+  whose MJX settling fell counts as fallen from its start); the MJX side's tilt limit and scene."""
   from dfm_jax.experiments import sim2sim  # pylint: disable=import-outside-toplevel
   t0 = time.time()
   print(f"MuJoCo: {len(scen)} scenarios x {num_steps} steps through the exported controller", flush=True)
-  out = sim2sim.scenario_rollouts(pieces.bundle, env_config.scene_xml, names, scen, num_steps, seq_blend["q0"],
-                                  seq_blend["qd0"], env_config.tilt_limit_rad)
+  out = sim2sim.scenario_rollouts(pieces.bundle, env_config.scene_xml, names, scen, num_steps, starts["qpos"],
+                                  starts["qvel"], env_config.tilt_limit_rad)
+  out[2][:, 0] |= starts["preroll_fell"]
   print(f"MuJoCo: done in {time.time() - t0:.0f} s", flush=True)
   return out
 

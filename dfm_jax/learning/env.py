@@ -206,7 +206,8 @@ class DanceEnv(brax_base.Env):
                pose: Optional[tuple[jax.Array, jax.Array]] = None) -> brax_base.State:
     """Deterministic reset to a given clip and start frame (evaluation uses it with start 0). Live reference:
     `clip` is the live dance, started at frame `start` of its track at speed 1. `pose` = (q0, qd0) [J] each: the
-    joints start there instead of on the reference (a scripted start mid-motion)."""
+    joints start there instead of on the reference (a scripted start mid-motion); or a whole MuJoCo state (qpos
+    [nq], qvel [nv]), root included, as a rollout recorded it (a start from a state the policy reached itself)."""
     live = None
     if self.live is not None:
       live = live_reference.start(self.live, clip, jnp.asarray(start, jnp.float32) / self.robot.motion_fps, 1.0,
@@ -228,7 +229,7 @@ class DanceEnv(brax_base.Env):
     rng, key_cmd = jax.random.split(rng)
     yaw_rate_cmd, head_cmd = self._sample_command(key_cmd)
     info = DanceInfo(rng=rng, clip=clip, start=start, fld_start=fld_start, step=jnp.int32(0),
-                     last_action=jnp.zeros(self.robot.num_joints), last_qvel=qd0,
+                     last_action=jnp.zeros(self.robot.num_joints), last_qvel=data.qvel[self._dadr],
                      air_time=jnp.zeros(len(self.robot.feet)), last_contact=jnp.ones(len(self.robot.feet), bool),
                      yaw_rate_cmd=yaw_rate_cmd, head_cmd=head_cmd, live=live)
     rng, key_noise = jax.random.split(rng)
@@ -247,7 +248,11 @@ class DanceEnv(brax_base.Env):
     return mjx.make_data(self.mjx_model)
 
   def _initial_data(self, q0: jax.Array, qd0: jax.Array) -> mjx.Data:
-    """Home root pose with the reference joints, lowered so the lowest paw rests on the floor."""
+    """Home root pose with the reference joints, lowered so the lowest paw rests on the floor; a whole MuJoCo state
+    (q0 [nq], qd0 [nv]) is taken as it is."""
+    if q0.shape[-1] == self.mj_model.nq:
+      ctrl = jnp.zeros(self.mj_model.nu).at[self._act].set(q0[self._qadr])
+      return mjx.forward(self.mjx_model, self._make_data().replace(qpos=q0, qvel=qd0, ctrl=ctrl))
     qpos = jnp.asarray(self._home_qpos).at[self._qadr].set(q0)
     qvel = jnp.zeros(self.mj_model.nv).at[self._dadr].set(qd0)
     data = self._make_data().replace(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.mj_model.nu).at[self._act].set(q0))
@@ -387,6 +392,12 @@ class DanceEnv(brax_base.Env):
     x, y = c * fwd[0] + s * fwd[1], -s * fwd[0] + c * fwd[1]
     # Angles in the head's own chain order (pitch, then yaw on the pitched head): f = (cy cp, sy, cy sp).
     return jnp.stack([jnp.arctan2(fwd[2], x), jnp.arctan2(y, jnp.hypot(x, fwd[2]))])
+
+  def placed_state(self, q0: jax.Array, qd0: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The whole MuJoCo state (qpos [nq], qvel [nv]) in which a reset on joints (q0, qd0) [J] starts (reset_to's
+    pose): the home root pose lowered onto the floor."""
+    data = self._initial_data(q0, qd0)
+    return data.qpos, data.qvel
 
   def joint_state(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
     """Joint positions and velocities [J] each, in the robot's joint order."""

@@ -4,7 +4,8 @@ state and after every control step.
 
 Rollout b plays clip clips[b] of the table (the env's, or `table`) from frame starts[b] (FLD: the table's first
 start), reset with key b of jax.random.split(PRNGKey(seed), B); with `start_pose` = (q0, qd0) [B, J] its joints
-start there instead of on the reference (DanceEnv.reset_to's pose), and with `commands` [B, T, 3] (yaw rate, head
+start there instead of on the reference, or with (qpos [B, nq], qvel [B, nv]) the whole MuJoCo state does
+(DanceEnv.reset_to's pose; `state_and_done` records such states), and with `commands` [B, T, 3] (yaw rate, head
 pitch, head yaw) command k is set (DanceEnv.with_command) before the policy acts at step k. The policy's key at
 step k is the k-th of jax.random.split(fold_in(reset key, 1), T). Rollouts run `batch` at a time through one
 compiled program (the last batch padded with the last rollout): on the 2-core CPU machine one rollout of all 170
@@ -30,6 +31,12 @@ def qpos_and_done(env: DanceEnv, state: brax_base.State) -> dict[str, jax.Array]
   """The full MuJoCo qpos [7 + J] and done [] (1.0 where the step ended in a fall)."""
   del env
   return {"qpos": state.pipeline_state.qpos, "done": state.done}
+
+
+def state_and_done(env: DanceEnv, state: brax_base.State) -> dict[str, jax.Array]:
+  """The whole MuJoCo state, qpos [nq] and qvel [nv] (a later rollout's start_pose), and done []."""
+  del env
+  return {"qpos": state.pipeline_state.qpos, "qvel": state.pipeline_state.qvel, "done": state.done}
 
 
 def joints_and_done(env: DanceEnv, state: brax_base.State) -> dict[str, jax.Array]:
@@ -63,9 +70,10 @@ def rollout(env: DanceEnv, policy: Policy, clips: Sequence[int], num_steps: int,
                        "head yaw per rollout and step)")
   if start_pose is not None:
     start_pose = tuple(np.asarray(x, np.float32) for x in start_pose)
-    if any(x.shape != (n, env.action_size) for x in start_pose):
-      raise ValueError(f"rollout: start_pose {[x.shape for x in start_pose]}; expected (q0, qd0) of "
-                       f"({n}, {env.action_size}) each")
+    shapes = tuple(x.shape for x in start_pose)
+    if shapes not in (((n, env.action_size),) * 2, ((n, env.mj_model.nq), (n, env.mj_model.nv))):
+      raise ValueError(f"rollout: start_pose {list(shapes)}; expected (q0, qd0) of ({n}, {env.action_size}) each, "
+                       f"or (qpos, qvel) of ({n}, {env.mj_model.nq}) and ({n}, {env.mj_model.nv})")
   batch = n if batch is None else max(1, min(batch, n))
   keys = jax.random.split(jax.random.PRNGKey(seed), n)
   table = env.table if table is None else table
