@@ -139,3 +139,39 @@ def test_trainer_learns_a_point_task_reuses_its_programs_and_stops_on_non_finite
     lean_ppo.train(_PointEnv(), wrap, factory, ppo.replace(learning_rate=1e6, max_grad_norm=1e9),
                    lambda step, params, m: seen.append(step), log=lambda _: None, program_key="point")
   assert seen == [0] and error.value.step == step  # The evaluation before training only.
+
+
+class _TargetEnv(_PointEnv):
+  """_PointEnv moving to the target its table holds, with DanceEnv's with_table: the table an input, not a constant."""
+
+  def __init__(self, table):
+    self.table = table
+
+  def with_table(self, table):
+    return _TargetEnv(table)
+
+  def step(self, state, action):
+    x = jnp.clip(state.obs + 0.1 * action, -2.0, 2.0)
+    return state.replace(obs=x, reward=-jnp.sum((x - self.table) ** 2), done=jnp.zeros(()))
+
+
+def test_the_epoch_takes_the_envs_table_as_an_argument():
+  """make_training_fns' epoch reads the env's table from its argument: one compiled program serves two tables of one
+  shape, each giving its own rewards, and the table's values are no constant of the program."""
+  from brax.envs.wrappers import training as brax_wrappers  # pylint: disable=import-outside-toplevel
+  ppo = cfg_lib.PPOConfig(episode_length=4, num_envs=8, batch_size=8, num_minibatches=2, unroll_length=4,
+                          num_updates_per_batch=1, learning_rate_schedule="NONE")
+  nets = lean_ppo.make_networks(1, 1, ppo, policy_lib.network_factory((8,), 1.0))
+  optimizer = lean_ppo.make_optimizer(ppo)
+  wrap = lambda env, episode_length, action_repeat: brax_wrappers.wrap(env, episode_length, action_repeat)
+  target = jnp.array([0.123456], jnp.float32)
+  reset, epoch, arrays = lean_ppo.make_training_fns(_TargetEnv(target), wrap, nets, optimizer, ppo, iterations=1)
+  assert arrays is target
+  state = lean_ppo.init_state(None, nets, optimizer, ppo, jax.random.PRNGKey(0), reset=jax.jit(
+      lambda keys: reset(keys, arrays)))
+  lowered = jax.jit(epoch).lower(state, arrays)
+  assert "0.123456" not in lowered.as_text()
+  compiled = lowered.compile()
+  rewards = [float(compiled(state, jnp.array([t], jnp.float32))[2]["episode/sum_reward"]) for t in (0.0, 1.5)]
+  assert rewards[1] < rewards[0] < 0.0, rewards
+  assert lean_ppo.env_arrays(_PointEnv())[0] == ()  # an env without a table: nothing to pass

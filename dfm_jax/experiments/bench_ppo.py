@@ -56,7 +56,9 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   unroll_fn = lean_ppo.make_unroll_fn(wrapped, nets, ppo)
   unroll = jax.jit(lambda *args: unroll_fn(*args)[1])
   sgd = jax.jit(lean_ppo.make_sgd_fn(nets, optimizer, ppo))
-  iteration = jax.jit(lean_ppo.make_epoch_fn(wrapped, nets, optimizer, ppo, iterations=1))
+  # As the trainer builds it (lean_ppo.train): the table an argument of the program, not a constant.
+  _, epoch, arrays = lean_ppo.make_training_fns(env, env_lib.wrap_for_training, nets, optimizer, ppo, 1)
+  iteration = jax.jit(epoch)
 
   sgd_highest = jax.jit(lean_ppo.make_sgd_fn(nets, optimizer, ppo.replace(network_precision="highest")))
 
@@ -75,7 +77,7 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   data = unroll(state.env_state, normalizer, params.policy, key_run)
   timed("sgd_s", sgd, opt_state, params, normalizer, data, key_run)
   timed("sgd_highest_s", sgd_highest, opt_state, params, normalizer, data, key_run)
-  timed("iteration_s", iteration, state)
+  timed("iteration_s", iteration, state, arrays)
   results["iteration_model_s"] = results["unroll_s"] + results["sgd_s"]
   for name in ("iteration_model", "iteration"):
     results[name + "_env_steps_per_s"] = results["env_steps_per_iteration"] / results[name + "_s"]

@@ -90,19 +90,20 @@ def ppo_point(env_cfg: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network: 
   build_s = time.perf_counter() - t0
   env_cfg, _ = train.check_config(env_cfg, ppo)  # The reset pool sized for these envs, as training sizes it.
   env = env_lib.DanceEnv(env_cfg, table)
-  wrapped = env_lib.wrap_for_training(env, env_cfg.episode_length)
   nets = lean_ppo.make_networks(env.observation_size, env.action_size, ppo,
                                 policy_lib.network_factory(network.hidden, network.init_noise_std))
   optimizer = lean_ppo.make_optimizer(ppo)
-  state = lean_ppo.init_state(wrapped, nets, optimizer, ppo, jax.random.PRNGKey(0))
+  # As the trainer builds them (lean_ppo.train): the table an argument of the programs, not a constant.
+  reset, epoch, arrays = lean_ppo.make_training_fns(env, env_lib.wrap_for_training, nets, optimizer, ppo, 1)
+  state = lean_ppo.init_state(None, nets, optimizer, ppo, jax.random.PRNGKey(0), reset=jax.jit(
+      lambda keys: reset(keys, arrays)))
   t0 = time.perf_counter()
-  epoch = jax.jit(lean_ppo.make_epoch_fn(wrapped, nets, optimizer, ppo, iterations=1), donate_argnums=0)
-  compiled = epoch.lower(state).compile()
+  compiled = jax.jit(epoch, donate_argnums=0).lower(state, arrays).compile()
   compile_s = time.perf_counter() - t0
   times = []
   for _ in range(repeats + 1):  # The first run warms up; each run trains on from the one before, as training does.
     t0 = time.perf_counter()
-    state = jax.block_until_ready(compiled(state)[0])
+    state = jax.block_until_ready(compiled(state, arrays)[0])
     times.append(time.perf_counter() - t0)
   median = statistics.median(times[1:])
   steps = ppo.batch_size * ppo.num_minibatches // num_envs * ppo.unroll_length * num_envs

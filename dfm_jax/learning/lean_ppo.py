@@ -221,6 +221,28 @@ def make_epoch_fn(env, nets: ppo_networks.PPONetworks, optimizer: optax.Gradient
   return epoch
 
 
+def env_arrays(environment) -> tuple[Any, Callable[[Any], Any]]:
+  """(arrays, rebuild): the env's reference table (a DanceEnv's; () for another env) and rebuild(arrays), the env
+  playing them. The training programs take the table as an argument: captured as a constant, a table of 17,000 clips
+  (2.9 GB) was still being lowered into the program after 3 min on an H100 (experiments/RESULTS.md, "Scaling")."""
+  if hasattr(environment, "with_table"):
+    return environment.table, environment.with_table
+  return (), lambda _: environment
+
+
+def make_training_fns(environment, wrap_env_fn: Callable, nets: ppo_networks.PPONetworks,
+                      optimizer: optax.GradientTransformation, ppo: PPOConfig, iterations: int,
+                      axis_name: Optional[str] = None) -> tuple[Callable, Callable, Any]:
+  """(reset(keys, arrays) -> batched env state, epoch(state, arrays) -> make_epoch_fn's outputs, arrays) for the env
+  `environment` wrapped by wrap_env_fn (episode_length and action_repeat from ppo), its arrays an argument of both
+  (`env_arrays`); neither is jitted."""
+  arrays, rebuild = env_arrays(environment)
+  wrap = lambda a: wrap_env_fn(rebuild(a), episode_length=ppo.episode_length, action_repeat=ppo.action_repeat)
+  reset = lambda keys, a: wrap(a).reset(keys)
+  epoch = lambda state, a: make_epoch_fn(wrap(a), nets, optimizer, ppo, iterations, axis_name)(state)
+  return reset, epoch, arrays
+
+
 def brax_params(state: TrainingState) -> list[Any]:
   """The policy as brax saves it: [normaliser, policy params, value params], on the host."""
   return jax.device_get([state.normalizer, state.params.policy, state.params.value])
@@ -261,14 +283,15 @@ def per_device(fn: Callable, in_specs, out_specs) -> Callable:
 
 
 def spread_over_devices(epoch: Callable, state: TrainingState) -> tuple[Callable, TrainingState]:
-  """The epoch under shard_map over the local devices, and the state placed to match (envs split, the rest
-  replicated)."""
+  """The epoch(state, arrays) under shard_map over the local devices, and the state placed to match (envs split, the
+  rest and the env's arrays replicated)."""
   replicated, split = PartitionSpec(), PartitionSpec(DEVICE_AXIS)
   specs = TrainingState(params=replicated, normalizer=replicated, opt_state=replicated, env_state=split,
                         key=replicated)
   mesh = local_mesh()
   state = TrainingState(*(jax.device_put(part, NamedSharding(mesh, spec)) for part, spec in zip(state, specs)))
-  spread = None if epoch is None else per_device(epoch, in_specs=(specs,), out_specs=(specs, replicated, replicated))
+  spread = None if epoch is None else per_device(epoch, in_specs=(specs, replicated),
+                                                 out_specs=(specs, replicated, replicated))
   return spread, state
 
 
@@ -297,7 +320,6 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   PPO shape reuses this call's compiled programs (None: compile afresh).
   """
   check_devices(ppo)
-  env = wrap_env_fn(environment, episode_length=ppo.episode_length, action_repeat=ppo.action_repeat)
   key = jax.random.PRNGKey(ppo.seed)
   key_train, key_eval = jax.random.split(key)
   nets = make_networks(environment.observation_size, environment.action_size, ppo, network_factory)
@@ -307,22 +329,24 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   memo = None if program_key is None else _program_key(program_key, ppo, iterations)
   several_devices = jax.local_device_count() > 1  # One device: the plain epoch, with no collectives.
   make_policy = ppo_networks.make_inference_fn(nets)
+  arrays, _ = env_arrays(environment)
   if memo in _PROGRAMS:
     reset, epoch_fn, evaluator = _PROGRAMS[memo]
     log("training epoch compiled earlier in this process: reusing it")
-    state = init_state(env, nets, optimizer, ppo, key_train, restore_params, reset)
+    state = init_state(None, nets, optimizer, ppo, key_train, restore_params, lambda keys: reset(keys, arrays))
     if several_devices:
       state = spread_over_devices(None, state)[1]
   else:
     t_compile = time.perf_counter()
     log(f"compiling the training epoch ({ppo.num_envs} envs, {iterations} iterations per epoch)...")
-    reset = jax.jit(env.reset)
-    state = init_state(env, nets, optimizer, ppo, key_train, restore_params, reset)
-    epoch_fn = make_epoch_fn(env, nets, optimizer, ppo, iterations, DEVICE_AXIS if several_devices else None)
+    reset, epoch_fn, _ = make_training_fns(environment, wrap_env_fn, nets, optimizer, ppo, iterations,
+                                           DEVICE_AXIS if several_devices else None)
+    reset = jax.jit(reset)
+    state = init_state(None, nets, optimizer, ppo, key_train, restore_params, lambda keys: reset(keys, arrays))
     if several_devices:
       epoch_fn, state = spread_over_devices(epoch_fn, state)
     epoch_fn = jax.jit(epoch_fn, donate_argnums=0)
-    epoch_fn.lower(state).compile()  # Here, to time it; the calls below reuse it.
+    epoch_fn.lower(state, arrays).compile()  # Here, to time it; the calls below reuse it.
     log(f"compiled in {time.perf_counter() - t_compile:.1f} s")
     evaluator = None
     if ppo.run_evals:
@@ -340,7 +364,7 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
     on_epoch(0, params, {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0})
   step = 0
   for _ in range(plan.num_epochs):
-    state, losses, episodes = epoch_fn(state)
+    state, losses, episodes = epoch_fn(state, arrays)
     step += plan.epoch_steps
     losses, params = jax.device_get(losses), brax_params(state)
     bad = non_finite(losses, params)
