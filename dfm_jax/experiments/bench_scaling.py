@@ -95,8 +95,8 @@ def ppo_point(env_cfg: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network: 
   optimizer = lean_ppo.make_optimizer(ppo)
   # As the trainer builds them (lean_ppo.train): the table an argument of the programs, not a constant.
   reset, epoch, arrays = lean_ppo.make_training_fns(env, env_lib.wrap_for_training, nets, optimizer, ppo, 1)
-  state = lean_ppo.init_state(None, nets, optimizer, ppo, jax.random.PRNGKey(0), reset=jax.jit(
-      lambda keys: reset(keys, arrays)))
+  reset = jax.jit(reset)  # The table an argument here too: a closure would make it a constant of the reset.
+  state = lean_ppo.init_state(None, nets, optimizer, ppo, jax.random.PRNGKey(0), reset=lambda keys: reset(keys, arrays))
   t0 = time.perf_counter()
   compiled = jax.jit(epoch, donate_argnums=0).lower(state, arrays).compile()
   compile_s = time.perf_counter() - t0

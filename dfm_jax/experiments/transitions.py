@@ -53,8 +53,8 @@ the measured joints (switch: [t_s, t_s + 1 s); tempo: after
 0.5 s; per group (switch, switch_aperiodic, switch_periodic, tempo_ramp, tempo_step) in summary.json, per scenario
 in per_scenario.csv, and fig7_aperiodic_switch.png (a switch inside an aperiodic segment where there is one).
 With `--sim2sim [--bundle FILE]` the same scenarios also run through the exported NumPy controller
-(`runtime.DanceController`, the first DFM policy's bundle) in plain MuJoCo, each from its MJX run's start pose, with
-the runtime's own IMU-filtered gravity: condition `mujoco:latent_interpolation`, the path a robot runs; plus
+(`runtime.DanceController`, the first DFM policy's bundle) in plain MuJoCo, each from its MJX run's settled start
+state, with the runtime's own IMU-filtered gravity: condition `mujoco:latent_interpolation`, the path a robot runs; plus
 switch_<A>_to_<B>_mujoco.gif, the figure's switch in MuJoCo beside the q* it tracks.
 """
 
@@ -270,7 +270,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
   a latent-conditioned policy's env needs, [P, T + 1, 4, c]) through env's DanceEnv.step: at control step k (1..T)
   the policy sees the proprioception after step k-1 and features[p, k], and the PD target is
   env.joint_targets(q_target[p, k], action). Each starts on frame 0 of env.table's clip `clips_a`, or where given
-  on start_pose = (q0, qd0) [P, J]."""
+  on start_pose: joints (q0, qd0) [P, J] or whole MuJoCo states (qpos [P, nq], qvel [P, nv])."""
   from dfm_jax.learning import rollout as rollout_lib  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import scripted_table  # pylint: disable=import-outside-toplevel
   if start_pose is None:
@@ -573,15 +573,18 @@ def settling_steps(scen: list[dict], cycles: np.ndarray, dt: float) -> np.ndarra
 
 
 def settled_starts(env, policy, live, scen: list[dict], reference_start: tuple[np.ndarray, np.ndarray], dt: float,
-                   cycles: np.ndarray, features) -> dict:
+                   cycles: np.ndarray, reference) -> dict:
   """Where each scenario starts, as whole MuJoCo states: a switch from the state that `policy` reached itself dancing
   its source dance A from the beginning (the runtime's `play`, speed 1) to the scenario's start tau0 (mod A's cycle),
   rather than A's reference pose placed level on the floor mid-motion, a state no dancing robot is in (it made every
   policy fall in a few lead-ins); a tempo sweep, which starts at the beginning, from its `reference_start` (q0, qd0
   [P, J], live_sequences') placed as a reset places it. Returns {"qpos" [P, nq], "qvel" [P, nv], "preroll_fell" [P]:
   the policy fell on its way to the start}.
-  `features(seq)` -> (reference features [D, T + 1, F], latents [D, T + 1, 4, c] or None) of a live_sequences
-  output, as the policy observes them; `cycles` [dances] in s."""
+  `reference(seq)` -> (the q_target that the PD targets add the action to [D, T + 1, J], the observed reference
+  features [D, T + 1, F], latents [D, T + 1, 4, c] or None) of a live_sequences output, as the policy's scenarios
+  give them to mjx_rollouts (DFM: q* and the latents; DeepMimic: the played pose and its clip phase); `cycles`
+  [dances] in s. The policy's last action starts at zero, as at any reset: its first step after the start differs
+  from one that continued the pre-roll."""
   import jax  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning import rollout as rollout_lib  # pylint: disable=import-outside-toplevel
   from dfm_jax.learning.reference import scripted_table  # pylint: disable=import-outside-toplevel
@@ -591,10 +594,8 @@ def settled_starts(env, policy, live, scen: list[dict], reference_start: tuple[n
   steps = max(int(k0.max()), 1)
   pre = [{"a": a, "b": a, "tau0": 0.0, "switch_step": -1, "speeds": np.ones(steps + 1)} for a in dances]
   seq = live_sequences(live, pre, steps, dt, blend=True)
-  feats, latents = features(seq)
   first, after = rollout_lib.rollout(env, policy, np.arange(len(pre)), steps, start_pose=(seq["q0"], seq["qd0"]),
-                                     record=rollout_lib.state_and_done,
-                                     table=scripted_table(seq["q_star"], feats, latents))
+                                     record=rollout_lib.state_and_done, table=scripted_table(*reference(seq)))
   path = {k: np.concatenate([first[k][:, None], after[k]], axis=1) for k in first}
   qpos, qvel = (np.array(x) for x in jax.jit(jax.vmap(env.placed_state))(*reference_start))
   fell = np.zeros(len(scen), bool)
@@ -726,7 +727,7 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
     prefix = f"{label}:" if many else ""
     print(f"MJX: {label}, settling: each source dance from its beginning to its switches' starts", flush=True)
     starts = settled_starts(env, policy, live, scen, reference_start, dt, cycles,
-                            lambda seq: (_latent_features(seq["latents"]), seq["latents"]))
+                            lambda seq: (seq["q_star"], _latent_features(seq["latents"]), seq["latents"]))
     starts_of[label] = starts
     preroll_falls[label] = int(starts["preroll_fell"].sum())
     # Both conditions in one batch: the blended reference for every scenario, the hard switch for the switches.
@@ -752,7 +753,7 @@ def harder_main(args, pieces, names, policies, deepmimic, note) -> int:
         seq["played"], np.mod(seq["tau"] * spec.motion_fps, table.num_frames), table.num_frames).astype(np.float32)
     print(f"MJX: deepmimic, settling ({time.time() - t0:.0f} s so far)", flush=True)
     dm_starts = settled_starts(dm_env, deepmimic[0], live, scen, reference_start, dt, cycles,
-                               lambda seq: (clip_phase(seq), None))
+                               lambda seq: (seq["played"], clip_phase(seq), None))
     preroll_falls["deepmimic"] = int(dm_starts["preroll_fell"].sum())
     print(f"MJX: deepmimic, {len(scen)} rollouts x {num_steps} steps ({time.time() - t0:.0f} s so far)", flush=True)
     results["deepmimic_hard_switch"] = mjx_rollouts(dm_env, deepmimic[0], seq_blend["played"], clip_phase(seq_blend),

@@ -5,7 +5,7 @@ Why not brax's `ppo.train`: it hands each iteration's episode metrics to the hos
 training scan, which the progress lines and the 0.9 gate read) and runs through `pmap` even on one device. On one
 H100 its iteration took 612 ms where its parts add up to 475 ms (experiments/RESULTS.md, "The two trainers"). Here the episode
 metrics are summed on the device and come back once per epoch, and an epoch is one jitted function of explicit state
-(`TrainingState`).
+(`TrainingState`) and of the env's reference table (`make_training_fns`).
 
 The algorithm is brax 0.14.2's (`agents/ppo/train.py`, `training_step`), with the same pieces and order: the
 unroll (`acting.generate_unroll`, batch_size * num_minibatches / num_envs unrolls of unroll_length steps), then
@@ -330,6 +330,8 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   several_devices = jax.local_device_count() > 1  # One device: the plain epoch, with no collectives.
   make_policy = ppo_networks.make_inference_fn(nets)
   arrays, _ = env_arrays(environment)
+  if several_devices:  # On every device once, rather than copied there by each epoch call.
+    arrays = jax.device_put(arrays, NamedSharding(local_mesh(), PartitionSpec()))
   if memo in _PROGRAMS:
     reset, epoch_fn, evaluator = _PROGRAMS[memo]
     log("training epoch compiled earlier in this process: reusing it")
