@@ -43,6 +43,7 @@ def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_pa
                        *TINY_FLAGS])
   assert tuned["models"]["dfm"]["finetuned_from"] == str(tmp_path / "models" / "dfm")
   assert tuned["models"]["dfm"]["final_step"] == 10 and tuned["num_training_clips"] == 1 + 10
+  assert tuned["motions_repeats"] == 10  # the one clip drawn as often as the 10 library clips together.
   assert tuned["num_clips_evaluated"] == 1
 
 
@@ -61,3 +62,29 @@ def test_bad_motion_flags_and_files_exit_2_before_the_run_folder(folder, tmp_pat
     encode.main(["--out", str(tmp_path / "b"), "--motions", str(folder), *TINY_FLAGS])  # hop is 73 frames.
   assert e.value.code == 2 and "hop.npz: field 'qpos'" in capsys.readouterr().err
   assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_one_shot_with_no_room_for_flds_forecast_trains_dfm_and_is_still_scored(folder, tmp_path, capsys):
+  # `--extend hold` makes hop one window (100 frames) long: no window of it has N = 100 frames after it.
+  summary = encode.main(["--out", str(tmp_path / "run"), "--motions", str(folder), "--extend", "hold",
+                         "--iterations", "4", *TINY_FLAGS, "--fld-forecast-steps", "100"])
+  assert summary["models"]["fld"]["left_out_of_training"] == ["hop"] and summary["models"]["fld"][
+      "num_training_clips"] == 1
+  assert "left_out_of_training" not in summary["models"]["dfm"] and summary["models"]["dfm"]["num_training_clips"] == 2
+  assert "FLD model: 1 one-shot clip(s) too short for its N=100 forecast" in capsys.readouterr().out
+  with open(tmp_path / "run" / "per_clip.csv") as f:
+    assert [r["clip"] for r in csv.DictReader(f)] == ["gait", "hop"]
+
+
+def test_a_small_set_beside_the_library_gets_its_share_of_the_training_draws():
+  assert encode.motion_repeats(8, 170, 0.5) == 21 and encode.motion_repeats(1, 10, 0.5) == 10
+  assert encode.motion_repeats(8, 170, 0.2) == 5 and encode.motion_repeats(200, 170, 0.5) == 1
+
+
+def test_motions_share_is_refused_without_the_library_or_out_of_range(folder, tmp_path, capsys):
+  for flags, expected in ((["--motions-share", "0.5"], "only with --motions PATH... --include-library"),
+                          (["--include-library", "--motions-share", "1"], "strictly between 0 and 1")):
+    with pytest.raises(SystemExit) as e:
+      encode.main(["--out", str(tmp_path / "a"), "--motions", str(folder), *flags, *TINY_FLAGS])
+    assert e.value.code == 2 and expected in capsys.readouterr().err
+  assert not (tmp_path / "a").exists()

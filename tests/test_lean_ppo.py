@@ -167,8 +167,7 @@ def test_the_epoch_takes_the_envs_table_as_an_argument():
   target = jnp.array([0.123456], jnp.float32)
   reset, epoch, arrays = lean_ppo.make_training_fns(_TargetEnv(target), wrap, nets, optimizer, ppo, iterations=1)
   assert arrays is target
-  state = lean_ppo.init_state(None, nets, optimizer, ppo, jax.random.PRNGKey(0), reset=jax.jit(
-      lambda keys: reset(keys, arrays)))
+  state = lean_ppo.init_state(lambda keys: reset(keys, arrays), nets, optimizer, ppo, jax.random.PRNGKey(0))
   lowered = jax.jit(epoch).lower(state, arrays)
   assert "0.123456" not in lowered.as_text()
   compiled = lowered.compile()

@@ -42,7 +42,7 @@ def bench(env: env_lib.DanceEnv, ppo: cfg_lib.PPOConfig, network: cfg_lib.Networ
   nets = lean_ppo.make_networks(env.observation_size, env.action_size, ppo,
                                 policy_lib.network_factory(network.hidden, network.init_noise_std))
   optimizer = lean_ppo.make_optimizer(ppo)
-  state = lean_ppo.init_state(wrapped, nets, optimizer, ppo, key_env)
+  state = lean_ppo.init_state(jax.jit(wrapped.reset), nets, optimizer, ppo, key_env)
 
   refill = lean_ppo.reset_pool_refill(wrapped)
 

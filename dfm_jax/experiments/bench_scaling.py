@@ -95,8 +95,7 @@ def ppo_point(env_cfg: cfg_lib.DanceEnvConfig, ppo: cfg_lib.PPOConfig, network: 
   optimizer = lean_ppo.make_optimizer(ppo)
   # As the trainer builds them (lean_ppo.train): the table an argument of the programs, not a constant.
   reset, epoch, arrays = lean_ppo.make_training_fns(env, env_lib.wrap_for_training, nets, optimizer, ppo, 1)
-  reset = jax.jit(reset)  # The table an argument here too: a closure would make it a constant of the reset.
-  state = lean_ppo.init_state(None, nets, optimizer, ppo, jax.random.PRNGKey(0), reset=lambda keys: reset(keys, arrays))
+  state = lean_ppo.init_state(lambda keys: reset(keys, arrays), nets, optimizer, ppo, jax.random.PRNGKey(0))
   t0 = time.perf_counter()
   compiled = jax.jit(epoch, donate_argnums=0).lower(state, arrays).compile()
   compile_s = time.perf_counter() - t0
@@ -150,17 +149,17 @@ def plot(out: pathlib.Path, rows: dict) -> pathlib.Path:
     ax.plot(x, [p["env_steps_per_s"] / 1e3 for p in pts], "o-", color="C0")
     ax.set(xlabel=label, ylabel="PPO training, thousand env steps/s", title=f"against {label}")
     ax.set_xscale("log" if curve != "clip_length" else "linear")
-    ax.set_ylim(bottom=0)
+    ax.set_ylim(0, 1.15 * max(p["env_steps_per_s"] / 1e3 for p in pts))  # a flat curve is not drawn on the frame
     mem = [p["program_bytes"] / 2**30 if p["program_bytes"] else np.nan for p in pts]
     twin = ax.twinx()
     twin.plot(x, mem, "s--", color="C3")
     twin.set_ylabel("program memory (GiB)", color="C3")
-    twin.set_ylim(bottom=0)
+    twin.set_ylim(0, 1.15 * np.nanmax(mem) if np.isfinite(mem).any() else 1)
   pae = rows["pae"]
   axes[3].plot([p["num_clips"] for p in pae], [p["step_s"] * 1e3 for p in pae], "o-", color="C2")
   axes[3].set(xscale="log", xlabel="clips in the PAE dataset", ylabel="ms per optimiser step",
               title="PAE training step against dataset")
-  axes[3].set_ylim(bottom=0)
+  axes[3].set_ylim(0, 1.15 * max(p["step_s"] * 1e3 for p in pae))
   fig.tight_layout()
   path = out / "scaling.png"
   fig.savefig(path, dpi=100)

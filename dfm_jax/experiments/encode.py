@@ -8,8 +8,9 @@
     python -m dfm_jax.experiments.encode --out runs/encode_humanoid --robot mit_humanoid  # its 42 gaits, d = 18
 
 With --motions (a folder or .npz/.csv files, see dfm_jax.motion.motion_set) the PAEs train on that set (plus the
-library with --include-library), or fine-tune from the committed models with --finetune; every clip of the set is
-evaluated, and a warning names the clips reconstructed more than 2x worse than the library (the model's own clips).
+library with --include-library, where the set's clips are repeated so that half the training draws are theirs:
+--motions-share), or fine-tune from the committed models with --finetune; every clip of the set is evaluated, and a
+warning names the clips reconstructed more than 2x worse than the library (the model's own clips).
 
 DFM reconstructs each frame from a fresh encoding of the latest H frames; FLD encodes the first window once and
 propagates φ with θ held (Eq. 1-2). Outputs: per_clip.csv/.md (MAE in rad against the designed reference, the
@@ -61,6 +62,9 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--no-progress", action="store_true")
   m = cli.add_motion_set(p)
   m.add_argument("--include-library", action="store_true", help="with --motions: train on the library as well")
+  m.add_argument("--motions-share", type=float, default=None, metavar="S",
+                 help="with --include-library: the share of training draws that come from your clips (default 0.5; "
+                      "clips are drawn uniformly, so 8 clips beside the library's 170 would get 4.5 %%)")
   m.add_argument("--finetune", action="store_true",
                  help="with --motions: start from the committed models (or --models-dir) and train --iterations more")
   g = p.add_argument_group("PAEConfig overrides (defaults: DFM Table I)")
@@ -88,6 +92,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                             ("--csv-fps", args.csv_fps), ("--extend", args.extend)) if v]
     if given:
       p.error(f"{', '.join(given)}: only with --motions PATH...")
+  if args.motions_share is not None and not args.include_library:
+    p.error(f"--motions-share {args.motions_share:g}: only with --motions PATH... --include-library")
+  if args.motions_share is not None and not 0.0 < args.motions_share < 1.0:
+    p.error(f"--motions-share {args.motions_share:g}: expected a share strictly between 0 and 1, e.g. 0.5")
   if args.finetune and args.eval_only:
     p.error("--finetune trains; --eval-only loads without training: expected one of them")
   if args.robot != robots.DEFAULT_ROBOT and args.synthetic_dances:
@@ -180,6 +188,28 @@ def training_config(config: rep.PAEConfig, init) -> rep.PAEConfig:
   return config if init is None else init.config.replace(**{f: getattr(config, f) for f in FINETUNE_FIELDS})
 
 
+def motion_repeats(num_motions: int, num_library: int, share: float) -> int:
+  """How many times each of a user's clips enters training beside the library so that about `share` of the
+  uniform clip draws (`data.sample_windows`) are theirs: without it a small set is drowned (8 of 178 clips)."""
+  return max(1, int(round(share / (1.0 - share) * num_library / num_motions)))
+
+
+def training_clips(clips, config, name: str) -> tuple[list, list[str]]:
+  """(the clips that model `name` trains on, the names of those left out): a non-looping clip with no room for the
+  model's forecast of N frames (FLD's N = 100 after a window-long `--extend hold`) is still encoded and scored, but
+  gives no training window."""
+  used = [c for c in clips if rep_data.trains(c, config)]
+  left_out = list(dict.fromkeys(c.name for c in clips if not rep_data.trains(c, config)))  # once, if repeated
+  if left_out:
+    need = next(n for n in range(config.window, 100_000) if rep_data.training_ends(n, False, config) >= 1)
+    print(f"[encode] {name.upper()} model: {len(left_out)} one-shot clip(s) too short for its "
+          f"N={config.forecast_steps} forecast left out of its training (still encoded and scored): "
+          f"{', '.join(left_out)}; {need} frames or more would train it: pass the original recording through "
+          "`python -m dfm_jax.motion check --extend mirror` instead of `--extend hold` (a loop of it), or set "
+          "loop=True if it loops", flush=True)
+  return used, left_out
+
+
 def obtain_models(args, configs, clips, out: pathlib.Path, loaded: dict | None = None) -> tuple[dict, dict]:
   """Trains (resuming from OUT/train/<name>; with --finetune from the loaded model) or loads each model. `loaded`:
   `loaded_models(args)` when the caller has it already. Returns (models, training info)."""
@@ -194,7 +224,11 @@ def obtain_models(args, configs, clips, out: pathlib.Path, loaded: dict | None =
     if init is not None:
       info[name]["finetuned_from"] = info[name].pop("source")
     start = time.perf_counter()
-    result = rep.train(config, clips, out / "train" / name, progress=not args.no_progress,
+    used, left_out = training_clips(clips, config, name)
+    info.setdefault(name, {})["num_training_clips"] = len({id(c) for c in used})  # a repeated clip counts once
+    if left_out:
+      info[name]["left_out_of_training"] = left_out
+    result = rep.train(config, used, out / "train" / name, progress=not args.no_progress,
                        desc=f"{name.upper()} N={config.forecast_steps}", init=init)
     last = result.history[-1] if result.history else {}
     info[name] = {**info.get(name, {}), "source": str(out / "train" / name), "final_step": result.final_step,
@@ -391,9 +425,15 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   user_clips = load_motions(args)
   configs = model_configs(args)
   clips = library.all_clips()
+  train_clips, repeats = None, 1
   if user_clips is not None:
     baseline = pick_clips(clips, BASELINE_CLIPS)
+    if args.include_library:
+      share = 0.5 if args.motions_share is None else args.motions_share
+      repeats = motion_repeats(len(user_clips), len(clips), share)
+      train_clips = user_clips * repeats + list(clips)
     clips = user_clips + (list(clips) if args.include_library else [])
+  train_clips = clips if train_clips is None else train_clips
   loaded = loaded_models(args)
   if not args.eval_only:  # A clip too short for a model fails here, before the run folder exists.
     for name in MODELS:
@@ -401,13 +441,23 @@ def run(args: argparse.Namespace, argv=None) -> dict:
       fix = ("a longer recording, or the file's loop flag if it loops" if init is not None else
              "a longer recording, the file's loop flag if it loops, or a shorter --window (and for FLD fewer "
              "--fld-forecast-steps)")
-      rep_data.check_trainable(clips, training_config(configs[name], init), f"{name.upper()} model", fix)
+      config = training_config(configs[name], init)
+      # A one-shot that is one window long but has no room for the FLD forecast is left out of that model's training
+      # only (`training_clips`); any other clip without a training window, or a set without one, is refused.
+      refused = [c for c in clips if not rep_data.trains(c, config) and (c.loop or c.qpos.shape[0] < config.window)]
+      if not any(rep_data.trains(c, config) for c in clips):
+        refused = list(clips)
+      rep_data.check_trainable(refused, config, f"{name.upper()} model", fix)
   out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
   print(f"[encode] run folder: {out}", flush=True)
   if not args.eval_only:
     atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
-  models, info = obtain_models(args, configs, clips, out, loaded)
+  if repeats > 1:
+    print(f"[encode] training draws: each of your {len(user_clips)} clips {repeats} times beside the library's "
+          f"{len(train_clips) - repeats * len(user_clips)}, so that {repeats * len(user_clips) / len(train_clips):.0%} "
+          "of the draws are yours (--motions-share)", flush=True)
+  models, info = obtain_models(args, configs, train_clips, out, loaded)
   if args.save_models is not None:
     for name, model in models.items():
       info[name]["saved_to"] = str(rep.save_model(model, args.save_models / name, format="npz"))
@@ -428,7 +478,8 @@ def run(args: argparse.Namespace, argv=None) -> dict:
       "dfm_recon_mae_rad": mean("dfm_mae_rad"), "fld_recon_mae_rad": mean("fld_mae_rad"),
       "fld_model_fresh_encoding_mae_rad": mean("fld_model_fresh_mae_rad"),
       "dfm_model_propagated_mae_rad": mean("dfm_model_propagated_mae_rad"),
-      "num_clips_evaluated": len(rows), "num_training_clips": len(clips), "eval_s": eval_s,
+      "num_clips_evaluated": len(rows), "num_training_clips": len(clips), "motions_repeats": repeats,
+      "eval_s": eval_s,
       "training_speed": {n: info[n].get("timing") for n in MODELS}, "models": info,
       "frequency_vs_speed": speed_data, "figure_dance": dance, "motion_set_gate": gate, "robot": args.robot,
       "files": {"per_clip_csv": str(out / "per_clip.csv"), "per_clip_md": str(out / "per_clip.md"),

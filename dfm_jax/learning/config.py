@@ -128,8 +128,9 @@ class DanceEnvConfig:
   # MJX's backend: "auto" is MuJoCo Warp's kernels through MJX (MuJoCo Playground's default; the `warp` extra,
   # warp-lang 1.18.0 as mujoco-mjx 3.17.0 pins) where warp-lang imports and one GPU is the only device, else MJX in
   # JAX ("jax", every committed policy); `resolve_physics_impl` says which. On an H100, PPO trained on Warp more than
-  # twice as fast and its policy tracks as well (experiments/RESULTS.md, "PPO training"). Warp keeps one contact buffer for
-  # all envs of a batch, sized warp_max_envs x 20 (a step makes at most 19 contacts): a batch holds <= warp_max_envs.
+  # twice as fast and its policy tracks as well (experiments/RESULTS.md, "PPO training"). Warp keeps one contact buffer
+  # for all envs of a batch, sized warp_max_envs x 20 (a step makes at most 19 contacts): a batch holds at most
+  # warp_max_envs.
   physics_impl: str = "auto"
   warp_max_envs: int = 8192
   # "": MJX's default (WARP on a GPU: Warp captures CUDA graphs); or one of WARP_GRAPH_MODES.
@@ -281,7 +282,8 @@ def resolve_physics_impl(config: DanceEnvConfig) -> tuple[DanceEnvConfig, str]:
 
 def reset_pool_for(config: DanceEnvConfig, num_envs: int, num_devices: int = 1) -> DanceEnvConfig:
   """config with its training reset pool sized: reset_pool_size 0 becomes num_envs / 4 (2048 at 8192 envs, the size
-  measured fastest, experiments/RESULTS.md, "PPO training"), rounded up to a multiple of `num_devices`, which share it."""
+  measured fastest, experiments/RESULTS.md, "PPO training"), rounded up to a multiple of `num_devices`, which share
+  it."""
   if config.reset_pool_size:
     return config
   size = max(num_envs // 4, 1)
@@ -361,7 +363,7 @@ class PPOConfig:
   deterministic_eval: bool = True  # Evaluate the policy mean, so before/after numbers are not sampling noise.
   # The matmul precision of the actor and critic; the MJX physics keeps the process's `highest` (as MuJoCo
   # Playground does). On an H100, TF32 cut SGD from 71 to 43 ms per iteration and training learned the same
-  # (experiments/RESULTS.md, "The two trainers"); on a CPU it changes nothing.
+  # (experiments/HISTORY.md, "The two trainers"); on a CPU it changes nothing.
   network_precision: str = "tensorfloat32"
 
   def __post_init__(self):

@@ -3,9 +3,9 @@ device.
 
 Why not brax's `ppo.train`: it hands each iteration's episode metrics to the host (a `jax.debug.callback` inside its
 training scan, which the progress lines and the 0.9 gate read) and runs through `pmap` even on one device. On one
-H100 its iteration took 612 ms where its parts add up to 475 ms (experiments/RESULTS.md, "The two trainers"). Here the episode
-metrics are summed on the device and come back once per epoch, and an epoch is one jitted function of explicit state
-(`TrainingState`) and of the env's reference table (`make_training_fns`).
+H100 its iteration took 612 ms where its parts add up to 475 ms (experiments/HISTORY.md, "The two trainers"). Here
+the episode metrics are summed on the device and come back once per epoch, and an epoch is one jitted function of
+explicit state (`TrainingState`) and of the env's reference table (`make_training_fns`).
 
 The algorithm is brax 0.14.2's (`agents/ppo/train.py`, `training_step`), with the same pieces and order: the
 unroll (`acting.generate_unroll`, batch_size * num_minibatches / num_envs unrolls of unroll_length steps), then
@@ -89,12 +89,12 @@ def fresh_normalizer(observation_size: int) -> running_statistics.RunningStatist
   return normalizer.replace(std_eps=jnp.float32(normalizer.std_eps))
 
 
-def init_state(env, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation, ppo: PPOConfig,
-               key: jax.Array, params: Optional[list[Any]] = None, reset: Optional[Callable] = None) -> TrainingState:
-  """Fresh envs (through `reset`, default jit(env.reset)) and, without `params` (brax's [normaliser, policy,
-  value]), fresh networks and normaliser."""
+def init_state(reset: Callable, nets: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation,
+               ppo: PPOConfig, key: jax.Array, params: Optional[list[Any]] = None) -> TrainingState:
+  """Fresh envs (reset(keys) -> batched env state) and, without `params` (brax's [normaliser, policy, value]), fresh
+  networks and normaliser."""
   key_env, key_policy, key_value, key = jax.random.split(key, 4)
-  env_state = (reset or jax.jit(env.reset))(jax.random.split(key_env, ppo.num_envs))
+  env_state = reset(jax.random.split(key_env, ppo.num_envs))
   if params is None:
     normalizer = fresh_normalizer(env_state.obs.shape[-1])
     net_params = ppo_losses.PPONetworkParams(policy=nets.policy_network.init(key_policy),
@@ -233,12 +233,12 @@ def env_arrays(environment) -> tuple[Any, Callable[[Any], Any]]:
 def make_training_fns(environment, wrap_env_fn: Callable, nets: ppo_networks.PPONetworks,
                       optimizer: optax.GradientTransformation, ppo: PPOConfig, iterations: int,
                       axis_name: Optional[str] = None) -> tuple[Callable, Callable, Any]:
-  """(reset(keys, arrays) -> batched env state, epoch(state, arrays) -> make_epoch_fn's outputs, arrays) for the env
-  `environment` wrapped by wrap_env_fn (episode_length and action_repeat from ppo), its arrays an argument of both
-  (`env_arrays`); neither is jitted."""
+  """(reset(keys, arrays) -> batched env state, jitted; epoch(state, arrays) -> make_epoch_fn's outputs, not jitted
+  (the caller may spread it over devices first); arrays) for the env `environment` wrapped by wrap_env_fn
+  (episode_length and action_repeat from ppo), its arrays an argument of both (`env_arrays`)."""
   arrays, rebuild = env_arrays(environment)
   wrap = lambda a: wrap_env_fn(rebuild(a), episode_length=ppo.episode_length, action_repeat=ppo.action_repeat)
-  reset = lambda keys, a: wrap(a).reset(keys)
+  reset = jax.jit(lambda keys, a: wrap(a).reset(keys))
   epoch = lambda state, a: make_epoch_fn(wrap(a), nets, optimizer, ppo, iterations, axis_name)(state)
   return reset, epoch, arrays
 
@@ -335,7 +335,7 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
   if memo in _PROGRAMS:
     reset, epoch_fn, evaluator = _PROGRAMS[memo]
     log("training epoch compiled earlier in this process: reusing it")
-    state = init_state(None, nets, optimizer, ppo, key_train, restore_params, lambda keys: reset(keys, arrays))
+    state = init_state(lambda keys: reset(keys, arrays), nets, optimizer, ppo, key_train, restore_params)
     if several_devices:
       state = spread_over_devices(None, state)[1]
   else:
@@ -343,8 +343,7 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
     log(f"compiling the training epoch ({ppo.num_envs} envs, {iterations} iterations per epoch)...")
     reset, epoch_fn, _ = make_training_fns(environment, wrap_env_fn, nets, optimizer, ppo, iterations,
                                            DEVICE_AXIS if several_devices else None)
-    reset = jax.jit(reset)
-    state = init_state(None, nets, optimizer, ppo, key_train, restore_params, lambda keys: reset(keys, arrays))
+    state = init_state(lambda keys: reset(keys, arrays), nets, optimizer, ppo, key_train, restore_params)
     if several_devices:
       epoch_fn, state = spread_over_devices(epoch_fn, state)
     epoch_fn = jax.jit(epoch_fn, donate_argnums=0)

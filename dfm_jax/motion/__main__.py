@@ -1,4 +1,4 @@
-"""Command line for the motion library: `python -m dfm_jax.motion {list,export,plot,check} ...`."""
+"""Command line for the motion library: `python -m dfm_jax.motion {list,export,plot,check,retarget,...} ...`."""
 
 import argparse
 import pathlib
@@ -189,6 +189,19 @@ def _cmd_retarget_example(args) -> int:
   return 0
 
 
+def _cmd_gait_example(args) -> int:
+  from dfm_jax.motion import gait_example  # pylint: disable=import-outside-toplevel
+  out = pathlib.Path(args.out)
+  paths = gait_example.write_example(out, seed=args.seed)
+  fixed, models = out.parent / f"{out.name}_fixed", out.parent / f"{out.name}_models"
+  print(f"wrote {len(paths)} clips to {out} ({', '.join(p.stem for p in paths)}; 60 fps, joint speeds over the "
+        f"servo limits); next:\n  python -m dfm_jax.motion check {out} --fix-speed --extend mirror --out-dir {fixed}\n"
+        f"  python -m dfm_jax.experiments.encode --motions {fixed} --include-library --finetune --save-models "
+        f"{models} --out runs/{out.name}_encode\n  python -m dfm_jax.experiments.train_dance --motions {fixed} "
+        f"--include-library --models-dir {models} --out runs/{out.name}_policy")
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="python -m dfm_jax.motion", description=__doc__)
   sub = parser.add_subparsers(dest="command", required=True)
@@ -239,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--out", required=True)
   p.add_argument("--dance", default="side_sway")
   p.set_defaults(fn=_cmd_retarget_example)
+  p = sub.add_parser("gait-example", help="write an example set of your own: quadruped gaits and one-shots from a "
+                     "kinematic model, faster than the servos (see dfm_jax/motion/gait_example.py)")
+  p.add_argument("--out", required=True)
+  p.add_argument("--seed", type=int, default=0, help="jitter of strides and phases (the same seed, the same files)")
+  p.set_defaults(fn=_cmd_gait_example)
   return parser
 
 

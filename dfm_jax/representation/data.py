@@ -49,14 +49,17 @@ def training_ends(num_frames: int, loop: bool, config: PAEConfig) -> int:
   return min(ends, num_frames - _held_out(num_frames, config))
 
 
+def trains(clip: ClipLike, config: PAEConfig) -> bool:
+  """Whether `clip` gives `config` at least one training window (one window long, and room for its forecast)."""
+  num = clip.qpos.shape[0]
+  return num >= config.window and training_ends(num, bool(clip.loop), config) >= 1
+
+
 def check_trainable(clips: Sequence[ClipLike], config: PAEConfig, model: str = "the PAE",
                     fix: str = "a longer recording, or the file's loop flag if it loops") -> None:
   """Raises a ValueError naming every clip that is shorter than one window or leaves no training window for
   `config`, and the fix."""
-  def trains(c):
-    num = c.qpos.shape[0]
-    return num >= config.window and training_ends(num, bool(c.loop), config) >= 1
-  short = [(c.name, c.qpos.shape[0]) for c in clips if not trains(c)]
+  short = [(c.name, c.qpos.shape[0]) for c in clips if not trains(c, config)]
   if short:
     need = next(n for n in range(config.window, 100_000) if training_ends(n, False, config) >= 1)
     raise ValueError(f"{model}: clips {', '.join(f'{n!r} ({t} frames)' for n, t in short)}: field 'qpos': no "
