@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from dfm_jax.experiments import encode
+from dfm_jax.experiments import cli, encode
 from dfm_jax.motion import io, library, motion_set
 
 # The tiny step settings of tests/test_encode_experiment.py, so compiled steps are shared (minus --clips: every
@@ -43,7 +43,7 @@ def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_pa
                        *TINY_FLAGS])
   assert tuned["models"]["dfm"]["finetuned_from"] == str(tmp_path / "models" / "dfm")
   assert tuned["models"]["dfm"]["final_step"] == 10 and tuned["num_training_clips"] == 1 + 10
-  assert tuned["motions_repeats"] == 10  # the one clip drawn as often as the 10 library clips together.
+  assert tuned["num_training_draws_per_pass"] == 10 + 10  # the one clip drawn as often as the 10 library clips.
   assert tuned["num_clips_evaluated"] == 1
 
 
@@ -77,8 +77,8 @@ def test_a_one_shot_with_no_room_for_flds_forecast_trains_dfm_and_is_still_score
 
 
 def test_a_small_set_beside_the_library_gets_its_share_of_the_training_draws():
-  assert encode.motion_repeats(8, 170, 0.5) == 21 and encode.motion_repeats(1, 10, 0.5) == 10
-  assert encode.motion_repeats(8, 170, 0.2) == 5 and encode.motion_repeats(200, 170, 0.5) == 1
+  assert cli.motion_repeats(8, 170, 0.5) == 21 and cli.motion_repeats(1, 10, 0.5) == 10
+  assert cli.motion_repeats(8, 170, 0.2) == 5 and cli.motion_repeats(200, 170, 0.5) == 1
 
 
 def test_motions_share_is_refused_without_the_library_or_out_of_range(folder, tmp_path, capsys):
@@ -87,4 +87,8 @@ def test_motions_share_is_refused_without_the_library_or_out_of_range(folder, tm
     with pytest.raises(SystemExit) as e:
       encode.main(["--out", str(tmp_path / "a"), "--motions", str(folder), *flags, *TINY_FLAGS])
     assert e.value.code == 2 and expected in capsys.readouterr().err
+  from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel  # the same flag, refused alike
+  with pytest.raises(SystemExit) as e:
+    train_dance.main(["--out", str(tmp_path / "a"), "--tiny", "--motions", str(folder), "--motions-share", "0.3"])
+  assert e.value.code == 2 and "only with --motions PATH... --include-library" in capsys.readouterr().err
   assert not (tmp_path / "a").exists()

@@ -121,7 +121,8 @@ def test_the_humanoid_trains_with_the_dogs_command_at_a_cpu_size(tmp_path):
   summary = json.loads((out / "summary.json").read_text())
   assert summary["complete"] and summary["env_steps"] >= 480 and np.isfinite(summary["imitation_reward"]), summary
   policy, cfg, meta = policy_lib.load_policy(out / "policy")
-  assert cfg.robot == "mit_humanoid" and cfg.reward_scales.torque == -1e-5 and len(meta["clips"]) == 2 + 10
-  assert [c.partition("@")[0] for c in meta["clips"][:2]] == ["jog_start", "my_walk"]
+  # The table's rows: each of the 2 user clips 5 times beside the 10 library gaits, so half the episodes are theirs.
+  assert cfg.robot == "mit_humanoid" and cfg.reward_scales.torque == -1e-5 and len(meta["clips"]) == 2 * 5 + 10
+  assert [c.partition("@")[0] for c in meta["clips"][:10]] == ["jog_start", "my_walk"] * 5
   action, _ = policy(jnp.zeros(policy_io.observation_size("deepmimic", 8, spec=cfg.spec)), jax.random.key(0))
   assert action.shape == (18,)

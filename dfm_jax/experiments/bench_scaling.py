@@ -19,7 +19,6 @@ points are kept) and DIR/scaling.png at the end.
 """
 
 import argparse
-import dataclasses
 import functools
 import os
 import pathlib
@@ -32,7 +31,6 @@ xla_flags.set_defaults()
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dfm_jax import atomic, overrides, readers, robots  # noqa: E402
@@ -63,13 +61,7 @@ def table_for(num_clips: int, seconds: float, env_cfg: cfg_lib.DanceEnvConfig) -
   distinct = min(num_clips, SYNTHETIC_DISTINCT)
   table = reference.build_reference_table(tiny.synthetic_clips(distinct, frames, spec=env_cfg.spec), env_cfg,
                                           model="standin", rep=tiny.standin_representation(spec=env_cfg.spec))
-  if num_clips == distinct:
-    return table
-  reps = -(-num_clips // distinct)
-  per_clip = lambda x: jnp.tile(x, (reps,) + (1,) * (x.ndim - 1))[:num_clips]
-  fields = {f.name: getattr(table, f.name) for f in dataclasses.fields(table)}
-  return table.replace(**{k: per_clip(v) for k, v in fields.items()
-                          if v is not None and v.ndim and v.shape[0] == distinct and k != "fld_starts"})
+  return table if num_clips == distinct else reference.select_clips(table, np.arange(num_clips) % distinct)
 
 
 def table_bytes(table: reference.ReferenceTable) -> int:

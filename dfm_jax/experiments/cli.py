@@ -38,6 +38,44 @@ def add_motion_set(parser):
   return group
 
 
+def add_library_mix(group, what: str) -> None:
+  """`--include-library` (train on the library beside the set; `what` says what training does with it) and
+  `--motions-share`, on the group that `add_motion_set` returns."""
+  group.add_argument("--include-library", action="store_true", help=f"with --motions: {what} the library as well")
+  group.add_argument("--motions-share", type=float, default=None, metavar="S",
+                     help="with --include-library: the share of training draws that come from your clips (default "
+                          "0.5; clips are drawn uniformly, so 8 clips beside the library's 170 would get 4.5 %%)")
+
+
+def check_library_mix(parser, args) -> None:
+  """Refuses --motions-share without --include-library or outside (0, 1), with the parser's usage error."""
+  if args.motions_share is None:
+    return
+  if not args.include_library:
+    parser.error(f"--motions-share {args.motions_share:g}: only with --motions PATH... --include-library")
+  if not 0.0 < args.motions_share < 1.0:
+    parser.error(f"--motions-share {args.motions_share:g}: expected a share strictly between 0 and 1, e.g. 0.5")
+
+
+def motion_repeats(num_motions: int, num_library: int, share: float) -> int:
+  """How many times each of a user's clips enters training beside the library so that about `share` of the uniform
+  clip draws (the PAE's windows, the env's episodes) are theirs: without it a small set is drowned (8 of 178)."""
+  return max(1, int(round(share / (1.0 - share) * num_library / num_motions)))
+
+
+def library_mix(args, num_user: int, num_library: int, prefix: str = "") -> list[int]:
+  """What training draws from, as indices into the user's clips followed by the library's: the set alone, or with
+  --include-library each of its clips `motion_repeats` times beside the library's once (said on one line)."""
+  if not args.include_library:
+    return list(range(num_user))
+  repeats = motion_repeats(num_user, num_library, 0.5 if args.motions_share is None else args.motions_share)
+  if repeats > 1:
+    print(f"{prefix}training draws: each of your {num_user} clips {repeats} times beside the library's "
+          f"{num_library}, so that {repeats * num_user / (repeats * num_user + num_library):.0%} of the draws are "
+          "yours (--motions-share)", flush=True)
+  return list(range(num_user)) * repeats + list(range(num_user, num_user + num_library))
+
+
 def load_motion_set(args, prefix: str = "") -> list | None:
   """The clips of `--motions` (None without it) for the entry point's `--robot` (aibo without one), described on one
   line; a bad file ends the entry point with its MotionError (file, field and fix) before anything is written."""

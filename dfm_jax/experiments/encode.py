@@ -61,10 +61,7 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--speed-dance", default=None, help="dance for Fig. 6 (default: robot.json's figures.speed_dance)")
   p.add_argument("--no-progress", action="store_true")
   m = cli.add_motion_set(p)
-  m.add_argument("--include-library", action="store_true", help="with --motions: train on the library as well")
-  m.add_argument("--motions-share", type=float, default=None, metavar="S",
-                 help="with --include-library: the share of training draws that come from your clips (default 0.5; "
-                      "clips are drawn uniformly, so 8 clips beside the library's 170 would get 4.5 %%)")
+  cli.add_library_mix(m, "train on")
   m.add_argument("--finetune", action="store_true",
                  help="with --motions: start from the committed models (or --models-dir) and train --iterations more")
   g = p.add_argument_group("PAEConfig overrides (defaults: DFM Table I)")
@@ -92,10 +89,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                             ("--csv-fps", args.csv_fps), ("--extend", args.extend)) if v]
     if given:
       p.error(f"{', '.join(given)}: only with --motions PATH...")
-  if args.motions_share is not None and not args.include_library:
-    p.error(f"--motions-share {args.motions_share:g}: only with --motions PATH... --include-library")
-  if args.motions_share is not None and not 0.0 < args.motions_share < 1.0:
-    p.error(f"--motions-share {args.motions_share:g}: expected a share strictly between 0 and 1, e.g. 0.5")
+  cli.check_library_mix(p, args)
   if args.finetune and args.eval_only:
     p.error("--finetune trains; --eval-only loads without training: expected one of them")
   if args.robot != robots.DEFAULT_ROBOT and args.synthetic_dances:
@@ -186,12 +180,6 @@ def training_config(config: rep.PAEConfig, init) -> rep.PAEConfig:
   """What a model trains with: `config`, or with --finetune the loaded model's own config (its architecture, N and
   window) with only FINETUNE_FIELDS taken from `config`."""
   return config if init is None else init.config.replace(**{f: getattr(config, f) for f in FINETUNE_FIELDS})
-
-
-def motion_repeats(num_motions: int, num_library: int, share: float) -> int:
-  """How many times each of a user's clips enters training beside the library so that about `share` of the
-  uniform clip draws (`data.sample_windows`) are theirs: without it a small set is drowned (8 of 178 clips)."""
-  return max(1, int(round(share / (1.0 - share) * num_library / num_motions)))
 
 
 def training_clips(clips, config, name: str) -> tuple[list, list[str]]:
@@ -425,15 +413,12 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   user_clips = load_motions(args)
   configs = model_configs(args)
   clips = library.all_clips()
-  train_clips, repeats = None, 1
+  train_clips = clips
   if user_clips is not None:
     baseline = pick_clips(clips, BASELINE_CLIPS)
-    if args.include_library:
-      share = 0.5 if args.motions_share is None else args.motions_share
-      repeats = motion_repeats(len(user_clips), len(clips), share)
-      train_clips = user_clips * repeats + list(clips)
+    rows = cli.library_mix(args, len(user_clips), len(clips), "[encode] ")
     clips = user_clips + (list(clips) if args.include_library else [])
-  train_clips = clips if train_clips is None else train_clips
+    train_clips = [clips[i] for i in rows]
   loaded = loaded_models(args)
   if not args.eval_only:  # A clip too short for a model fails here, before the run folder exists.
     for name in MODELS:
@@ -453,10 +438,6 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   print(f"[encode] run folder: {out}", flush=True)
   if not args.eval_only:
     atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
-  if repeats > 1:
-    print(f"[encode] training draws: each of your {len(user_clips)} clips {repeats} times beside the library's "
-          f"{len(train_clips) - repeats * len(user_clips)}, so that {repeats * len(user_clips) / len(train_clips):.0%} "
-          "of the draws are yours (--motions-share)", flush=True)
   models, info = obtain_models(args, configs, train_clips, out, loaded)
   if args.save_models is not None:
     for name, model in models.items():
@@ -478,7 +459,8 @@ def run(args: argparse.Namespace, argv=None) -> dict:
       "dfm_recon_mae_rad": mean("dfm_mae_rad"), "fld_recon_mae_rad": mean("fld_mae_rad"),
       "fld_model_fresh_encoding_mae_rad": mean("fld_model_fresh_mae_rad"),
       "dfm_model_propagated_mae_rad": mean("dfm_model_propagated_mae_rad"),
-      "num_clips_evaluated": len(rows), "num_training_clips": len(clips), "motions_repeats": repeats,
+      "num_clips_evaluated": len(rows), "num_training_clips": len(clips),
+      "num_training_draws_per_pass": len(train_clips),
       "eval_s": eval_s,
       "training_speed": {n: info[n].get("timing") for n in MODELS}, "models": info,
       "frequency_vs_speed": speed_data, "figure_dance": dance, "motion_set_gate": gate, "robot": args.robot,

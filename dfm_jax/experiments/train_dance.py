@@ -108,8 +108,9 @@ def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
 
 
 def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
-  """(clips, model, representation name) for --motions: the user's set (plus `clips` with --include-library) and the
-  quality-gate warning, printed before anything compiles."""
+  """(clips, rows, model, representation name) for --motions: the user's set (plus `clips` with --include-library),
+  the table rows that training draws from (`cli.library_mix`), and the quality-gate warning, printed before anything
+  compiles."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
   user = cli.load_motion_set(args)
   baseline = clips[::max(1, len(clips) // 10)][:10]
@@ -119,7 +120,8 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
     warning = motion_set.quality_warning([c.name for c in user], maes, base,
                                          robot=getattr(args, "robot", robots.DEFAULT_ROBOT))
     print(warning or f"motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f}): fine", flush=True)
-  return user + (list(clips) if args.include_library else []), model, rep_name
+  rows = cli.library_mix(args, len(user), len(clips))
+  return user + (list(clips) if args.include_library else []), rows, model, rep_name
 
 
 # End-of-run evaluation per configuration: clips (None: all the run trained on) and the GIFs (clips, s, size, fps),
@@ -165,10 +167,11 @@ def main(argv=None) -> int:
                       help="override any config field, e.g. ppo.num_envs=8192 ppo.batch_size=2048 env.action_scale=0.3 "
                            "network.hidden=512,256 (sections: env, ppo, network)")
   m = cli.add_motion_set(parser)
-  m.add_argument("--include-library", action="store_true", help="with --motions: imitate the library as well")
+  cli.add_library_mix(m, "imitate")
   args = parser.parse_args(argv)
   if not args.motions and (args.include_library or args.csv_fps or args.extend):
     parser.error("--include-library, --csv-fps, --extend: only with --motions PATH...")
+  cli.check_library_mix(parser, args)
   if args.robot != robots.DEFAULT_ROBOT and args.tiny:
     parser.error(f"--robot {args.robot}: --tiny's synthetic clips are aibo's; use its library")
   if args.conditioning != "deepmimic" and args.models_dir is None and not args.tiny:
@@ -196,14 +199,18 @@ def main(argv=None) -> int:
   try:
     train.check_config(env_cfg, ppo)  # Before the inputs load and the PAE compiles.
     clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode, env_cfg.robot, args.models_dir)
+    rows = None
     if args.motions:
-      clips, model, rep_name = motion_inputs(args, clips, model, rep_name, env_cfg.conditioning)
+      clips, rows, model, rep_name = motion_inputs(args, clips, model, rep_name, env_cfg.conditioning)
     table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
+    labels = [motion.library.clip_label(c) for c in clips]
+    if rows is not None and len(rows) != len(clips):  # Episodes draw table rows uniformly: a repeated row, more often.
+      table, labels = reference.select_clips(table, rows), [labels[i] for i in rows]
     live = None
     if env_cfg.live_reference:  # Switches and tempo changes play the library's dances as the runtime does.
       from dfm_jax.learning import live_reference  # pylint: disable=import-outside-toplevel
       live = live_reference.from_library(model, robot=env_cfg.robot)
-    summary = train.train(args.out, env_cfg, ppo, table, [motion.library.clip_label(c) for c in clips], rep_name,
+    summary = train.train(args.out, env_cfg, ppo, table, labels, rep_name,
                           max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit, live=live)
   except (cfg_lib.ConfigError, train.TrainingError) as e:
     print(f"error: {e}", file=sys.stderr)

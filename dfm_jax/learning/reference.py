@@ -17,6 +17,7 @@ control step at 8192 envs on an H100, far more than the physics).
   and the observation's reference `features` [N, T, F] as given, which the env then reads instead of computing them.
 """
 
+import dataclasses
 import types
 from typing import Any, Optional, Sequence
 
@@ -56,6 +57,14 @@ class ReferenceTable:
   @property
   def channels(self) -> int:
     return int(self.phase.shape[-1])
+
+
+def select_clips(table: ReferenceTable, rows) -> ReferenceTable:
+  """The table of clips `rows` (indices into table's clips, repeats allowed): the env draws its clips uniformly, so a
+  clip given k rows is drawn k times as often."""
+  rows = np.asarray(rows, np.int32)
+  per_clip = {f.name: getattr(table, f.name) for f in dataclasses.fields(table) if f.name != "fld_starts"}
+  return table.replace(**{k: v[rows] for k, v in per_clip.items() if v is not None})
 
 
 def clip_length(table: ReferenceTable, clip: jax.Array) -> jax.Array:
