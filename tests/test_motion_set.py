@@ -93,10 +93,15 @@ def test_train_dance_motions_loads_the_set_and_warns_before_compute(tmp_path, ca
   from dfm_jax import representation as rep
   from dfm_jax.experiments import train_dance
   folder = _user_folder(tmp_path)
-  args = argparse.Namespace(motions=[folder], csv_fps=60.0, extend="hold", include_library=True, models_dir=None)
+  args = argparse.Namespace(motions=[folder], csv_fps=60.0, extend="hold", include_library=True, models_dir=None,
+                            motions_share=None)
   lib = library.all_clips(speeds=(1.0,))[:3]
-  clips, model, name = train_dance.motion_inputs(args, lib, rep.load_committed("dfm"), "committed:dfm", "dfm")
+  clips, rows, model, name = train_dance.motion_inputs(args, lib, rep.load_committed("dfm"), "committed:dfm", "dfm")
   assert [c.name for c in clips] == ["gait", "hop", "turn"] + [c.name for c in lib] and name == "committed:dfm"
+  assert rows == [0, 1, 2, 3, 4, 5]  # 3 clips beside 3: half the draws are the set's already.
+  args.motions_share = 0.75
+  assert train_dance.motion_inputs(args, lib, model, name, "dfm")[1] == [0, 1, 2] * 3 + [3, 4, 5]
+  args.motions_share = None
   out = capsys.readouterr().out
   assert "motion set: 3 clips" in out and ("warning: the representation reconstructs" in out or "fine" in out)
   args.motions = [tmp_path / "nope"]
