@@ -189,7 +189,7 @@ def training_clips(clips, config, name: str) -> tuple[list, list[str]]:
   used = [c for c in clips if rep_data.trains(c, config)]
   left_out = list(dict.fromkeys(c.name for c in clips if not rep_data.trains(c, config)))  # once, if repeated
   if left_out:
-    need = next(n for n in range(config.window, 100_000) if rep_data.training_ends(n, False, config) >= 1)
+    need = rep_data.one_shot_frames(config)
     print(f"[encode] {name.upper()} model: {len(left_out)} one-shot clip(s) too short for its "
           f"N={config.forecast_steps} forecast left out of its training (still encoded and scored): "
           f"{', '.join(left_out)}; {need} frames or more would train it: pass the original recording through "

@@ -55,13 +55,18 @@ def trains(clip: ClipLike, config: PAEConfig) -> bool:
   return num >= config.window and training_ends(num, bool(clip.loop), config) >= 1
 
 
+def one_shot_frames(config: PAEConfig) -> int:
+  """The fewest frames of a non-looping clip that give `config` a training window (a looping one needs a window)."""
+  return next(n for n in range(config.window, 100_000) if training_ends(n, False, config) >= 1)
+
+
 def check_trainable(clips: Sequence[ClipLike], config: PAEConfig, model: str = "the PAE",
                     fix: str = "a longer recording, or the file's loop flag if it loops") -> None:
   """Raises a ValueError naming every clip that is shorter than one window or leaves no training window for
   `config`, and the fix."""
   short = [(c.name, c.qpos.shape[0]) for c in clips if not trains(c, config)]
   if short:
-    need = next(n for n in range(config.window, 100_000) if training_ends(n, False, config) >= 1)
+    need = one_shot_frames(config)
     raise ValueError(f"{model}: clips {', '.join(f'{n!r} ({t} frames)' for n, t in short)}: field 'qpos': no "
                      f"training window for H={config.window}, N={config.forecast_steps} forecast steps, "
                      f"val_fraction={config.val_fraction}; expected at least {need} frames for a non-looping clip "
