@@ -126,7 +126,7 @@ class DanceEnvConfig:
   # Table III self-collision penalty (which counts those pairs' contacts) is always 0.
   self_collision_contacts: bool = True
   # MJX's backend: "auto" is MuJoCo Warp's kernels through MJX (MuJoCo Playground's default; the `warp` extra,
-  # warp-lang 1.18.0 as mujoco-mjx 3.17.0 pins) where warp-lang imports and one GPU is the only device, else MJX in
+  # warp-lang 1.19.0 as mujoco-mjx 4.1.0 pins) where warp-lang imports and one GPU is the only device, else MJX in
   # JAX ("jax", every committed policy); `resolve_physics_impl` says which. On an H100, PPO trained on Warp more than
   # twice as fast and its policy tracks as well (experiments/RESULTS.md, "PPO training"). Warp keeps one contact buffer
   # for all envs of a batch, sized warp_max_envs x 20 (a step makes at most 19 contacts): a batch holds at most

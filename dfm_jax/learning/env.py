@@ -102,8 +102,8 @@ def put_model(model: mujoco.MjModel, impl: str = "jax", warp_graph_mode: str = "
   try:
     import warp  # pylint: disable=import-outside-toplevel
   except ImportError as e:
-    raise ValueError("DanceEnvConfig.physics_impl = 'warp' needs NVIDIA Warp: pip install warp-lang==1.18.0 (the "
-                     "version mujoco-mjx 3.17.0 pins), or set env.physics_impl=jax") from e
+    raise ValueError("DanceEnvConfig.physics_impl = 'warp' needs NVIDIA Warp: pip install warp-lang==1.19.0 (the "
+                     "version mujoco-mjx 4.1.0 pins), or set env.physics_impl=jax") from e
   from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType  # pylint: disable=import-outside-toplevel
   graph_mode = getattr(warp.JaxCallableGraphMode, warp_graph_mode) if warp_graph_mode else None
   mjx_model = mjx.put_model(model, impl=impl, graph_mode=graph_mode)

@@ -8,8 +8,8 @@ PLAT=(--no-deps --only-binary=:all: --python-version 3.12 --implementation cp --
       --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64
       --platform manylinux2014_x86_64 --platform manylinux1_x86_64)
 mkdir -p .whl
-# The versions that ran on the GPU image (2026-12-23). A failed download stops the script (pipefail).
-for w in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0 brax==0.14.2 trimesh==5.2.5 jaxopt==0.8.5 \
+# The versions that ran on the GPU image (2026-12-25). A failed download stops the script (pipefail).
+for w in mujoco==4.1.0 mujoco-core==4.1.0 mujoco-mjx==4.1.0 brax==0.14.2 trimesh==5.2.5 jaxopt==0.8.5 \
          ml-collections==1.1.0 tensorboardx==2.6.5 glfw==2.11.1 websockets==17.4; do
   python3 -m pip download -q "${PLAT[@]}" -d .whl "$w" 2>&1 | { grep -v "^WARNING: Location" || true; }
 done

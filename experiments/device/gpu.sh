@@ -118,6 +118,19 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
              --time-limit $(( $(left) - ${HMARGIN:-30} )) ${HTRAIN_ARGS:-} > "$OUT/train_h_$mode.log" 2>&1 &
          done
          wait; for mode in ${MODES:-dfm fld}; do echo "--- $mode"; tail -8 "$OUT/train_h_$mode.log"; done ;;
+    own)  # A motion set of your own end to end at full size (issue #36): OWN_MOTIONS (default: `gait-example`'s set,
+         # prepared by `check --fix-speed --extend mirror`), encode --finetune beside the library, train_dance on
+         # library + set from those models; train_dance's end-of-run evaluation covers every clip it trained on.
+         o=$RUNS/own; motions=${OWN_MOTIONS:-$o/fixed}
+         if [ -z "${OWN_MOTIONS:-}" ]; then
+           python3 -m dfm_jax.motion gait-example --out "$o/source" > "$OUT/own.log" 2>&1
+           python3 -m dfm_jax.motion check "$o/source" --fix-speed --extend mirror --out-dir "$o/fixed" >> "$OUT/own.log" 2>&1
+         fi
+         timeout $(left) python3 -m dfm_jax.experiments.encode --motions $motions --include-library --finetune \
+           --save-models "$o/models" --out "$o/encode" --no-progress ${OWN_ENCODE_ARGS:-} >> "$OUT/own.log" 2>&1
+         timeout $(left) python3 -m dfm_jax.experiments.train_dance --motions $motions --include-library \
+           --models-dir "$o/models" --out "$o/train" ${OWN_TRAIN_ARGS:-} >> "$OUT/own.log" 2>&1
+         tail -40 "$OUT/own.log" ;;
     bench-scaling) timeout $(left) python3 -m dfm_jax.experiments.bench_scaling --out "$RUNS/scaling" ${SCALING_ARGS:-} 2>&1 | tee "$OUT/scaling.log" | tail -30 ;;
     transitions) timeout $(left) python3 -m dfm_jax.experiments.transitions --out "$RUNS/transitions" ${TRANSITIONS_ARGS:-} 2>&1 | tee "$OUT/transitions.log" | tail -30 ;;
     evaluate) timeout $(left) python3 -m dfm_jax.experiments.evaluate --out "$RUNS/evaluate" ${EVAL_ARGS:-} 2>&1 | tail -30 ;;

@@ -10,12 +10,13 @@
 # gpu.sh moves the parts to /tmp/wlp there, installs the wheels and unpacks warp into /tmp/wsite once all have come.
 set -euo pipefail
 PARTS=${WARP_PARTS_DIR:-/tmp/warp_parts}
+WARP_VERSION=1.19.0  # the one mujoco-mjx 4.1.0 pins (pyproject.toml, the warp extra)
 case "${1:-}" in
   prepare)
     mkdir -p "$PARTS/wheel" "$PARTS/tree"
     python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
-      --platform manylinux_2_28_x86_64 -d "$PARTS/wheel" warp-lang==1.18.0
-    (cd "$PARTS/tree" && rm -rf warp* && unzip -q "$PARTS"/wheel/warp_lang-1.18.0-*.whl \
+      --platform manylinux_2_28_x86_64 -d "$PARTS/wheel" "warp-lang==$WARP_VERSION"
+    (cd "$PARTS/tree" && rm -rf warp* && unzip -q "$PARTS"/wheel/warp_lang-"$WARP_VERSION"-*.whl \
       && rm -rf warp/examples warp/tests warp/bin/warp-clang.so)  # CPU kernels only; the GPU compiles with NVRTC
     tar cf - -C "$PARTS/tree" . | xz -T0 -9 > "$PARTS/warp.tar.xz"
     (cd "$PARTS" && rm -f part_* && split -b 33000000 -d warp.tar.xz part_ && ls -la part_*) ;;
