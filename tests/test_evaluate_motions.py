@@ -50,3 +50,24 @@ def test_a_policy_trained_with_switches_is_evaluated_on_whole_clips():
   cfg = evaluate.evaluation_config(trained, 600)
   assert not cfg.live_reference and cfg.noise_level == 0.0 and cfg.physics_impl == "jax"
   assert cfg.episode_length == 599 and cfg.conditioning == trained.conditioning
+
+
+def test_a_run_on_its_own_set_beside_the_library_is_reported_per_group(tmp_path):
+  """train_dance --motions ... --include-library evaluates both at the end: each group's MAE and falls, the set's
+  clips one by one, and the library's speeds without the set's own playback factors."""
+  n, frames = 3, 6
+  q_ref = np.zeros((n, frames, 14))
+  q_sim = np.zeros((n, frames, 14))
+  q_sim[0], q_sim[1], q_sim[2] = 0.1, 0.3, 0.2
+  clips = [_Clip("gallop"), _Clip("head_bob"), _Clip("side_sway")]
+  clips[0].speed = 0.276  # check --fix-speed's factor
+  result = {"clips": clips, "q_ref": q_ref, "q_sim": q_sim, "q_star": q_ref, "fell": np.array([True, False, False]),
+            "groups": [evaluate.OWN, evaluate.LIBRARY, evaluate.LIBRARY], "robot": "aibo"}
+  summary = evaluate.write_report(tmp_path, {"dfm": result})
+  assert summary["mae_rad_by_group"]["dfm"] == pytest.approx({evaluate.OWN: 0.1, evaluate.LIBRARY: 0.25})
+  assert summary["falls_by_group"]["dfm"] == {evaluate.OWN: 1, evaluate.LIBRARY: 0}
+  text = (tmp_path / "mae.md").read_text()
+  assert "| gallop | 0.1000 |" in text and f"| {evaluate.LIBRARY} | 0.2500 |" in text
+  assert "| 1 | 0.2500 |" in text and "0.276" not in text
+  rows, _ = evaluate.mae_tables({"dfm": result})
+  assert [r["group"] for r in rows] == result["groups"]

@@ -247,10 +247,17 @@ def evaluate(models: dict, clips) -> list[dict]:
   return rows
 
 
-def motion_set_gate(models: dict, rows: list[dict], baseline: list, robot: str = robots.DEFAULT_ROBOT) -> dict:
+def library_baseline_mae(model, library_clips: list) -> float:
+  """The quality gate's yardstick (encode, train_dance and evaluate): the model's mean DFM reconstruction MAE on
+  BASELINE_CLIPS clips spread over the library."""
+  from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
+  return float(np.mean(motion_set.reconstruction_mae(model, pick_clips(library_clips, BASELINE_CLIPS))))
+
+
+def motion_set_gate(models: dict, rows: list[dict], library_clips: list, robot: str = robots.DEFAULT_ROBOT) -> dict:
   """The quality gate on a user's set: each clip's DFM reconstruction MAE against the model's on library clips."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
-  base = float(np.mean(motion_set.reconstruction_mae(models["dfm"], baseline)))
+  base = library_baseline_mae(models["dfm"], library_clips)
   names, maes = [r["clip"] for r in rows], [r["dfm_mae_rad"] for r in rows]
   return {"baseline_dfm_mae_rad": base, "factor": motion_set.GATE_FACTOR,
           "flagged": [n for n, m in zip(names, maes) if m > motion_set.GATE_FACTOR * base],
@@ -415,7 +422,7 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   clips = library.all_clips()
   train_clips = clips
   if user_clips is not None:
-    baseline = pick_clips(clips, BASELINE_CLIPS)
+    library_clips = clips
     rows = cli.library_mix(args, len(user_clips), len(clips), "[encode] ")
     clips = user_clips + (list(clips) if args.include_library else [])
     train_clips = [clips[i] for i in rows]
@@ -447,7 +454,7 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   rows = evaluate(models, eval_clips)
   eval_s = time.perf_counter() - start
   write_tables(rows, out)
-  gate = None if user_clips is None else motion_set_gate(models, rows, baseline, args.robot)
+  gate = None if user_clips is None else motion_set_gate(models, rows, library_clips, args.robot)
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)
   spec = robots.load_robot(args.robot)
@@ -481,7 +488,8 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   if gate is not None:
     for r in rows:
       print(f"[encode]   {r['clip']}: DFM {r['dfm_mae_rad']:.4f} rad, FLD {r['fld_mae_rad']:.4f} rad")
-    print(f"[encode] library baseline ({len(baseline)} clips): DFM {gate['baseline_dfm_mae_rad']:.4f} rad")
+    print(f"[encode] library baseline ({min(BASELINE_CLIPS, len(library_clips))} clips): "
+          f"DFM {gate['baseline_dfm_mae_rad']:.4f} rad")
     if gate["warning"]:
       print(f"[encode] {gate['warning']}")
   print(f"[encode] results: {out / 'summary.json'}, {out / 'per_clip.md'}, "

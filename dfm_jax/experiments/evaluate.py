@@ -8,9 +8,11 @@ for the whole clip, MAE between the designer's joint positions and the simulated
     python -m dfm_jax.experiments.evaluate --robot mit_humanoid --policy runs/h/policy --out /tmp/eval_h
 
 With --motions the policies are rolled out on that set (dfm_jax.motion.motion_set): clips of different lengths run
-for the longest one, and each clip's MAE and falls count its own frames only (the table's valid_mask).
+for the longest one, and each clip's MAE and falls count its own frames only (the table's valid_mask). A run trained
+on a set of your own beside the library (train_dance --motions ... --include-library) is evaluated at its end on both,
+and mae.md gives each group's MAE ("your set", "library") and the set's clips one by one.
 
-Writes mae.md (per speed and overall; per clip in mae.csv), summary.json ({"mae_rad": {policy: value}}) and
+Writes mae.md (per speed, per group and overall; per clip in mae.csv), summary.json ({"mae_rad": {policy: value}}) and
 fig4_joint_tracking.png (reference, reconstruction and simulated angle for a rear-leg-lift dance, paper Fig. 4).
 """
 
@@ -34,6 +36,8 @@ from dfm_jax.learning import reference  # noqa: E402
 from dfm_jax.learning import rollout as rollout_lib  # noqa: E402
 
 ROLLOUT_BATCH = 24  # clips per compiled rollout (envs in one vmap)
+# Labels of the clips' groups: a motion set of the user's own and the robot's library.
+OWN, LIBRARY = "your set", "library"
 
 
 def select_clips(clips: list, dances=None, speeds=None, first: str | None = None) -> list:
@@ -92,13 +96,19 @@ def evaluation_config(env_cfg, num_frames: int):
 
 
 def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: bool = False,
-            batch: int = ROLLOUT_BATCH, motions: list | None = None, dances=None, speeds=None) -> dict:
+            batch: int = ROLLOUT_BATCH, motions: list | None = None, dances=None, speeds=None,
+            groups: list[str] | None = None) -> dict:
   """Simulated joints [N, T, J] (and full qpos [N, T, 7 + J]; aibo J = 14) with reference and reconstruction, for
-  every clip, noise off, no resets; clips run `batch` at a time (learning.rollout says why)."""
+  every clip, noise off, no resets; clips run `batch` at a time (learning.rollout says why). `groups` labels each
+  clip of `motions` (OWN or LIBRARY; default: all OWN)."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
   clips, model, rep = _inputs(meta, num_clips, trained_clips, motions, dances, speeds, env_cfg.robot)
-  if motions is not None and model is not None:
-    _quality_gate(model, clips, env_cfg.robot)
+  if motions is not None:
+    groups = list(groups) if groups is not None else [OWN] * len(clips)
+    if len(groups) != len(clips):
+      raise ValueError(f"groups: {len(groups)} labels for {len(clips)} clips")
+    if model is not None:  # the set's clips only: the library's are the model's own
+      _quality_gate(model, [c for c, g in zip(clips, groups) if g == OWN], env_cfg.robot)
   num_frames = max(c.qpos.shape[0] for c in clips)
   env_cfg = evaluation_config(env_cfg, num_frames)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
@@ -113,15 +123,17 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   qpos = np.concatenate([first["qpos"][:, None], steps["qpos"]], axis=1)
   q_sim = qpos[..., qpos.shape[-1] - env.robot.num_joints:]  # the joints follow the free base.
   return {"clips": clips, "qpos": qpos, "q_sim": q_sim, "q_ref": np.asarray(table.q_ref), "q_star": q_star,
-          "fell": fell, "mask": mask, "conditioning": env_cfg.conditioning, "robot": env_cfg.robot}
+          "fell": fell, "mask": mask, "conditioning": env_cfg.conditioning, "robot": env_cfg.robot,
+          "groups": groups}
 
 
 def _quality_gate(model, clips: list, robot: str) -> None:
   """Prints the motion set's reconstruction error against the robot's library's, before any rollout compiles."""
-  from dfm_jax.experiments.encode import BASELINE_CLIPS, pick_clips  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments.encode import library_baseline_mae  # pylint: disable=import-outside-toplevel
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
-  library = motion.library_for(robot).all_clips()
-  base = float(np.mean(motion_set.reconstruction_mae(model, pick_clips(library, BASELINE_CLIPS))))
+  if not clips:
+    return
+  base = library_baseline_mae(model, motion.library_for(robot).all_clips())
   maes = motion_set.reconstruction_mae(model, clips)
   print(motion_set.quality_warning([c.name for c in clips], maes, base, robot=robot)
         or f"      motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f})", flush=True)
@@ -134,22 +146,39 @@ def mae_tables(results: dict[str, dict]) -> tuple[list[dict], dict[str, float]]:
     mask = r.get("mask", np.ones(r["q_ref"].shape[:2], bool))  # padding of shorter clips counts for nothing.
     err = (np.abs(r["q_ref"] - r["q_sim"]).mean(axis=2) * mask).sum(axis=1) / mask.sum(axis=1)
     overall[name] = float(err.mean())
-    for clip, e, fell in zip(r["clips"], err, r["fell"]):
-      rows.append({"policy": name, "clip": clip.name, "speed": clip.speed, "mae_rad": float(e), "fell": bool(fell)})
+    groups = r.get("groups") or [""] * len(r["clips"])
+    for clip, e, fell, group in zip(r["clips"], err, r["fell"], groups):
+      rows.append({"policy": name, "clip": clip.name, "speed": clip.speed, "mae_rad": float(e), "fell": bool(fell),
+                   "group": group})
   return rows, overall
+
+
+def _mean_table(first: str, keys: list, rows: list[dict], names: list[str], field: str) -> list[str]:
+  """Markdown rows of the mean MAE per `field` value (one per key) and policy."""
+  lines = [f"| {first} | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+  for k in keys:
+    cells = [np.mean([r["mae_rad"] for r in rows if r["policy"] == n and r[field] == k] or [np.nan]) for n in names]
+    lines.append(f"| {k:g} | " if isinstance(k, float) else f"| {k} | ")
+    lines[-1] += " | ".join(f"{c:.4f}" for c in cells) + " |"
+  return lines
 
 
 def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
   out.mkdir(parents=True, exist_ok=True)
   rows, overall = mae_tables(results)
   atomic.write_csv(out / "mae.csv", rows)
-  speeds = sorted({r["speed"] for r in rows})
   names = list(results)
-  lines = ["| speed | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-  for s in speeds:
-    cells = [np.mean([r["mae_rad"] for r in rows if r["policy"] == n and r["speed"] == s]) for n in names]
-    lines.append(f"| {s:g} | " + " | ".join(f"{c:.4f}" for c in cells) + " |")
+  # A set's speeds are each clip's own playback factors, not the library's five: it gets a row per clip instead.
+  library_rows = [r for r in rows if r["group"] != OWN]
+  own_rows = [r for r in rows if r["group"] == OWN]
+  lines = _mean_table("speed", sorted({r["speed"] for r in library_rows}), library_rows, names, "speed")
   lines.append("| **all** | " + " | ".join(f"**{overall[n]:.4f}**" for n in names) + " |")
+  groups = list(dict.fromkeys(r["group"] for r in rows if r["group"]))
+  if own_rows:
+    own_clips = list(dict.fromkeys(r["clip"] for r in own_rows))
+    lines += ["", *_mean_table("your clip", own_clips, own_rows, names, "clip")]
+  if len(groups) > 1:
+    lines += ["", *_mean_table("group", groups, rows, names, "group")]
   falls = {n: int(sum(r["fell"] for r in rows if r["policy"] == n)) for n in names}
   first = next(iter(results.values()))
   joints, paper = first["q_ref"].shape[-1], robots.load_robot(first["robot"]).figures.paper_table_iv
@@ -157,6 +186,11 @@ def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
           + "\n".join(lines) + f"\n\nClips with a fall: {falls}." + (f" {paper}" if paper else "") + "\n")
   atomic.write(out / "mae.md", text)
   summary = {"mae_rad": overall, "falls": falls, "num_clips": {n: len(r["clips"]) for n, r in results.items()}}
+  if groups:
+    summary["mae_rad_by_group"] = {n: {g: float(np.mean([r["mae_rad"] for r in rows if r["policy"] == n
+                                                         and r["group"] == g])) for g in groups} for n in names}
+    summary["falls_by_group"] = {n: {g: int(sum(r["fell"] for r in rows if r["policy"] == n and r["group"] == g))
+                                     for g in groups} for n in names}
   atomic.write_json(out / "summary.json", summary)
   _plot(out / "fig4_joint_tracking.png", results)
   print(text)
@@ -209,14 +243,15 @@ def render_beside_reference(result: dict, out: pathlib.Path, num_clips: int = 2,
 
 def end_of_run(run_dir: pathlib.Path, num_clips: int | None = None, gif_clips: int = 2, gif_seconds: float = 3.0,
                gif_size: tuple[int, int] = (160, 120), gif_fps: float = 25.0, print_fn=print,
-               motions: list | None = None) -> dict:
+               motions: list | None = None, groups: list[str] | None = None) -> dict:
   """A finished run's policy (RUN/policy) on the clips it was trained on (the first `num_clips`; None: all; a run
   trained on a motion set passes its clips as `motions`): Table IV MAE (rad) and falls in RUN/eval (see
   `write_report`) and GIFs of the policy beside the reference there; the GIFs are skipped, with the fix printed,
   where no GL library is installed. Returns RUN/eval/summary.json's contents."""
   out = pathlib.Path(run_dir) / "eval"
   t0 = time.time()
-  result = rollout(pathlib.Path(run_dir) / "policy", num_clips, trained_clips=motions is None, motions=motions)
+  result = rollout(pathlib.Path(run_dir) / "policy", num_clips, trained_clips=motions is None, motions=motions,
+                   groups=groups)
   summary = write_report(out, {result["conditioning"]: result})
   from dfm_jax.viz.gl import RenderUnavailable  # pylint: disable=import-outside-toplevel
   try:
@@ -229,6 +264,8 @@ def end_of_run(run_dir: pathlib.Path, num_clips: int | None = None, gif_clips: i
   print_fn(f"evaluation of {pathlib.Path(run_dir) / 'policy'} on {summary['num_clips'][name]} of its clips "
            f"({summary['wall_s']:.0f} s): tracking MAE {summary['mae_rad'][name]:.4f} rad, falls "
            f"{summary['falls'][name]} of {summary['num_clips'][name]} clips; table {out / 'mae.md'}")
+  for group, mae in summary.get("mae_rad_by_group", {}).get(name, {}).items():
+    print_fn(f"  {group}: tracking MAE {mae:.4f} rad, falls {summary['falls_by_group'][name][group]}")
   for path in summary["gifs"]:
     print_fn(f"  video: {path}")
   if summary.get("gifs_skipped"):

@@ -112,10 +112,10 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
   the table rows that training draws from (`cli.library_mix`), and the quality-gate warning, printed before anything
   compiles."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments.encode import library_baseline_mae  # pylint: disable=import-outside-toplevel
   user = cli.load_motion_set(args)
-  baseline = clips[::max(1, len(clips) // 10)][:10]
   if model is not None:
-    base = float(np.mean(motion_set.reconstruction_mae(model, baseline)))
+    base = library_baseline_mae(model, clips)
     maes = motion_set.reconstruction_mae(model, user)
     warning = motion_set.quality_warning([c.name for c in user], maes, base,
                                          robot=getattr(args, "robot", robots.DEFAULT_ROBOT))
@@ -131,7 +131,7 @@ END_EVAL = {"tiny": dict(num_clips=None, gif_clips=1, gif_seconds=0.2, gif_size=
             "gpu": dict(num_clips=None, gif_clips=2, gif_seconds=4.0, gif_size=(320, 240), gif_fps=25.0)}
 
 
-def evaluate_run(out: pathlib.Path, mode: str, motions: list | None = None) -> dict:
+def evaluate_run(out: pathlib.Path, mode: str, motions: list | None = None, groups: list[str] | None = None) -> dict:
   """RUN/eval/ for a complete run: kept when it is newer than the run's summary (a finished run re-run), else
   written by `evaluate.end_of_run`."""
   summary, done = out / "summary.json", out / "eval" / "summary.json"
@@ -143,7 +143,7 @@ def evaluate_run(out: pathlib.Path, mode: str, motions: list | None = None) -> d
     for path in result.get("gifs", []):
       print(f"  video: {path}")
     return result
-  return evaluate.end_of_run(out, **END_EVAL[mode], motions=motions)
+  return evaluate.end_of_run(out, **END_EVAL[mode], motions=motions, groups=groups)
 
 
 def main(argv=None) -> int:
@@ -199,9 +199,11 @@ def main(argv=None) -> int:
   try:
     train.check_config(env_cfg, ppo)  # Before the inputs load and the PAE compiles.
     clips, model, rep, rep_name = load_inputs(env_cfg.conditioning, mode, env_cfg.robot, args.models_dir)
-    rows = None
+    rows, groups = None, None
     if args.motions:
+      num_library = len(clips) if args.include_library else 0
       clips, rows, model, rep_name = motion_inputs(args, clips, model, rep_name, env_cfg.conditioning)
+      groups = [evaluate.OWN] * (len(clips) - num_library) + [evaluate.LIBRARY] * num_library
     table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
     labels = [motion.library.clip_label(c) for c in clips]
     if rows is not None and len(rows) != len(clips):  # Episodes draw table rows uniformly: a repeated row, more often.
@@ -216,7 +218,7 @@ def main(argv=None) -> int:
     print(f"error: {e}", file=sys.stderr)
     return 2
   if summary.get("complete") and not args.no_eval:
-    evaluate_run(args.out.resolve(), mode, clips if args.motions else None)
+    evaluate_run(args.out.resolve(), mode, clips if args.motions else None, groups)
   return 0
 
 
