@@ -71,3 +71,13 @@ def test_a_run_on_its_own_set_beside_the_library_is_reported_per_group(tmp_path)
   assert "| 1 | 0.2500 |" in text and "0.276" not in text
   rows, _ = evaluate.mae_tables({"dfm": result})
   assert [r["group"] for r in rows] == result["groups"]
+
+
+def test_a_selection_of_the_set_keeps_each_clips_group():
+  """end_of_run on CPU evaluates the first 2 clips, the figure's dance first: each keeps its own label."""
+  clips = [_Clip(n) for n in ("gallop", "walk", "rear_leg_alternate", "head_bob")]
+  groups = [evaluate.OWN, evaluate.OWN, evaluate.LIBRARY, evaluate.LIBRARY]
+  picked, _, _ = evaluate._inputs({"representation": "", "clips": ["x"]}, 2, motions=clips)
+  assert [c.name for c in picked] == ["rear_leg_alternate", "gallop"]
+  assert evaluate.selected_groups(clips, groups, picked) == [evaluate.LIBRARY, evaluate.OWN]
+  assert evaluate.selected_groups(clips, None, picked) == [evaluate.OWN, evaluate.OWN]

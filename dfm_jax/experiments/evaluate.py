@@ -102,11 +102,11 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   every clip, noise off, no resets; clips run `batch` at a time (learning.rollout says why). `groups` labels each
   clip of `motions` (OWN or LIBRARY; default: all OWN)."""
   policy, env_cfg, meta = policy_lib.load_policy(folder)
+  if motions is not None and groups is not None and len(groups) != len(motions):
+    raise ValueError(f"groups: {len(groups)} labels for {len(motions)} clips")
   clips, model, rep = _inputs(meta, num_clips, trained_clips, motions, dances, speeds, env_cfg.robot)
   if motions is not None:
-    groups = list(groups) if groups is not None else [OWN] * len(clips)
-    if len(groups) != len(clips):
-      raise ValueError(f"groups: {len(groups)} labels for {len(clips)} clips")
+    groups = selected_groups(motions, groups, clips)
     if model is not None:  # the set's clips only: the library's are the model's own
       _quality_gate(model, [c for c, g in zip(clips, groups) if g == OWN], env_cfg.robot)
   num_frames = max(c.qpos.shape[0] for c in clips)
@@ -125,6 +125,18 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   return {"clips": clips, "qpos": qpos, "q_sim": q_sim, "q_ref": np.asarray(table.q_ref), "q_star": q_star,
           "fell": fell, "mask": mask, "conditioning": env_cfg.conditioning, "robot": env_cfg.robot,
           "groups": groups}
+
+
+def selected_groups(motions: list, groups: list[str] | None, clips: list) -> list[str]:
+  """The labels of `clips`, a selection (maybe reordered: `_inputs`) of `motions`' own clip objects, each labelled
+  by `groups` (None: all OWN)."""
+  label = {id(c): g for c, g in zip(motions, groups or [OWN] * len(motions))}
+  return [label[id(c)] for c in clips]
+
+
+def print_groups(summary: dict, name: str, print_fn=print) -> None:
+  """One line per group of a run's evaluation summary (none for runs on the library alone)."""
+  print_groups(summary, name, print_fn)
 
 
 def _quality_gate(model, clips: list, robot: str) -> None:
@@ -171,7 +183,8 @@ def write_report(out: pathlib.Path, results: dict[str, dict]) -> dict:
   # A set's speeds are each clip's own playback factors, not the library's five: it gets a row per clip instead.
   library_rows = [r for r in rows if r["group"] != OWN]
   own_rows = [r for r in rows if r["group"] == OWN]
-  lines = _mean_table("speed", sorted({r["speed"] for r in library_rows}), library_rows, names, "speed")
+  speeds = sorted({r["speed"] for r in library_rows})
+  lines = _mean_table("speed" if library_rows else "all clips", speeds, library_rows, names, "speed")
   lines.append("| **all** | " + " | ".join(f"**{overall[n]:.4f}**" for n in names) + " |")
   groups = list(dict.fromkeys(r["group"] for r in rows if r["group"]))
   if own_rows:

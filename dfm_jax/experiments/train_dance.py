@@ -113,12 +113,11 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
   compiles."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
   from dfm_jax.experiments.encode import library_baseline_mae  # pylint: disable=import-outside-toplevel
-  user = cli.load_motion_set(args)
+  user, robot = cli.load_motion_set(args), getattr(args, "robot", robots.DEFAULT_ROBOT)
   if model is not None:
-    base = library_baseline_mae(model, clips)
+    base = library_baseline_mae(model, motion.library_for(robot).all_clips())
     maes = motion_set.reconstruction_mae(model, user)
-    warning = motion_set.quality_warning([c.name for c in user], maes, base,
-                                         robot=getattr(args, "robot", robots.DEFAULT_ROBOT))
+    warning = motion_set.quality_warning([c.name for c in user], maes, base, robot=robot)
     print(warning or f"motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f}): fine", flush=True)
   rows = cli.library_mix(args, len(user), len(clips))
   return user + (list(clips) if args.include_library else []), rows, model, rep_name
@@ -140,6 +139,7 @@ def evaluate_run(out: pathlib.Path, mode: str, motions: list | None = None, grou
     name = next(iter(result["mae_rad"]))
     print(f"evaluation (already done, {done}): tracking MAE {result['mae_rad'][name]:.4f} rad, falls "
           f"{result['falls'][name]} of {result['num_clips'][name]} clips")
+    evaluate.print_groups(result, name)
     for path in result.get("gifs", []):
       print(f"  video: {path}")
     return result
