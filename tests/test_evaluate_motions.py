@@ -81,3 +81,14 @@ def test_a_selection_of_the_set_keeps_each_clips_group():
   assert [c.name for c in picked] == ["rear_leg_alternate", "gallop"]
   assert evaluate.selected_groups(clips, groups, picked) == [evaluate.LIBRARY, evaluate.OWN]
   assert evaluate.selected_groups(clips, None, picked) == [evaluate.OWN, evaluate.OWN]
+
+
+def test_each_groups_line_is_printed():
+  lines = []
+  summary = {"mae_rad_by_group": {"dfm": {evaluate.OWN: 0.07, evaluate.LIBRARY: 0.05}},
+             "falls_by_group": {"dfm": {evaluate.OWN: 1, evaluate.LIBRARY: 0}}}
+  evaluate.print_groups(summary, "dfm", lines.append)
+  assert lines == [f"  {evaluate.OWN}: tracking MAE 0.0700 rad, falls 1",
+                   f"  {evaluate.LIBRARY}: tracking MAE 0.0500 rad, falls 0"]
+  evaluate.print_groups({"mae_rad": {"dfm": 0.05}}, "dfm", lines.append)
+  assert len(lines) == 2

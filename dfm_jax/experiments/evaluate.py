@@ -136,7 +136,8 @@ def selected_groups(motions: list, groups: list[str] | None, clips: list) -> lis
 
 def print_groups(summary: dict, name: str, print_fn=print) -> None:
   """One line per group of a run's evaluation summary (none for runs on the library alone)."""
-  print_groups(summary, name, print_fn)
+  for group, mae in summary.get("mae_rad_by_group", {}).get(name, {}).items():
+    print_fn(f"  {group}: tracking MAE {mae:.4f} rad, falls {summary['falls_by_group'][name][group]}")
 
 
 def _quality_gate(model, clips: list, robot: str) -> None:
@@ -277,8 +278,7 @@ def end_of_run(run_dir: pathlib.Path, num_clips: int | None = None, gif_clips: i
   print_fn(f"evaluation of {pathlib.Path(run_dir) / 'policy'} on {summary['num_clips'][name]} of its clips "
            f"({summary['wall_s']:.0f} s): tracking MAE {summary['mae_rad'][name]:.4f} rad, falls "
            f"{summary['falls'][name]} of {summary['num_clips'][name]} clips; table {out / 'mae.md'}")
-  for group, mae in summary.get("mae_rad_by_group", {}).get(name, {}).items():
-    print_fn(f"  {group}: tracking MAE {mae:.4f} rad, falls {summary['falls_by_group'][name][group]}")
+  print_groups(summary, name, print_fn)
   for path in summary["gifs"]:
     print_fn(f"  video: {path}")
   if summary.get("gifs_skipped"):
