@@ -35,11 +35,12 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))  # entry points 
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
-# The files that compile most (CI's --durations, about 100-1000 s each on 2 cores), most expensive first: started
-# first, so that no worker is left with one of them while the other has finished (Makefile: --no-loadscope-reorder
-# keeps this order; other files follow in collection order).
-HEAVY_FILES = ("test_curriculum.py", "test_notebooks.py", "test_multidevice.py", "test_train_dance.py",
-               "test_env.py", "test_live_reference.py", "test_transitions_experiment.py", "test_demo.py",
+# The files that compile most (CI's --durations, about 100-400 s each on 2 cores), started first, so that no worker is
+# left with one of them while the other has finished (Makefile: --no-loadscope-reorder keeps this order; other files
+# follow in collection order). The notebooks and train_dance come after the curriculum chains, whose imitation, gaze
+# and evaluation programs they load from the persistent cache (2 workers: the notebooks start at about 320 s).
+HEAVY_FILES = ("test_curriculum.py", "test_multidevice.py", "test_env.py", "test_transitions_experiment.py",
+               "test_notebooks.py", "test_train_dance.py", "test_live_reference.py", "test_demo.py",
                "test_bench_ppo.py", "test_humanoid_env.py", "test_bench_physics.py")
 
 

@@ -8,16 +8,26 @@ import pytest
 
 from dfm_jax import policy_io
 from dfm_jax.experiments import untrained
+from dfm_jax.learning import config as cfg_lib
+from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning import reference, rollout, tiny
 
 STEPS = 6
 CLIPS, STARTS = np.array([0, 1, 1]), np.array([0, 3, 10])
 
 
+def _saved_random_policy(env, folder, seed):
+  """A random policy of 2 x 32 saved as training saves one, and loaded back (a policy_lib.Policy)."""
+  params, _ = untrained.random_policy(env.observation_size, seed=seed)
+  saved = policy_lib.save_policy(folder, 0, params, env.config, env.observation_size, env.action_size, True, {},
+                                 cfg_lib.NetworkConfig(hidden=(32, 32)))
+  return policy_lib.load_policy(saved)[0]
+
+
 @pytest.fixture(scope="module")
-def dfm(tiny_dfm_env):
+def dfm(tiny_dfm_env, tmp_path_factory):
   """(env, policy, progress calls, rollouts of clips CLIPS from frames STARTS in batches of 2, the last padded)."""
-  policy = untrained.random_policy(tiny_dfm_env.observation_size)[1]
+  policy = _saved_random_policy(tiny_dfm_env, tmp_path_factory.mktemp("policy"), seed=0)
   calls = []
   result = rollout.rollout(tiny_dfm_env, policy, CLIPS, STEPS, starts=STARTS, batch=2,
                            progress=lambda done, total: calls.append((done, total)))
@@ -37,6 +47,23 @@ def test_records_the_reset_state_and_every_step(dfm):
   assert steps["qpos"].shape == (3, STEPS, 7 + env.action_size) and steps["done"].shape == (3, STEPS)
   np.testing.assert_array_equal(first["qpos"][:, 7:], np.asarray(env.table.q_ref)[CLIPS, STARTS])
   assert not np.array_equal(steps["qpos"][:, 0], steps["qpos"][:, -1])
+
+
+def test_policies_of_one_network_share_one_program(dfm, tmp_path):
+  """A loaded policy's weights are an argument of the compiled rollout: another policy of the same network runs
+  through the same program, with its own weights, and each acts as brax's inference function of its params does."""
+  env, policy, _, (_, steps) = dfm
+  other = _saved_random_policy(env, tmp_path, seed=1)
+  assert other.apply is policy.apply
+  programs = rollout._chunk._cache_size()  # pylint: disable=protected-access
+  _, other_steps = rollout.rollout(env, other, CLIPS, STEPS, starts=STARTS, batch=2)
+  assert rollout._chunk._cache_size() == programs  # pylint: disable=protected-access
+  assert not np.allclose(other_steps["qpos"], steps["qpos"])
+  obs = jax.random.normal(jax.random.PRNGKey(3), (4, env.observation_size))
+  key = jax.random.PRNGKey(0)
+  for seed, loaded in ((0, policy), (1, other)):
+    brax_inference = untrained.random_policy(env.observation_size, seed=seed)[1]
+    np.testing.assert_allclose(loaded(obs, key)[0], brax_inference(obs, key)[0], rtol=1e-6, atol=1e-6)
 
 
 def test_a_scripted_table_in_one_batch_replays_the_padded_batches(dfm):

@@ -11,6 +11,7 @@ import flax.linen
 import jax
 import jax.numpy as jnp
 import numpy as np
+from brax.training import checkpoint as brax_checkpoint
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
@@ -90,11 +91,42 @@ def load_policy(folder: pathlib.Path, deterministic: bool = True):
     raise readers.fail(folder / "ppo_network_config.json", "action_size", actions,
                        f"{joints}, the joints of robot {env_config.robot!r} (its params have {2 * joints} outputs)")
   try:
-    policy = ppo_checkpoint.load_policy(folder, deterministic=deterministic)
+    config = ppo_checkpoint.load_config(folder)
+    apply = _apply_fn(json.dumps(docs["ppo_network_config.json"], sort_keys=True), deterministic, config)
+    policy = Policy(apply, ppo_checkpoint.load(folder))
   except (KeyError, TypeError, ValueError, OSError) as e:
     raise readers.fail(folder, "<checkpoint>", f"an unreadable brax policy ({type(e).__name__}: {e})",
                        "a policy folder written by save_policy") from None
   return policy, env_config, meta
+
+
+class Policy:
+  """A loaded policy, `policy(obs, key) -> (action, extras)`, with its parameters apart: `apply(params, obs, key)` is
+  one function per network config, so a program that takes `params` as an argument (`learning.rollout`) is compiled
+  once for every policy of that shape, and does not carry the weights as constants."""
+
+  def __init__(self, apply: Callable[..., Any], params: Any):
+    self.apply, self.params = apply, params
+
+  def __call__(self, obs: jax.Array, key: jax.Array) -> tuple[jax.Array, Any]:
+    return self.apply(self.params, obs, key)
+
+
+_APPLY: dict[tuple[str, bool], Callable[..., Any]] = {}
+
+
+def _apply_fn(config_json: str, deterministic: bool, config: Any) -> Callable[..., Any]:
+  """brax's inference function for the network of `config` (brax's loaded `ppo_network_config.json`, whose text is
+  `config_json`), as apply(params, obs, key): one per text, so that equal networks share it."""
+  if (config_json, deterministic) in _APPLY:
+    return _APPLY[config_json, deterministic]
+  make_policy = ppo_networks.make_inference_fn(brax_checkpoint.get_network(config, ppo_networks.make_ppo_networks))
+
+  def apply(params, obs, key):
+    return make_policy(params, deterministic=deterministic)(obs, key)
+
+  _APPLY[config_json, deterministic] = apply
+  return apply
 
 
 def load_params(folder: pathlib.Path) -> list[Any]:

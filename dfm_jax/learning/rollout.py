@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs import base as brax_base
 
+from dfm_jax.learning import policy as policy_lib
 from dfm_jax.learning.env import DanceEnv
 from dfm_jax.learning.reference import ReferenceTable
 
@@ -54,7 +55,8 @@ def rollout(env: DanceEnv, policy: Policy, clips: Sequence[int], num_steps: int,
   control steps (leaves [B, num_steps, ...]), as NumPy arrays; see the module docstring for the inputs.
 
   `record` must be one function object across calls (a module-level one) for the compiled program to be reused.
-  `table` (default env.table) is an argument of the compiled program, so tables of one shape share it. `batch`
+  `table` (default env.table) is an argument of the compiled program, so tables of one shape share it, and so are a
+  loaded policy's weights (`policy_lib.Policy`), so policies of one network share it too. `batch`
   None runs all B rollouts at once; `progress(done, B)` is called after each batch."""
   clips = np.asarray(clips, np.int32).reshape(-1)
   n = len(clips)
@@ -77,12 +79,14 @@ def rollout(env: DanceEnv, policy: Policy, clips: Sequence[int], num_steps: int,
   batch = n if batch is None else max(1, min(batch, n))
   keys = jax.random.split(jax.random.PRNGKey(seed), n)
   table = env.table if table is None else table
+  # A loaded policy's weights go in as an argument: one program for all policies of one network (policy_lib.Policy).
+  apply, params = (policy.apply, policy.params) if isinstance(policy, policy_lib.Policy) else (policy, None)
   chunks = []
   for lo in range(0, n, batch):
     ids = np.minimum(np.arange(lo, lo + batch), n - 1)
     keep = min(batch, n - lo)
     inputs = [_take(x, ids) for x in (keys, clips, starts, commands, start_pose)]
-    out = _chunk(env, policy, record, num_steps, table, *inputs)
+    out = _chunk(env, apply, record, num_steps, params, table, *inputs)
     chunks.append(_take(jax.tree.map(np.asarray, out), slice(keep)))
     if progress is not None:
       progress(lo + keep, n)
@@ -95,10 +99,11 @@ def _take(tree: Any, rows: Any) -> Any:
 
 
 @functools.partial(jax.jit, static_argnames=("env", "policy", "record", "num_steps"))
-def _chunk(env: DanceEnv, policy: Policy, record: Record, num_steps: int, table: ReferenceTable, keys: jax.Array,
-           clips: jax.Array, starts: jax.Array, commands: Optional[jax.Array],
+def _chunk(env: DanceEnv, policy: Callable[..., Any], record: Record, num_steps: int, params: Any,
+           table: ReferenceTable, keys: jax.Array, clips: jax.Array, starts: jax.Array, commands: Optional[jax.Array],
            start_pose: Optional[tuple[jax.Array, jax.Array]]) -> tuple[Any, Any]:
-  """One batch of `rollout` (leaves [batch, ...] and [batch, num_steps, ...])."""
+  """One batch of `rollout` (leaves [batch, ...] and [batch, num_steps, ...]); `policy` is policy(obs, key), or with
+  `params` policy(params, obs, key)."""
   env = env.with_table(table)
 
   def one(key, clip, start, cmds, pose):
@@ -108,7 +113,7 @@ def _chunk(env: DanceEnv, policy: Policy, record: Record, num_steps: int, table:
       key_step, cmd = inputs
       if cmd is not None:
         state = env.with_command(state, cmd[0], cmd[1:])
-      action, _ = policy(state.obs, key_step)
+      action, _ = policy(state.obs, key_step) if params is None else policy(params, state.obs, key_step)
       state = env.step(state, action)
       return state, record(env, state)
 
