@@ -57,8 +57,10 @@ def test_policies_of_one_network_share_one_program(dfm, tmp_path):
   assert other.apply is policy.apply
   programs = rollout._chunk._cache_size()  # pylint: disable=protected-access
   _, other_steps = rollout.rollout(env, other, CLIPS, STEPS, starts=STARTS, batch=2)
-  assert rollout._chunk._cache_size() == programs  # pylint: disable=protected-access
+  _, again = rollout.rollout(env, policy, CLIPS, STEPS, starts=STARTS, batch=2)
+  assert programs >= 1 and rollout._chunk._cache_size() == programs  # pylint: disable=protected-access
   assert not np.allclose(other_steps["qpos"], steps["qpos"])
+  np.testing.assert_array_equal(again["qpos"], steps["qpos"])  # the first policy's own weights, not the other's
   obs = jax.random.normal(jax.random.PRNGKey(3), (4, env.observation_size))
   key = jax.random.PRNGKey(0)
   for seed, loaded in ((0, policy), (1, other)):

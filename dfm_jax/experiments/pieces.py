@@ -62,12 +62,11 @@ def robot_mismatch(robot: str, policy_dir: Optional[pathlib.Path] = None, pae_di
 
 def load_policy_params(policy_dir: Optional[pathlib.Path], name: str = "dfm",
                        robot: str = robots.DEFAULT_ROBOT) -> tuple[Any, Callable, Any]:
-  """(brax params, inference fn, env config) of a policy folder (default: `robot`'s committed `name` policy)."""
-  from brax.training.agents.ppo import checkpoint as ppo_checkpoint  # pylint: disable=import-outside-toplevel
+  """(brax params, policy (a `policy_lib.Policy`), env config) of a policy folder (default: `robot`'s committed `name`
+  policy)."""
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-  folder = _policy_folder(policy_dir, name, robot)
-  inference, env_config, _ = policy_lib.load_policy(folder)
-  return ppo_checkpoint.load(pathlib.Path(folder).resolve()), inference, env_config
+  inference, env_config, _ = policy_lib.load_policy(_policy_folder(policy_dir, name, robot))
+  return inference.params, inference, env_config
 
 
 def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir: Optional[pathlib.Path] = None,

@@ -283,7 +283,7 @@ def mjx_rollouts(env, policy, q_target: np.ndarray, features: np.ndarray, clips_
 
 
 def _load(args):
-  """(pieces, deepmimic (params-free inference fn, env config) or None, note)."""
+  """(pieces, deepmimic (policy, env config) or None, note)."""
   from dfm_jax.experiments import pieces as pieces_lib  # pylint: disable=import-outside-toplevel
   names = motion.figure_dances(args.robot, "few_dances") if args.tiny else motion.library_for(args.robot).dance_names()
   if args.motions:

@@ -343,7 +343,9 @@ def train(environment, wrap_env_fn: Callable, network_factory: Callable[..., ppo
       # JAX's tracing caches make a program's HLO, and so its persistent-cache key, depend on what this process
       # traced before; cleared, the programs get the key a fresh process gives them, so that a curriculum after its
       # imitation stage, a notebook or a later run in another process loads them instead of compiling them again.
+      # The programs kept above lose their traces with it, so they go too: rebuilt, they load from that cache.
       jax.clear_caches()
+      _PROGRAMS.clear()
     t_compile = time.perf_counter()
     log(f"compiling the training epoch ({ppo.num_envs} envs, {iterations} iterations per epoch)...")
     reset, epoch_fn, _ = make_training_fns(environment, wrap_env_fn, nets, optimizer, ppo, iterations,

@@ -1,5 +1,5 @@
 """A policy folder: brax PPO params (orbax) + `ppo_network_config.json`, plus the env config and metadata that say
-how to build its observations. Loading needs no training code (brax `ppo.checkpoint.load_policy`)."""
+how to build its observations. Loading needs no training code (brax's PPO checkpoint and inference function)."""
 
 import functools
 import json
@@ -70,7 +70,8 @@ def save_policy(path: pathlib.Path, step: int, params: Any, env_config: DanceEnv
 
 
 def load_policy(folder: pathlib.Path, deterministic: bool = True):
-  """Returns (policy(obs, key) -> (action, extras), env config, meta) from a folder written by `save_policy`."""
+  """Returns (policy, env config, meta) from a folder written by `save_policy`; the policy (a `Policy`) is
+  policy(obs, key) -> (action, extras), with `.apply` and `.params` apart."""
   folder = pathlib.Path(folder).resolve()  # orbax needs absolute paths.
   for name in (ENV_CONFIG_FILE, META_FILE, "ppo_network_config.json"):
     if not (folder / name).exists():
