@@ -254,6 +254,17 @@ def library_baseline_mae(model, library_clips: list) -> float:
   return float(np.mean(motion_set.reconstruction_mae(model, pick_clips(library_clips, BASELINE_CLIPS))))
 
 
+def quality_gate(model, clips: list, robot: str) -> tuple[str | None, str]:
+  """(motion_set's warning naming the clips encoded far worse than the robot's library, or None; the line of their
+  mean reconstruction MAE beside the library's) for a user's clips, as train_dance and evaluate print them."""
+  from dfm_jax import motion  # pylint: disable=import-outside-toplevel
+  from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
+  base = library_baseline_mae(model, motion.library_for(robot).all_clips())
+  maes = motion_set.reconstruction_mae(model, clips)
+  return (motion_set.quality_warning([c.name for c in clips], maes, base, robot=robot),
+          f"motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f})")
+
+
 def motion_set_gate(models: dict, rows: list[dict], library_clips: list, robot: str = robots.DEFAULT_ROBOT) -> dict:
   """The quality gate on a user's set: each clip's DFM reconstruction MAE against the model's on library clips."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel

@@ -142,14 +142,11 @@ def print_groups(summary: dict, name: str, print_fn=print) -> None:
 
 def _quality_gate(model, clips: list, robot: str) -> None:
   """Prints the motion set's reconstruction error against the robot's library's, before any rollout compiles."""
-  from dfm_jax.experiments.encode import library_baseline_mae  # pylint: disable=import-outside-toplevel
-  from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments.encode import quality_gate  # pylint: disable=import-outside-toplevel
   if not clips:
     return
-  base = library_baseline_mae(model, motion.library_for(robot).all_clips())
-  maes = motion_set.reconstruction_mae(model, clips)
-  print(motion_set.quality_warning([c.name for c in clips], maes, base, robot=robot)
-        or f"      motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f})", flush=True)
+  warning, line = quality_gate(model, clips, robot)
+  print(warning or f"      {line}", flush=True)
 
 
 def mae_tables(results: dict[str, dict]) -> tuple[list[dict], dict[str, float]]:

@@ -111,14 +111,11 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
   """(clips, rows, model, representation name) for --motions: the user's set (plus `clips` with --include-library),
   the table rows that training draws from (`cli.library_mix`), and the quality-gate warning, printed before anything
   compiles."""
-  from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
-  from dfm_jax.experiments.encode import library_baseline_mae  # pylint: disable=import-outside-toplevel
-  user, robot = cli.load_motion_set(args), getattr(args, "robot", robots.DEFAULT_ROBOT)
+  from dfm_jax.experiments.encode import quality_gate  # pylint: disable=import-outside-toplevel
+  user = cli.load_motion_set(args)
   if model is not None:
-    base = library_baseline_mae(model, motion.library_for(robot).all_clips())
-    maes = motion_set.reconstruction_mae(model, user)
-    warning = motion_set.quality_warning([c.name for c in user], maes, base, robot=robot)
-    print(warning or f"motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f}): fine", flush=True)
+    warning, line = quality_gate(model, user, getattr(args, "robot", robots.DEFAULT_ROBOT))
+    print(warning or f"{line}: fine", flush=True)
   rows = cli.library_mix(args, len(user), len(clips))
   return user + (list(clips) if args.include_library else []), rows, model, rep_name
 

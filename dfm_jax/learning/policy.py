@@ -92,8 +92,7 @@ def load_policy(folder: pathlib.Path, deterministic: bool = True):
     raise readers.fail(folder / "ppo_network_config.json", "action_size", actions,
                        f"{joints}, the joints of robot {env_config.robot!r} (its params have {2 * joints} outputs)")
   try:
-    config = ppo_checkpoint.load_config(folder)
-    apply = _apply_fn(json.dumps(docs["ppo_network_config.json"], sort_keys=True), deterministic, config)
+    apply = _apply_fn(json.dumps(docs["ppo_network_config.json"], sort_keys=True), deterministic, folder)
     policy = Policy(apply, ppo_checkpoint.load(folder))
   except (KeyError, TypeError, ValueError, OSError) as e:
     raise readers.fail(folder, "<checkpoint>", f"an unreadable brax policy ({type(e).__name__}: {e})",
@@ -116,11 +115,12 @@ class Policy:
 _APPLY: dict[tuple[str, bool], Callable[..., Any]] = {}
 
 
-def _apply_fn(config_json: str, deterministic: bool, config: Any) -> Callable[..., Any]:
-  """brax's inference function for the network of `config` (brax's loaded `ppo_network_config.json`, whose text is
-  `config_json`), as apply(params, obs, key): one per text, so that equal networks share it."""
+def _apply_fn(config_json: str, deterministic: bool, folder: pathlib.Path) -> Callable[..., Any]:
+  """brax's inference function for the network of `folder`'s `ppo_network_config.json` (whose text is `config_json`),
+  as apply(params, obs, key): one per text, so that equal networks share it (brax parses the file on the first)."""
   if (config_json, deterministic) in _APPLY:
     return _APPLY[config_json, deterministic]
+  config = ppo_checkpoint.load_config(folder)
   make_policy = ppo_networks.make_inference_fn(brax_checkpoint.get_network(config, ppo_networks.make_ppo_networks))
 
   def apply(params, obs, key):
