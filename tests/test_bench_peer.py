@@ -37,3 +37,25 @@ def test_our_side_takes_the_robot(monkeypatch, tmp_path, capsys):
   with pytest.raises(SystemExit) as e:
     bench_peer.main(["--out", str(tmp_path / "q"), "--robot", "mit_humanoid", "--tiny"])
   assert e.value.code == 2 and "--tiny" in capsys.readouterr().err and not (tmp_path / "q").exists()
+
+
+def test_each_peer_task_runs_playground_env_or_is_skipped_with_the_fix(monkeypatch, tmp_path):
+  ran = []
+  monkeypatch.setattr(bench_peer, "bench_dance", lambda impl, *a: ran.append(("dance", impl)) or {"impl": impl})
+  monkeypatch.setattr(bench_peer, "bench_peer", lambda task, impl, *a: ran.append((task, impl)) or {"impl": impl})
+  monkeypatch.setattr(bench_peer, "have", lambda module: module != "warp")
+  argv = ["--tasks", "go1", "berkeley", "dance", "--backends", "jax", "warp"]
+  assert bench_peer.main(["--out", str(tmp_path / "p"), *argv]) == 0
+  assert ran == [("go1", "jax"), ("berkeley", "jax"), ("dance", "jax")]
+  summary = json.loads((tmp_path / "p" / "summary.json").read_text())
+  assert [r["task"] for r in summary["runs"]] == ["go1", "berkeley", "dance"]
+  assert summary["skipped"] == ["warp: the warp module does not import"]
+  assert bench_peer.PEERS["berkeley"][0] == "BerkeleyHumanoidJoystickFlatTerrain"
+
+  ran.clear()
+  monkeypatch.setattr(bench_peer, "have", lambda module: module not in ("warp", "mujoco_playground"))
+  assert bench_peer.main(["--out", str(tmp_path / "q"), *argv]) == 0
+  assert ran == [("dance", "jax")]
+  skipped = json.loads((tmp_path / "q" / "summary.json").read_text())["skipped"]
+  assert [s.split(":")[0] for s in skipped] == ["warp", "go1", "berkeley"]
+  assert all("pip install playground==0.2.0" in s for s in skipped[1:])

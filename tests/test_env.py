@@ -166,29 +166,11 @@ def test_saved_config_from_another_checkout_finds_this_robot(tmp_path):
     assert cfg_lib.DanceEnvConfig.from_json(saved | {"scene_xml": path}).scene_xml == path
 
 
-def test_full_reset_wrapper_restarts_on_done():
-  env = tiny.tiny_env("deepmimic")
-  wrapped = env_lib.wrap_for_training(env, episode_length=2)
-
-  @jax.jit
-  def run(keys):
-    state = wrapped.reset(keys)
-    # The second step hits the time limit and resets each env to a fresh clip/time.
-    return state, jax.lax.fori_loop(0, 2, lambda _, s: wrapped.step(s, jnp.zeros((2, 14))), state)
-
-  first, state = run(jax.random.split(jax.random.key(5), 2))
-  dance = state.info["dance"]
-  np.testing.assert_array_equal(np.asarray(first.info["steps"]), 0)  # No pool: no staggered time limits.
-  assert np.all(np.asarray(state.done) == 1.0)
-  assert np.all(np.asarray(dance.step) == 0)
-  assert not np.array_equal(np.asarray(dance.start), np.asarray(first.info["dance"].start))
-  np.testing.assert_allclose(state.pipeline_state.qpos[:, 7:], env.table.q_ref[dance.clip, dance.start], atol=1e-6)
-  np.testing.assert_array_equal(np.asarray(state.obs[:, 28:42]), 0.0)  # fresh episodes: last action reset
-
-
-def test_evaluation_envs_hold_their_final_state_and_give_the_auto_reset_metrics():
-  """auto_reset False (train.py's evaluator env): an ended env keeps its last state, and brax's EvalWrapper, which
-  counts each env's first episode only, reports what it reports over FullResetWrapper."""
+@pytest.fixture(scope="module")
+def evaluation_envs_run():
+  """The DeepMimic tiny env, auto-reset and held (auto_reset False, train.py's evaluator env), each under brax's
+  EvalWrapper over the training wrappers with a 2-step time limit, for 3 random actions from one reset: one program
+  for the full-reset and the hold-when-done tests."""
   env = tiny.tiny_env("deepmimic")
   held_env = env_lib.DanceEnv(env.config.replace(auto_reset=False), env.table)
   actions = 0.5 * jax.random.normal(jax.random.key(2), (3, 2, 14))  # The time limit ends both episodes at step 2.
@@ -201,12 +183,31 @@ def test_evaluation_envs_hold_their_final_state_and_give_the_auto_reset_metrics(
 
       def body(state, action, wrapped=wrapped):
         state = wrapped.step(state, action)
-        return state, (state.pipeline_state.qpos, state.done, state.info["dance"].step)
+        dance = state.info["dance"]
+        return state, (state.pipeline_state.qpos, state.done, dance.step, dance.start, dance.clip, state.obs)
 
-      out.append(jax.lax.scan(body, wrapped.reset(keys), actions))
+      first = wrapped.reset(keys)
+      out.append((first,) + jax.lax.scan(body, first, actions))
     return out
 
-  (reset_last, (reset_qpos, _, _)), (held_last, (qpos, done, step)) = run(jax.random.split(jax.random.key(5), 2))
+  return env, held_env, run(jax.random.split(jax.random.key(5), 2))
+
+
+def test_full_reset_wrapper_restarts_on_done(evaluation_envs_run):
+  env, _, ((first, _, (qpos, done, step, start, clip, obs)), _) = evaluation_envs_run
+  # The second step hits the time limit and resets each env to a fresh clip/time.
+  np.testing.assert_array_equal(np.asarray(first.info["steps"]), 0)  # No pool: no staggered time limits.
+  assert np.all(np.asarray(done[1]) == 1.0)
+  assert np.all(np.asarray(step[1]) == 0)
+  assert not np.array_equal(np.asarray(start[1]), np.asarray(first.info["dance"].start))
+  np.testing.assert_allclose(qpos[1][:, 7:], env.table.q_ref[clip[1], start[1]], atol=1e-6)
+  np.testing.assert_array_equal(np.asarray(obs[1][:, 28:42]), 0.0)  # fresh episodes: last action reset
+
+
+def test_evaluation_envs_hold_their_final_state_and_give_the_auto_reset_metrics(evaluation_envs_run):
+  """auto_reset False (train.py's evaluator env): an ended env keeps its last state, and brax's EvalWrapper, which
+  counts each env's first episode only, reports what it reports over FullResetWrapper."""
+  _, held_env, ((_, reset_last, (reset_qpos, *_)), (_, held_last, (qpos, done, step, *_))) = evaluation_envs_run
   assert isinstance(env_lib.wrap_for_training(held_env, 2), env_lib.HoldWhenDoneWrapper)
   np.testing.assert_array_equal(np.asarray(done[1:]), 1.0)
   np.testing.assert_array_equal(np.asarray(qpos[2]), np.asarray(qpos[1]))  # Held after the end...

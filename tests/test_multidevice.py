@@ -1,6 +1,7 @@
 """Training on several local devices (issue #8), on CPU: subprocesses with 2 host devices, since JAX fixes its device
 count at start-up (XLA_FLAGS=--xla_force_host_platform_device_count=N)."""
 
+import csv
 import json
 import os
 import pathlib
@@ -97,7 +98,10 @@ from jax.sharding import PartitionSpec as P
 from dfm_jax.experiments import train_dance
 from dfm_jax.learning import config as cfg_lib, lean_ppo, policy as policy_lib
 assert jax.local_device_count() == 2, jax.devices()
-assert train_dance.main(["--out", sys.argv[1], "--max-epochs", "1", "--tiny", "--conditioning", "deepmimic"]) == 0
+# Without brax's evaluator (a program of its own; tests of train_dance cover it): learning shows in the training
+# episodes of the tiny run's two epochs.
+assert train_dance.main(["--out", sys.argv[1], "--tiny", "--conditioning", "deepmimic", "--no-eval",
+                         "--set", "ppo.run_evals=false"]) == 0
 
 # One pass of one minibatch (entropy off, so the loss key does not matter) on 8 trajectories of 5 steps.
 ppo = cfg_lib.PPOConfig(num_envs=8, batch_size=8, num_minibatches=1, num_updates_per_batch=1,
@@ -157,12 +161,16 @@ print("ok")
 
 @pytest.mark.slow
 def test_trains_on_two_devices(tmp_path, run_on_host_devices):
-  """The trainer splits the envs (and the per-iteration reset pool) over both host devices, learns, and its SGD
-  step averages across them."""
+  """The trainer splits the envs (and the per-iteration reset pool) over both host devices, learns, reuses its epoch
+  program, and its SGD step averages across them."""
   out = tmp_path / "run"
   result = run_on_host_devices(["-c", _TWO_DEVICE_LEAN_SCRIPT, str(out)], num_devices=2)
   assert result.stdout.strip().endswith("ok"), result.stdout[-2000:]
   summary = json.loads((out / "summary.json").read_text())
   assert summary["env_steps"] > 0 and (out / "policy" / "policy_meta.json").exists(), summary
-  before, after = summary["eval_before"], summary["eval_after"]
-  assert after["imitation_per_step"] > before["imitation_per_step"] + 0.05, summary
+  with (out / "metrics.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  epochs = [float(row["imitation_per_step"]) for row in rows]
+  assert len(epochs) == 2 and epochs[1] > epochs[0] + 0.03, epochs
+  # The state that the first epoch returns is placed as the one it took: the second epoch compiles nothing.
+  assert float(rows[1]["compile_s"]) < 0.5, rows[1]["compile_s"]

@@ -1,14 +1,15 @@
-"""Speed against the peer on the same card, in one process: MuJoCo Playground's Go1 joystick with its own PPO config
-and our dance imitation, on each MJX backend.
+"""Speed against the peer on the same card, in one process: MuJoCo Playground's Go1 joystick (or its Berkeley Humanoid
+joystick) with its own PPO config and our dance imitation, on each MJX backend.
 
     python -m dfm_jax.experiments.bench_peer --out runs/peer                       # GPU: 8192 envs, MJX-JAX and Warp
     python -m dfm_jax.experiments.bench_peer --out runs/peer --backends warp --dance-set env.reset_pool_size=2048
+    python -m dfm_jax.experiments.bench_peer --out runs/peer_h --tasks berkeley dance --robot mit_humanoid
     python -m dfm_jax.experiments.bench_peer --out /tmp/p --tiny --backends jax    # tests: tiny sizes on CPU
 
 For each backend (`jax`, and `warp` where warp imports) and each task (`go1`: Playground's `Go1JoystickFlatTerrain`,
-its `locomotion_params.brax_ppo_config` and brax's `ppo.train` as Playground's `train_jax_ppo.py` calls it, without
-checkpoints; `dance`: `train_dance` with `--set` of the env count, the backend and `ppo.run_evals=true`), all from
-wall-clock:
+`berkeley`: its `BerkeleyHumanoidJoystickFlatTerrain`, each with its `locomotion_params.brax_ppo_config` and brax's
+`ppo.train` as Playground's `train_jax_ppo.py` calls it, without checkpoints; `dance`: `train_dance` with `--set` of
+the env count, the backend and `ppo.run_evals=true`), all from wall-clock:
 - physics-only env steps/s: n_substeps MJX steps per env step with random PD targets (a random walk of U(-0.3, 0.3)
   per step, as bench_env), over `--physics-steps` steps;
 - PPO training env steps/s: the epochs after the first, less the time brax's evaluator spent in them;
@@ -16,9 +17,10 @@ wall-clock:
   over the epochs after the first with their evaluations (`steady_with_evals`);
 - compile time: JAX's compile events during the training call; `startup_s` is the first epoch's wall-clock (the
   evaluation before training included) less a steady epoch's, so it also holds Warp's kernel builds.
-Playground's Go1 XML names menagerie meshes (cloned from GitHub on first use); where they are missing, tiny boxes stand
-in for them. They are visual geoms only (contype 0, conaffinity 0; the bodies' inertias are explicit), so the physics
-is Playground's. The summary says which were used. Writes DIR/summary.json; the dance runs' folders go in DIR too.
+Playground's Go1 and Berkeley Humanoid XMLs name menagerie meshes (cloned from GitHub on first use); where they are
+missing, tiny boxes stand in for them. They are visual geoms only (contype 0, conaffinity 0; every body's inertia is
+explicit), so the physics is Playground's. The summary says which were used. Writes DIR/summary.json; the dance runs'
+folders go in DIR too.
 """
 
 import argparse
@@ -52,7 +54,6 @@ from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import env as env_lib  # noqa: E402
 from dfm_jax.learning import reference, tiny  # noqa: E402
 
-PEER_ENV = "Go1JoystickFlatTerrain"
 BACKENDS = ("jax", "warp")
 
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
@@ -106,7 +107,7 @@ def epoch_figures(ends: list[float], steps: list[int], eval_s: list[float], star
   return out
 
 
-# --- MuJoCo Playground's Go1 -----------------------------------------------------------------------------------------
+# --- MuJoCo Playground's envs ----------------------------------------------------------------------------------------
 
 def _box_stl(half: float = 0.02) -> bytes:
   """A binary STL of a cube (12 triangles), the stand-in for a missing visual mesh."""
@@ -117,16 +118,27 @@ def _box_stl(half: float = 0.02) -> bytes:
   return b"\0" * 80 + struct.pack("<I", len(faces)) + body
 
 
-def ensure_go1_meshes() -> dict:
-  """Writes box stand-ins for the menagerie meshes that Playground's Go1 XMLs name and that are missing (a machine
-  without network cannot clone the menagerie); returns what was used."""
+# Playground's envs that the benchmark runs: task name -> (registry name, menagerie folder, constants module). The
+# Berkeley Humanoid joystick is Playground's humanoid closest to the MIT Humanoid (12 leg joints, feet-only contacts).
+PEERS = {
+    "go1": ("Go1JoystickFlatTerrain", "unitree_go1", "mujoco_playground._src.locomotion.go1.go1_constants"),
+    "berkeley": ("BerkeleyHumanoidJoystickFlatTerrain", "berkeley_humanoid",
+                 "mujoco_playground._src.locomotion.berkeley_humanoid.berkeley_humanoid_constants"),
+}
+TASKS = (*PEERS, "dance")
+
+
+def ensure_meshes(task: str) -> dict:
+  """Writes box stand-ins for the menagerie meshes that the peer's XMLs name and that are missing (a machine without
+  network cannot clone the menagerie); returns what was used."""
+  import importlib  # pylint: disable=import-outside-toplevel
   from mujoco_playground._src import mjx_env  # pylint: disable=import-outside-toplevel
-  from mujoco_playground._src.locomotion.go1 import go1_constants  # pylint: disable=import-outside-toplevel
+  _, folder, constants = PEERS[task]
   names = set()
-  for path in (go1_constants.ROOT_PATH / "xmls").glob("*.xml"):
+  for path in (importlib.import_module(constants).ROOT_PATH / "xmls").glob("*.xml"):
     names |= {pathlib.PurePosixPath(m.get("file")).name for m in ElementTree.parse(str(path)).iter("mesh")
               if m.get("file")}
-  assets = pathlib.Path(str(mjx_env.MENAGERIE_PATH)) / "unitree_go1" / "assets"
+  assets = pathlib.Path(str(mjx_env.MENAGERIE_PATH)) / folder / "assets"
   missing = sorted(n for n in names if not (assets / n).exists())
   assets.mkdir(parents=True, exist_ok=True)
   for name in missing:
@@ -135,11 +147,11 @@ def ensure_go1_meshes() -> dict:
           "menagerie_meshes": sorted(names - set(missing))}
 
 
-def peer_ppo_config(impl: str, num_envs: int, num_timesteps: int, num_evals: int, tiny_sizes: bool):
-  """Playground's own PPO config for the Go1 joystick, with the env count and a shorter run; --tiny shrinks the
-  batch so that a CPU test runs in minutes."""
+def peer_ppo_config(env_name: str, impl: str, num_envs: int, num_timesteps: int, num_evals: int, tiny_sizes: bool):
+  """Playground's own PPO config for the peer env, with the env count and a shorter run; --tiny shrinks the batch so
+  that a CPU test runs in minutes."""
   from mujoco_playground.config import locomotion_params  # pylint: disable=import-outside-toplevel
-  rl = locomotion_params.brax_ppo_config(PEER_ENV, impl)
+  rl = locomotion_params.brax_ppo_config(env_name, impl)
   rl.num_envs, rl.num_timesteps, rl.num_evals = num_envs, num_timesteps, num_evals
   if tiny_sizes:
     rl.batch_size, rl.num_minibatches, rl.unroll_length, rl.num_updates_per_batch = num_envs, 2, 4, 1
@@ -147,23 +159,24 @@ def peer_ppo_config(impl: str, num_envs: int, num_timesteps: int, num_evals: int
   return rl
 
 
-def bench_go1(impl: str, num_envs: int, physics_steps: int, num_timesteps: int, num_evals: int,
-              tiny_sizes: bool) -> dict:
+def bench_peer(task: str, impl: str, num_envs: int, physics_steps: int, num_timesteps: int, num_evals: int,
+               tiny_sizes: bool) -> dict:
   from brax.training.agents.ppo import networks as ppo_networks  # pylint: disable=import-outside-toplevel
   from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
   from mujoco_playground import registry, wrapper  # pylint: disable=import-outside-toplevel
-  meshes = ensure_go1_meshes()
-  rl = peer_ppo_config(impl, num_envs, num_timesteps, num_evals, tiny_sizes)
+  env_name = PEERS[task][0]
+  meshes = ensure_meshes(task)
+  rl = peer_ppo_config(env_name, impl, num_envs, num_timesteps, num_evals, tiny_sizes)
   num_eval_envs = rl.get("num_eval_envs", 128)  # train_jax_ppo.py's default.
   env_overrides = {"impl": impl}
-  default_naconmax = registry.get_default_config(PEER_ENV).get("naconmax")
+  default_naconmax = registry.get_default_config(env_name).get("naconmax")
   if impl == "warp" and default_naconmax is not None:  # Playground sizes Warp's contact buffer for 8192 envs.
     env_overrides["naconmax"] = max(default_naconmax, default_naconmax * num_envs // 8192)
-  env = registry.load(PEER_ENV, config_overrides=env_overrides)
-  eval_env = registry.load(PEER_ENV, config_overrides=env_overrides)
+  env = registry.load(env_name, config_overrides=env_overrides)
+  eval_env = registry.load(env_name, config_overrides=env_overrides)
 
   data = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs)).data
-  result = {"env": PEER_ENV, "impl": impl, "num_envs": num_envs, "meshes": meshes, "env_overrides": env_overrides,
+  result = {"env": env_name, "impl": impl, "num_envs": num_envs, "meshes": meshes, "env_overrides": env_overrides,
             **physics_figures(env.mjx_model, env.n_substeps, data, num_envs, physics_steps)}
   del data
 
@@ -253,10 +266,13 @@ def main(argv=None) -> int:
   parser.add_argument("--envs", type=int, default=8192)
   parser.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS,
                       help="MJX backends (warp is left out where it does not import)")
-  parser.add_argument("--tasks", nargs="+", default=["go1", "dance"], choices=["go1", "dance"])
+  parser.add_argument("--tasks", nargs="+", default=["go1", "dance"], choices=TASKS,
+                      help="go1: Playground's Go1 joystick; berkeley: its Berkeley Humanoid joystick (against "
+                           "--robot mit_humanoid); dance: our imitation of --robot")
   parser.add_argument("--physics-steps", type=int, default=100)
   parser.add_argument("--peer-timesteps", type=int, default=9_830_400,
-                      help="Go1 training env steps: 3 epochs of 20 PPO steps of Playground's 163,840 at --peer-evals 4")
+                      help="the peer's training env steps: 3 epochs of 20 PPO steps of Playground's 163,840 (Go1's and "
+                           "the Berkeley Humanoid's configs) at --peer-evals 4")
   parser.add_argument("--peer-evals", type=int, default=4)
   parser.add_argument("--dance-timesteps", type=int, default=11_796_480,
                       help="dance training env steps: 3 epochs of 20 iterations of 196,608 at 8192 envs")
@@ -264,9 +280,9 @@ def main(argv=None) -> int:
   parser.add_argument("--dance-set", nargs="+", default=[], metavar="SECTION.FIELD=VALUE",
                       help="more train_dance --set assignments, e.g. env.reset_pool_size=2048")
   parser.add_argument("--tiny", action="store_true",
-                      help="tiny sizes on CPU (tests): train_dance --tiny, a small Go1 PPO batch")
+                      help="tiny sizes on CPU (tests): train_dance --tiny, a small PPO batch for the peer")
   parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=robots.known_robots(),
-                      help="our side's robot (train_dance --robot); the peer's side is Playground's Go1")
+                      help="our side's robot (train_dance --robot)")
   args = parser.parse_args(argv)
   if args.tiny and args.robot != robots.DEFAULT_ROBOT:
     parser.error(f"--robot {args.robot}: --tiny's synthetic clips are aibo's; drop --tiny")
@@ -278,15 +294,16 @@ def main(argv=None) -> int:
   if set(args.backends) - set(backends):
     results["skipped"].append("warp: the warp module does not import")
   tasks = list(args.tasks)
-  if "go1" in tasks and not have("mujoco_playground"):
-    tasks.remove("go1")
-    results["skipped"].append("go1: mujoco_playground is not installed (pip install playground==0.2.0)")
+  if not have("mujoco_playground"):
+    for task in [t for t in tasks if t in PEERS]:
+      tasks.remove(task)
+      results["skipped"].append(f"{task}: mujoco_playground is not installed (pip install playground==0.2.0)")
   for impl in backends:
     for task in tasks:
       t0 = time.time()
       try:
-        if task == "go1":
-          run = bench_go1(impl, args.envs, args.physics_steps, args.peer_timesteps, args.peer_evals, args.tiny)
+        if task in PEERS:
+          run = bench_peer(task, impl, args.envs, args.physics_steps, args.peer_timesteps, args.peer_evals, args.tiny)
         else:
           run = bench_dance(impl, args.envs, args.physics_steps, args.dance_timesteps, args.dance_evals, args.tiny,
                             args.dance_set, args.out / f"dance_{impl}", args.robot)

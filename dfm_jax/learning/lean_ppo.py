@@ -289,7 +289,13 @@ def spread_over_devices(epoch: Callable, state: TrainingState) -> tuple[Callable
   specs = TrainingState(params=replicated, normalizer=replicated, opt_state=replicated, env_state=split,
                         key=replicated)
   mesh = local_mesh()
-  state = TrainingState(*(jax.device_put(part, NamedSharding(mesh, spec)) for part, spec in zip(state, specs)))
+
+  def place(part, spec):
+    # Zero-size leaves (MJX's empty fields) come out of shard_map replicated whatever their spec: placed so here, the
+    # epoch's outputs match its inputs, and the second epoch reuses the program instead of compiling it again.
+    return jax.tree.map(lambda x: jax.device_put(x, NamedSharding(mesh, replicated if np.size(x) == 0 else spec)), part)
+
+  state = TrainingState(*(place(part, spec) for part, spec in zip(state, specs)))
   spread = None if epoch is None else per_device(epoch, in_specs=(specs, replicated),
                                                  out_specs=(specs, replicated, replicated))
   return spread, state
