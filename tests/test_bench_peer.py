@@ -39,7 +39,7 @@ def test_our_side_takes_the_robot(monkeypatch, tmp_path, capsys):
   assert e.value.code == 2 and "--tiny" in capsys.readouterr().err and not (tmp_path / "q").exists()
 
 
-def test_each_peer_task_runs_playground_env_or_is_skipped_with_the_fix(monkeypatch, tmp_path):
+def test_peer_tasks_run_playground_envs_or_are_skipped_naming_the_install(monkeypatch, tmp_path):
   ran = []
   monkeypatch.setattr(bench_peer, "bench_dance", lambda impl, *a: ran.append(("dance", impl)) or {"impl": impl})
   monkeypatch.setattr(bench_peer, "bench_peer", lambda task, impl, *a: ran.append((task, impl)) or {"impl": impl})

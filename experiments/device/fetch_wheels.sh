@@ -33,7 +33,8 @@ du -sh .whl
 if [ "${1:-}" = peer ]; then
   mkdir -p .whlpeer/slim && python3 -m pip download -q "${PLAT[@]}" -d .whlpeer playground==0.2.0 2>&1 \
     | { grep -v "^WARNING: Location" || true; }
-  # Playground unpacked, less its images, notebooks and meshes (bench_peer writes stand-ins for the Go1 meshes).
+  # Playground unpacked, less its images, notebooks and meshes (bench_peer writes stand-ins for the Go1 and Berkeley
+  # Humanoid meshes).
   d=$(mktemp -d); python3 -m zipfile -e .whlpeer/playground-0.2.0-py3-none-any.whl "$d"
   find "$d" \( -name "*.png" -o -name "*.ipynb" -o -name "*.obj" \) -delete
   tar cJf .whlpeer/slim/playground-0.2.0-slim.tar.xz -C "$d" . && rm -rf "$d" && du -sh .whlpeer/slim
