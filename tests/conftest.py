@@ -37,10 +37,11 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 # The files that compile most (CI's --durations, about 100-400 s each on 2 cores), started first, so that no worker is
 # left with one of them while the other has finished (Makefile: --no-loadscope-reorder keeps this order; other files
-# follow in collection order). The notebooks and train_dance come after the curriculum chains, whose imitation, gaze
-# and evaluation programs they load from the persistent cache (2 workers: the notebooks start at about 320 s).
+# follow in collection order). train_dance and then the notebooks come after the curriculum chains, whose imitation,
+# gaze and evaluation programs they load from the persistent cache: the other worker reaches them after three files
+# (xdist hands each worker a second file at once and a new one as it finishes one), once the chains have written them.
 HEAVY_FILES = ("test_curriculum.py", "test_multidevice.py", "test_env.py", "test_transitions_experiment.py",
-               "test_notebooks.py", "test_train_dance.py", "test_live_reference.py", "test_demo.py",
+               "test_train_dance.py", "test_notebooks.py", "test_live_reference.py", "test_demo.py",
                "test_bench_ppo.py", "test_humanoid_env.py", "test_bench_physics.py")
 
 
