@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from dfm_jax import representation as rep
 from dfm_jax.experiments import cli, encode
 from dfm_jax.motion import io, library, motion_set
 
@@ -45,6 +46,18 @@ def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_pa
   assert tuned["models"]["dfm"]["final_step"] == 10 and tuned["num_training_clips"] == 1 + 10
   assert tuned["num_training_draws_per_pass"] == 10 + 10  # the one clip drawn as often as the 10 library clips.
   assert tuned["num_clips_evaluated"] == 1
+
+
+def test_finetune_trains_without_weight_decay_unless_one_is_given(folder):
+  def decay(*extra):
+    args = encode.parse_args(["--out", "unused", "--motions", str(folder / "gait.npz"), *extra])
+    return {name: c.weight_decay for name, c in encode.model_configs(args).items()}
+  table_i = rep.PAEConfig().weight_decay
+  assert decay() == {"dfm": table_i, "fld": table_i}  # Training from scratch: Table I's.
+  assert decay("--finetune") == {"dfm": encode.FINETUNE_WEIGHT_DECAY, "fld": encode.FINETUNE_WEIGHT_DECAY} == {
+      "dfm": 0.0, "fld": 0.0}
+  assert decay("--finetune", "--weight-decay", "1e-4") == {"dfm": 1e-4, "fld": 1e-4}
+  assert decay("--finetune", "--set", "dfm.weight_decay=2e-4") == {"dfm": 2e-4, "fld": 0.0}
 
 
 def test_quality_warning_names_the_clips_far_worse_than_the_baseline():

@@ -1,9 +1,9 @@
 """Dance env on CPU: shapes, finite values, the 89-wide observation, each conditioning mode, falls, the reference
 table, the full-reset wrapper and the evaluation envs' hold-when-done wrapper.
 
-Compile budget: one jitted program per conditioning mode (DFM: reset, flip, 3 steps; FLD: reset + step;
-DeepMimic: the training wrappers' reset + 2 steps), all on `tiny.tiny_env` so other files' programs hit the
-persistent cache."""
+Compile budget: one jitted program per conditioning mode (DFM: reset, then 3 steps of it and its flip as one batch;
+FLD: reset + step; DeepMimic: the training wrappers' reset + 2 steps), all on `tiny.tiny_env` so other files' programs
+hit the persistent cache."""
 
 import jax
 import jax.numpy as jnp
@@ -22,16 +22,18 @@ UPSIDE_DOWN = jnp.array([0.0, 1.0, 0.0, 0.0])  # Quaternion: 180 deg about x.
 
 @pytest.fixture(scope="module")
 def dfm_rollout(tiny_dfm_env):
-  """(env, reset state, state after 3 zero-action steps, upside-down state after one step), one compile."""
+  """(env, reset state, state after 3 zero-action steps, the reset state turned upside down after 3 steps), one
+  compile: both run as one batch of two, so the program holds one step."""
   env = tiny_dfm_env
 
   @jax.jit
   def run(key):
     state = env.reset(key)
-    stepped = jax.lax.fori_loop(0, 3, lambda _, s: env.step(s, jnp.zeros(14)), state)
     data = state.pipeline_state
     flipped = state.replace(pipeline_state=data.replace(qpos=data.qpos.at[2].set(0.3).at[3:7].set(UPSIDE_DOWN)))
-    return state, stepped, env.step(flipped, jnp.zeros(14))
+    step = jax.vmap(lambda s: env.step(s, jnp.zeros(14)))
+    both = jax.lax.fori_loop(0, 3, lambda _, s: step(s), jax.tree.map(lambda *x: jnp.stack(x), state, flipped))
+    return (state,) + tuple(jax.tree.map(lambda x, i=i: x[i], both) for i in range(2))
 
   return (env,) + run(jax.random.key(1))
 

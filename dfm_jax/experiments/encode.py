@@ -9,8 +9,9 @@
 
 With --motions (a folder or .npz/.csv files, see dfm_jax.motion.motion_set) the PAEs train on that set (plus the
 library with --include-library, where the set's clips are repeated so that half the training draws are theirs:
---motions-share), or fine-tune from the committed models with --finetune; every clip of the set is evaluated, and a
-warning names the clips reconstructed more than 2x worse than the library (the model's own clips).
+--motions-share), or fine-tune from the committed models with --finetune (without weight decay unless --weight-decay
+or --set gives one: FINETUNE_WEIGHT_DECAY); every clip of the set is evaluated, and a warning names the clips
+reconstructed more than 2x worse than the library (the model's own clips).
 
 DFM reconstructs each frame from a fresh encoding of the latest H frames; FLD encodes the first window once and
 propagates φ with θ held (Eq. 1-2). Outputs: per_clip.csv/.md (MAE in rad against the designed reference, the
@@ -125,6 +126,8 @@ def model_configs(args: argparse.Namespace) -> dict[str, rep.PAEConfig]:
   fields = ("iterations", "window", "channels", "hidden", "batch_size", "learning_rate", "weight_decay", "noise",
             "seed", "val_every", "checkpoint_every")
   flags = {f: getattr(args, f) for f in fields if getattr(args, f) is not None}
+  if getattr(args, "finetune", False):
+    flags.setdefault("weight_decay", FINETUNE_WEIGHT_DECAY)
   base = rep.PAEConfig(**flags, state_dim=robots.load_robot(getattr(args, "robot", robots.DEFAULT_ROBOT)).num_joints)
   assignments = getattr(args, "set", None) or []
   shared = [a for a in assignments if a.partition(".")[0].strip() == "pae"]
@@ -161,6 +164,10 @@ def _pick_dance(names, wanted: str | None, default: str) -> str:
 
 FINETUNE_FIELDS = ("iterations", "batch_size", "learning_rate", "weight_decay", "noise", "seed", "val_every",
                    "checkpoint_every")  # What --finetune may change; the architecture is the loaded model's.
+# --finetune's weight decay unless one is given: Table I's coupled L2 (5e-4) pulls the loaded weights toward zero, not
+# toward the model, and kept the gait example's set at 0.052 rad after 1,000 iterations against 0.040 without it
+# (experiments/RESULTS.md, "A set of your own").
+FINETUNE_WEIGHT_DECAY = 0.0
 
 
 def loaded_models(args) -> dict:
