@@ -3,6 +3,7 @@ per-clip report and the quality gate, and refusals before the run folder exists.
 
 import csv
 import json
+import types
 
 import numpy as np
 import pytest
@@ -58,6 +59,10 @@ def test_finetune_trains_without_weight_decay_unless_one_is_given(folder):
       "dfm": 0.0, "fld": 0.0}
   assert decay("--finetune", "--weight-decay", "1e-4") == {"dfm": 1e-4, "fld": 1e-4}
   assert decay("--finetune", "--set", "dfm.weight_decay=2e-4") == {"dfm": 2e-4, "fld": 0.0}
+  assert decay("--finetune", "--set", "pae.weight_decay=3e-4") == {"dfm": 3e-4, "fld": 3e-4}
+  # The fine-tuned config takes it over the loaded model's own (Table I's).
+  loaded = types.SimpleNamespace(config=rep.PAEConfig())
+  assert encode.training_config(rep.PAEConfig(weight_decay=0.0), loaded).weight_decay == 0.0
 
 
 def test_quality_warning_names_the_clips_far_worse_than_the_baseline():

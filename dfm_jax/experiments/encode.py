@@ -72,7 +72,7 @@ def parse_args(argv=None) -> argparse.Namespace:
   g.add_argument("--hidden", type=lambda s: tuple(int(w) for w in s.split(",")), help="e.g. 64,64")
   g.add_argument("--batch-size", type=int)
   g.add_argument("--learning-rate", type=float)
-  g.add_argument("--weight-decay", type=float)
+  g.add_argument("--weight-decay", type=float, help="Table I's 5e-4; 0 with --finetune (FINETUNE_WEIGHT_DECAY)")
   g.add_argument("--noise", type=float)
   g.add_argument("--seed", type=int)
   g.add_argument("--val-every", type=int)
@@ -164,9 +164,9 @@ def _pick_dance(names, wanted: str | None, default: str) -> str:
 
 FINETUNE_FIELDS = ("iterations", "batch_size", "learning_rate", "weight_decay", "noise", "seed", "val_every",
                    "checkpoint_every")  # What --finetune may change; the architecture is the loaded model's.
-# --finetune's weight decay unless one is given: Table I's coupled L2 (5e-4) pulls the loaded weights toward zero, not
-# toward the model, and kept the gait example's set at 0.052 rad after 1,000 iterations against 0.040 without it
-# (experiments/RESULTS.md, "A set of your own").
+# --finetune's weight decay unless one is given: with Table I's coupled L2 (5e-4), which pulls the loaded weights toward
+# zero rather than toward the model, DFM's fine-tuning on the gait example's set stayed at 0.052 rad after 1,000
+# iterations, against 0.040 without it (experiments/RESULTS.md, "A set of your own"; FLD's was not measured).
 FINETUNE_WEIGHT_DECAY = 0.0
 
 
