@@ -278,7 +278,7 @@ def motion_set_gate(models: dict, rows: list[dict], library_clips: list, robot: 
   base = library_baseline_mae(models["dfm"], library_clips)
   names, maes = [r["clip"] for r in rows], [r["dfm_mae_rad"] for r in rows]
   return {"baseline_dfm_mae_rad": base, "factor": motion_set.GATE_FACTOR,
-          "flagged": [n for n, m in zip(names, maes) if m > motion_set.GATE_FACTOR * base],
+          "flagged": [n for n, _ in motion_set.flagged(names, maes, base)],
           "warning": motion_set.quality_warning(names, maes, base, robot=robot)}
 
 

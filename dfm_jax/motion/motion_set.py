@@ -109,10 +109,16 @@ def reconstruction_mae(model, clips: Sequence[MotionClip]) -> list[float]:
   return out
 
 
+def flagged(names: Sequence[str], maes: Sequence[float], baseline_mae: float,
+            factor: float = GATE_FACTOR) -> list[tuple[str, float]]:
+  """(name, MAE) of every clip reconstructed more than factor x baseline_mae: the quality gate's verdict."""
+  return [(n, m) for n, m in zip(names, maes) if m > factor * baseline_mae]
+
+
 def quality_warning(names: Sequence[str], maes: Sequence[float], baseline_mae: float,
                     factor: float = GATE_FACTOR, robot: str = robots.DEFAULT_ROBOT) -> str | None:
   """A warning naming every clip reconstructed more than factor x baseline_mae, or None if there is none."""
-  bad = [(n, m) for n, m in zip(names, maes) if m > factor * baseline_mae]
+  bad = flagged(names, maes, baseline_mae, factor)
   if not bad:
     return None
   listed = ", ".join(f"{n} {m:.3f} rad ({m / baseline_mae:.1f}x)" for n, m in bad)
