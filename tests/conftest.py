@@ -42,7 +42,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 # (xdist hands each worker a second file at once and a new one as it finishes one), once the chains have written them.
 HEAVY_FILES = ("test_curriculum.py", "test_multidevice.py", "test_env.py", "test_transitions_experiment.py",
                "test_train_dance.py", "test_notebooks.py", "test_live_reference.py", "test_demo.py",
-               "test_bench_ppo.py", "test_humanoid_env.py", "test_bench_physics.py")
+               "test_bench_ppo.py", "test_humanoid_env.py", "test_bench_physics.py", "test_own_motions_chain.py")
 
 
 def pytest_collection_modifyitems(items):

@@ -5,9 +5,11 @@ import csv
 import json
 import types
 
+import jax
 import numpy as np
 import pytest
 
+from dfm_jax import readers
 from dfm_jax import representation as rep
 from dfm_jax.experiments import cli, encode
 from dfm_jax.motion import io, library, motion_set
@@ -36,10 +38,17 @@ def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_pa
     rows = list(csv.DictReader(f))
   assert [r["clip"] for r in rows] == ["gait", "hop"] and summary["num_training_clips"] == 2
   gate = json.loads((tmp_path / "run" / "summary.json").read_text())["motion_set_gate"]
-  assert gate["baseline_dfm_mae_rad"] > 0 and gate["factor"] == 2.0
-  assert set(gate["flagged"]) <= {"gait", "hop"} and bool(gate["flagged"]) == bool(gate["warning"])
+  assert gate["factor"] == 2.0 and set(gate["flagged"]) <= {"gait", "hop"}
+  assert bool(gate["flagged"]) == bool(gate["warning"])
+  # Trained on the set alone, the model is gated against the set it trained on, not against the library, which it
+  # may encode far worse than anything it saw; its saved folder keeps that yardstick for train_dance and evaluate.
+  assert gate["baseline_clips"] == "its training clips"
+  assert gate["baseline_dfm_mae_rad"] == pytest.approx(np.mean([float(r["dfm_mae_rad"]) for r in rows]), rel=1e-5)
+  assert rep.saved_baseline(tmp_path / "models" / "dfm") == pytest.approx(gate["baseline_dfm_mae_rad"])
+  assert encode.model_baseline(None, tmp_path / "models" / "dfm", "aibo") == (
+      rep.saved_baseline(tmp_path / "models" / "dfm"), "its training clips")
   out = capsys.readouterr().out
-  assert "gait: DFM" in out and "hop: DFM" in out and "library baseline" in out
+  assert "gait: DFM" in out and "hop: DFM" in out and "baseline, the DFM model on its training clips" in out
   tuned = encode.main(["--out", str(tmp_path / "tuned"), "--motions", str(folder / "gait.npz"), "--finetune",
                        "--models-dir", str(tmp_path / "models"), "--include-library", "--iterations", "10",
                        *TINY_FLAGS])
@@ -47,6 +56,19 @@ def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_pa
   assert tuned["models"]["dfm"]["final_step"] == 10 and tuned["num_training_clips"] == 1 + 10
   assert tuned["num_training_draws_per_pass"] == 10 + 10  # the one clip drawn as often as the 10 library clips.
   assert tuned["num_clips_evaluated"] == 1
+
+
+def test_a_saved_models_baseline_is_read_back_or_refused_naming_the_field(tmp_path):
+  model = rep.init_model(rep.PAEConfig(window=16, hidden=(8,), channels=4), jax.random.key(0))
+  assert rep.saved_baseline(rep.save_model(model, tmp_path / "plain", format="npz")) is None
+  assert rep.saved_baseline(rep.save_model(model, tmp_path / "kept", format="npz", baseline_mae_rad=0.03)) == 0.03
+  assert rep.recorded_dir(f"path:{tmp_path / 'kept'}") == tmp_path / "kept"
+  assert rep.recorded_dir("committed:dfm") is None and rep.recorded_dir("tiny-untrained") is None
+  config = tmp_path / "kept" / "config.json"
+  config.write_text(config.read_text().replace('"baseline_mae_rad": 0.03', '"baseline_mae_rad": -1'))
+  with pytest.raises(readers.FileFormatError, match=r"config.json: field 'baseline_mae_rad': found -1; expected a "
+                                                        r"positive reconstruction MAE"):
+    rep.saved_baseline(tmp_path / "kept")
 
 
 def test_finetune_trains_without_weight_decay_unless_one_is_given(folder):

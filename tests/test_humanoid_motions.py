@@ -82,7 +82,7 @@ def test_evaluate_gates_a_humanoid_set_against_the_humanoid_library(folder, caps
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
   from dfm_jax.experiments import evaluate  # pylint: disable=import-outside-toplevel
   clips = motion_set.load_motion_set(folder, csv_fps=100.0, robot="mit_humanoid")
-  evaluate._quality_gate(rep.load_committed(rep.committed_name("dfm", "mit_humanoid")), clips, "mit_humanoid")
+  evaluate._quality_gate(rep.load_committed(rep.committed_name("dfm", "mit_humanoid")), clips, "mit_humanoid", None)
   out = capsys.readouterr().out
   assert "motion set reconstruction MAE" in out or "--robot mit_humanoid --motions" in out
   assert set(robots.known_robots()) >= {"aibo", "mit_humanoid"}

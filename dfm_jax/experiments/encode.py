@@ -11,7 +11,8 @@ With --motions (a folder or .npz/.csv files, see dfm_jax.motion.motion_set) the 
 library with --include-library, where the set's clips are repeated so that half the training draws are theirs:
 --motions-share), or fine-tune from the committed models with --finetune (without weight decay unless --weight-decay
 or --set gives one: FINETUNE_WEIGHT_DECAY); every clip of the set is evaluated, and a warning names the clips
-reconstructed more than 2x worse than the library (the model's own clips).
+reconstructed more than 2x worse than the model's own training clips. --save-models keeps that baseline with each
+model, so that train_dance and evaluate gate against it too (the library for the committed models).
 
 DFM reconstructs each frame from a fresh encoding of the latest H frames; FLD encodes the first window once and
 propagates φ with θ held (Eq. 1-2). Outputs: per_clip.csv/.md (MAE in rad against the designed reference, the
@@ -41,7 +42,8 @@ from dfm_jax.representation import synthetic  # noqa: E402
 
 MODELS = ("dfm", "fld")
 UNSEEN_SPEEDS = (0.6, 0.9, 1.1, 1.4)  # Fig. 6: speeds not in the training library.
-# Library clips spread over the dances whose reconstruction MAE is the quality gate's baseline.
+# Clips spread over a model's training clips (the library, for the committed models) whose reconstruction MAE is the
+# quality gate's baseline.
 BASELINE_CLIPS = 10
 
 
@@ -254,30 +256,42 @@ def evaluate(models: dict, clips) -> list[dict]:
   return rows
 
 
-def library_baseline_mae(model, library_clips: list) -> float:
-  """The quality gate's yardstick (encode, train_dance and evaluate): the model's mean DFM reconstruction MAE on
-  BASELINE_CLIPS clips spread over the library."""
+def baseline_mae(model, clips: list) -> float:
+  """The quality gate's yardstick: the model's mean reconstruction MAE on BASELINE_CLIPS clips spread over `clips`,
+  the distinct clips it trained on."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
-  return float(np.mean(motion_set.reconstruction_mae(model, pick_clips(library_clips, BASELINE_CLIPS))))
+  distinct = list({id(c): c for c in clips}.values())  # a set's clips repeat in the training draws
+  return float(np.mean(motion_set.reconstruction_mae(model, pick_clips(distinct, BASELINE_CLIPS))))
 
 
-def quality_gate(model, clips: list, robot: str) -> tuple[str | None, str]:
-  """(motion_set's warning naming the clips encoded far worse than the robot's library, or None; the line of their
-  mean reconstruction MAE beside the library's) for a user's clips, as train_dance and evaluate print them."""
+def model_baseline(model, model_dir: pathlib.Path | None, robot: str) -> tuple[float, str]:
+  """(the gate's yardstick, what it was measured on) for a model from `model_dir` (None: a committed one): the MAE on
+  its own training clips that `--save-models` kept, else on the robot's library, the committed models' training set
+  (a model trained on a set alone may encode the library far worse than anything it saw)."""
   from dfm_jax import motion  # pylint: disable=import-outside-toplevel
+  saved = rep.saved_baseline(model_dir) if model_dir is not None else None
+  if saved is not None:
+    return saved, "its training clips"
+  return baseline_mae(model, motion.library_for(robot).all_clips()), "library"
+
+
+def quality_gate(model, clips: list, robot: str, model_dir: pathlib.Path | None = None) -> tuple[str | None, str]:
+  """(motion_set's warning naming the clips encoded far worse than the model's own training clips, or None; the line
+  of their mean reconstruction MAE beside that baseline's) for a user's clips, as train_dance and evaluate print them;
+  `model_dir` as for `model_baseline`."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
-  base = library_baseline_mae(model, motion.library_for(robot).all_clips())
+  base, measured_on = model_baseline(model, model_dir, robot)
   maes = motion_set.reconstruction_mae(model, clips)
   return (motion_set.quality_warning([c.name for c in clips], maes, base, robot=robot),
-          f"motion set reconstruction MAE {np.mean(maes):.4f} rad (library {base:.4f})")
+          f"motion set reconstruction MAE {np.mean(maes):.4f} rad ({measured_on} {base:.4f})")
 
 
-def motion_set_gate(models: dict, rows: list[dict], library_clips: list, robot: str = robots.DEFAULT_ROBOT) -> dict:
-  """The quality gate on a user's set: each clip's DFM reconstruction MAE against the model's on library clips."""
+def motion_set_gate(rows: list[dict], base: float, measured_on: str, robot: str = robots.DEFAULT_ROBOT) -> dict:
+  """The quality gate on a user's set: each clip's DFM reconstruction MAE against `base`, the DFM model's on its own
+  training clips (or the library: `model_baseline`)."""
   from dfm_jax.motion import motion_set  # pylint: disable=import-outside-toplevel
-  base = library_baseline_mae(models["dfm"], library_clips)
   names, maes = [r["clip"] for r in rows], [r["dfm_mae_rad"] for r in rows]
-  return {"baseline_dfm_mae_rad": base, "factor": motion_set.GATE_FACTOR,
+  return {"baseline_dfm_mae_rad": base, "baseline_clips": measured_on, "factor": motion_set.GATE_FACTOR,
           "flagged": [n for n, _ in motion_set.flagged(names, maes, base)],
           "warning": motion_set.quality_warning(names, maes, base, robot=robot)}
 
@@ -440,7 +454,6 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   clips = library.all_clips()
   train_clips = clips
   if user_clips is not None:
-    library_clips = clips
     rows = cli.library_mix(args, len(user_clips), len(clips), "[encode] ")
     clips = user_clips + (list(clips) if args.include_library else [])
     train_clips = [clips[i] for i in rows]
@@ -464,15 +477,22 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   if not args.eval_only:
     atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
   models, info = obtain_models(args, configs, train_clips, out, loaded)
+  # Each model trained here keeps its MAE on the clips it trained on, the yardstick of later runs' quality gates.
+  baselines = {} if args.eval_only else {name: baseline_mae(model, train_clips) for name, model in models.items()}
   if args.save_models is not None:
     for name, model in models.items():
-      info[name]["saved_to"] = str(rep.save_model(model, args.save_models / name, format="npz"))
+      info[name]["saved_to"] = str(rep.save_model(model, args.save_models / name, format="npz",
+                                                  baseline_mae_rad=baselines.get(name)))
   start = time.perf_counter()
   eval_clips = pick_clips(clips, args.clips) if user_clips is None else user_clips
   rows = evaluate(models, eval_clips)
   eval_s = time.perf_counter() - start
   write_tables(rows, out)
-  gate = None if user_clips is None else motion_set_gate(models, rows, library_clips, args.robot)
+  gate = None
+  if user_clips is not None:
+    base = ((baselines["dfm"], "its training clips") if baselines else
+            model_baseline(models["dfm"], args.models_dir and args.models_dir / "dfm", args.robot))
+    gate = motion_set_gate(rows, *base, args.robot)
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)
   spec = robots.load_robot(args.robot)
@@ -506,8 +526,8 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   if gate is not None:
     for r in rows:
       print(f"[encode]   {r['clip']}: DFM {r['dfm_mae_rad']:.4f} rad, FLD {r['fld_mae_rad']:.4f} rad")
-    print(f"[encode] library baseline ({min(BASELINE_CLIPS, len(library_clips))} clips): "
-          f"DFM {gate['baseline_dfm_mae_rad']:.4f} rad")
+    print(f"[encode] baseline, the DFM model on {gate['baseline_clips']} (up to {BASELINE_CLIPS} clips): "
+          f"{gate['baseline_dfm_mae_rad']:.4f} rad")
     if gate["warning"]:
       print(f"[encode] {gate['warning']}")
   print(f"[encode] results: {out / 'summary.json'}, {out / 'per_clip.md'}, "

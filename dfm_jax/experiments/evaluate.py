@@ -108,7 +108,8 @@ def rollout(folder: pathlib.Path, num_clips: int | None = None, trained_clips: b
   if motions is not None:
     groups = selected_groups(motions, groups, clips)
     if model is not None:  # the set's clips only: the library's are the model's own
-      _quality_gate(model, [c for c, g in zip(clips, groups) if g == OWN], env_cfg.robot)
+      _quality_gate(model, [c for c, g in zip(clips, groups) if g == OWN], env_cfg.robot,
+                    rep.recorded_dir(meta.get("representation", "")))
   num_frames = max(c.qpos.shape[0] for c in clips)
   env_cfg = evaluation_config(env_cfg, num_frames)
   table = reference.build_reference_table(clips, env_cfg, model=model, rep=rep)
@@ -140,12 +141,13 @@ def print_groups(summary: dict, name: str, print_fn=print) -> None:
     print_fn(f"  {group}: tracking MAE {mae:.4f} rad, falls {summary['falls_by_group'][name][group]}")
 
 
-def _quality_gate(model, clips: list, robot: str) -> None:
-  """Prints the motion set's reconstruction error against the robot's library's, before any rollout compiles."""
+def _quality_gate(model, clips: list, robot: str, model_dir) -> None:
+  """Prints the motion set's reconstruction error against the model's on its own training clips (`encode.
+  quality_gate`), before any rollout compiles."""
   from dfm_jax.experiments.encode import quality_gate  # pylint: disable=import-outside-toplevel
   if not clips:
     return
-  warning, line = quality_gate(model, clips, robot)
+  warning, line = quality_gate(model, clips, robot, model_dir)
   print(warning or f"      {line}", flush=True)
 
 

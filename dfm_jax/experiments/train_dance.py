@@ -114,7 +114,8 @@ def motion_inputs(args, clips, model, rep_name: str, conditioning: str):
   from dfm_jax.experiments.encode import quality_gate  # pylint: disable=import-outside-toplevel
   user = cli.load_motion_set(args)
   if model is not None:
-    warning, line = quality_gate(model, user, getattr(args, "robot", robots.DEFAULT_ROBOT))
+    from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+    warning, line = quality_gate(model, user, getattr(args, "robot", robots.DEFAULT_ROBOT), rep.recorded_dir(rep_name))
     print(warning or f"{line}: fine", flush=True)
   rows = cli.library_mix(args, len(user), len(clips))
   return user + (list(clips) if args.include_library else []), rows, model, rep_name

@@ -23,6 +23,7 @@ COMMITTED = ("dfm", "fld")
 _CONFIG = "config.json"
 _NPZ = "model.npz"
 _ORBAX = "variables"
+_BASELINE = "baseline_mae_rad"  # config.json's field for the quality gate's yardstick (saved_baseline)
 _FORMATS = ("orbax", "npz")
 
 
@@ -32,8 +33,11 @@ def _as_tree(model: PAEModel) -> dict:
           "state_std": to32(model.state_std)}
 
 
-def save_model(model: PAEModel, path: str | pathlib.Path, format: str = "orbax") -> pathlib.Path:
-  """Writes the model to directory `path` (replaced if present), via a temporary directory and a rename."""
+def save_model(model: PAEModel, path: str | pathlib.Path, format: str = "orbax",
+               baseline_mae_rad: float | None = None) -> pathlib.Path:
+  """Writes the model to directory `path` (replaced if present), via a temporary directory and a rename.
+  `baseline_mae_rad`, its reconstruction MAE on its own training clips, is kept for the quality gate
+  (`saved_baseline`)."""
   if format not in _FORMATS:
     raise ValueError(f"save_model: format must be one of {_FORMATS}, got {format!r}")
   path = pathlib.Path(path).absolute()
@@ -48,11 +52,28 @@ def save_model(model: PAEModel, path: str | pathlib.Path, format: str = "orbax")
   else:
     flat = flax.traverse_util.flatten_dict(tree, sep="/")
     np.savez(tmp / _NPZ, **flat)
-  (tmp / _CONFIG).write_text(json.dumps({"format": format, "config": model.config.to_json()}, indent=2))
+  meta = {"format": format, "config": model.config.to_json()}
+  if baseline_mae_rad is not None:
+    meta[_BASELINE] = float(baseline_mae_rad)
+  (tmp / _CONFIG).write_text(json.dumps(meta, indent=2))
   if path.exists():
     shutil.rmtree(path)
   tmp.rename(path)
   return path
+
+
+def saved_baseline(path: str | pathlib.Path) -> float | None:
+  """The reconstruction MAE on its own training clips that `encode --save-models` kept with the model at `path`, or
+  None for a model saved without one (the committed models: their training clips are the robot's library)."""
+  config_path = pathlib.Path(path).absolute() / _CONFIG
+  meta = readers.read_json(config_path)
+  if not isinstance(meta, dict) or _BASELINE not in meta:
+    return None
+  value = readers.field(config_path, meta, _BASELINE, (int, float))
+  if not (np.isfinite(value) and value > 0):
+    raise readers.fail(config_path, _BASELINE, repr(value), "a positive reconstruction MAE in rad (save the model "
+                       "again with python -m dfm_jax.experiments.encode --save-models DIR)")
+  return float(value)
 
 
 def load_model(path: str | pathlib.Path) -> PAEModel:
@@ -144,6 +165,16 @@ def load_recorded(representation: str) -> PAEModel | None:
   if sep and kind == "path":
     return load_model(pathlib.Path(where))
   return load_model(pathlib.Path(representation)) if representation else None
+
+
+def recorded_dir(representation: str) -> pathlib.Path | None:
+  """The folder of a recorded 'path:<folder>' or bare-folder PAE (`load_recorded`), None for a committed one, none
+  or the tiny test model's name."""
+  kind, sep, where = representation.partition(":")
+  if sep and kind == "committed" or not representation:
+    return None
+  folder = pathlib.Path(where if sep and kind == "path" else representation)
+  return folder if folder.is_dir() else None
 
 
 def model_size_bytes(model: PAEModel) -> int:
