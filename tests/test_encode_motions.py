@@ -58,17 +58,27 @@ def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_pa
   assert tuned["num_clips_evaluated"] == 1
 
 
-def test_a_saved_models_baseline_is_read_back_or_refused_naming_the_field(tmp_path):
+def test_a_saved_models_baseline_is_read_back_or_refused_naming_the_field(folder, tmp_path, capsys):
   model = rep.init_model(rep.PAEConfig(window=16, hidden=(8,), channels=4), jax.random.key(0))
   assert rep.saved_baseline(rep.save_model(model, tmp_path / "plain", format="npz")) is None
-  assert rep.saved_baseline(rep.save_model(model, tmp_path / "kept", format="npz", baseline_mae_rad=0.03)) == 0.03
-  assert rep.recorded_dir(f"path:{tmp_path / 'kept'}") == tmp_path / "kept"
+  kept = tmp_path / "models" / "dfm"
+  assert rep.saved_baseline(rep.save_model(model, kept, format="npz", baseline_mae_rad=0.03)) == 0.03
+  assert rep.recorded_dir(f"path:{kept}") == kept
   assert rep.recorded_dir("committed:dfm") is None and rep.recorded_dir("tiny-untrained") is None
-  config = tmp_path / "kept" / "config.json"
+  config = kept / "config.json"
   config.write_text(config.read_text().replace('"baseline_mae_rad": 0.03', '"baseline_mae_rad": -1'))
-  with pytest.raises(readers.FileFormatError, match=r"config.json: field 'baseline_mae_rad': found -1; expected a "
-                                                        r"positive reconstruction MAE"):
-    rep.saved_baseline(tmp_path / "kept")
+  says = r"config.json: field 'baseline_mae_rad': found -1; expected a positive reconstruction MAE"
+  with pytest.raises(readers.FileFormatError, match=says):
+    rep.saved_baseline(kept)
+  with pytest.raises(readers.FileFormatError, match=says):  # refused with the rest of the folder, where it loads
+    rep.load_model(kept)
+  # train_dance says so in one line, before its run folder exists.
+  from dfm_jax.experiments import train_dance  # pylint: disable=import-outside-toplevel
+  assert train_dance.main(["--out", str(tmp_path / "run"), "--cpu", "--motions", str(folder),
+                           "--models-dir", str(tmp_path / "models")]) == 2
+  err = capsys.readouterr().err
+  assert "error: " in err and "'baseline_mae_rad'" in err and "Traceback" not in err
+  assert not (tmp_path / "run").exists()
 
 
 def test_finetune_trains_without_weight_decay_unless_one_is_given(folder):

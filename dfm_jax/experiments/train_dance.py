@@ -31,7 +31,7 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import motion, overrides, robots  # noqa: E402
+from dfm_jax import motion, overrides, readers, robots  # noqa: E402
 from dfm_jax.experiments import cli, compile_cache, evaluate  # noqa: E402
 from dfm_jax.learning import config as cfg_lib  # noqa: E402
 from dfm_jax.learning import reference, tiny, train  # noqa: E402
@@ -212,7 +212,7 @@ def main(argv=None) -> int:
       live = live_reference.from_library(model, robot=env_cfg.robot)
     summary = train.train(args.out, env_cfg, ppo, table, labels, rep_name,
                           max_epochs=args.max_epochs, network=network, time_limit_s=args.time_limit, live=live)
-  except (cfg_lib.ConfigError, train.TrainingError) as e:
+  except (cfg_lib.ConfigError, train.TrainingError, readers.FileFormatError) as e:  # a damaged --models-dir too
     print(f"error: {e}", file=sys.stderr)
     return 2
   if summary.get("complete") and not args.no_eval:

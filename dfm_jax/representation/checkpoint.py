@@ -66,7 +66,12 @@ def saved_baseline(path: str | pathlib.Path) -> float | None:
   """The reconstruction MAE on its own training clips that `encode --save-models` kept with the model at `path`, or
   None for a model saved without one (the committed models: their training clips are the robot's library)."""
   config_path = pathlib.Path(path).absolute() / _CONFIG
-  meta = readers.read_json(config_path)
+  return _baseline(config_path, readers.read_json(config_path))
+
+
+def _baseline(config_path: pathlib.Path, meta) -> float | None:
+  """config.json's baseline, checked (load_model checks it too, so that a damaged one is refused where the model is
+  loaded, with the rest of the folder)."""
   if not isinstance(meta, dict) or _BASELINE not in meta:
     return None
   value = readers.field(config_path, meta, _BASELINE, (int, float))
@@ -89,6 +94,7 @@ def load_model(path: str | pathlib.Path) -> PAEModel:
                             "and save one with python -m dfm_jax.experiments.encode --out DIR --save-models DIR)")
   meta = readers.read_json(config_path)
   fmt = readers.field(config_path, meta, "format", str)
+  _baseline(config_path, meta)
   if fmt not in _FORMATS:
     raise readers.fail(config_path, "format", repr(fmt), f"one of {_FORMATS}")
   try:
