@@ -38,10 +38,10 @@ def test_encode_on_a_motion_set_reports_every_clip_then_finetunes(folder, tmp_pa
     rows = list(csv.DictReader(f))
   assert [r["clip"] for r in rows] == ["gait", "hop"] and summary["num_training_clips"] == 2
   gate = json.loads((tmp_path / "run" / "summary.json").read_text())["motion_set_gate"]
-  assert gate["factor"] == 2.0 and set(gate["flagged"]) <= {"gait", "hop"}
-  assert bool(gate["flagged"]) == bool(gate["warning"])
   # Trained on the set alone, the model is gated against the set it trained on, not against the library, which it
-  # may encode far worse than anything it saw; its saved folder keeps that yardstick for train_dance and evaluate.
+  # may encode far worse than anything it saw (hundreds of rad); its saved folder keeps that yardstick for
+  # train_dance and evaluate. Two clips cannot both be over twice their own mean: nothing is flagged.
+  assert gate["factor"] == 2.0 and gate["flagged"] == [] and gate["warning"] is None
   assert gate["baseline_clips"] == "its training clips"
   assert gate["baseline_dfm_mae_rad"] == pytest.approx(np.mean([float(r["dfm_mae_rad"]) for r in rows]), rel=1e-5)
   assert rep.saved_baseline(tmp_path / "models" / "dfm") == pytest.approx(gate["baseline_dfm_mae_rad"])
@@ -63,6 +63,9 @@ def test_a_saved_models_baseline_is_read_back_or_refused_naming_the_field(folder
   assert rep.saved_baseline(rep.save_model(model, tmp_path / "plain", format="npz")) is None
   kept = tmp_path / "models" / "dfm"
   assert rep.saved_baseline(rep.save_model(model, kept, format="npz", baseline_mae_rad=0.03)) == 0.03
+  # The gate reads it: an untrained model encodes the gait far worse than the 0.03 rad it claims for its own clips.
+  warning, line = encode.quality_gate(model, motion_set.load_motion_set(folder / "gait.npz"), "aibo", kept)
+  assert warning is not None and "gait" in warning and "(its training clips 0.0300)" in line
   assert rep.recorded_dir(f"path:{kept}") == kept
   assert rep.recorded_dir("committed:dfm") is None and rep.recorded_dir("tiny-untrained") is None
   config = kept / "config.json"

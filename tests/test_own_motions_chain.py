@@ -1,5 +1,6 @@
 """A user's folder of clips through the four commands, one each, at a CPU size: `motion check --fix-speed --extend`,
-`encode --motions`, `train_dance --motions --models-dir` (DFM conditioned on that PAE) and `evaluate --motions`."""
+`encode --motions`, `train_dance --motions --models-dir` (DFM conditioned on that PAE) and `evaluate --motions`; the
+policy's own PAE is what the transition and sim-to-sim pieces load for it."""
 
 import json
 import shutil
@@ -7,7 +8,9 @@ import shutil
 import numpy as np
 import pytest
 
-from dfm_jax.experiments import encode, evaluate, train_dance
+from dfm_jax import readers
+from dfm_jax import representation as rep
+from dfm_jax.experiments import encode, evaluate, pieces, train_dance
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.motion import gait_example, io
 from dfm_jax.motion.__main__ import main as motion_main
@@ -49,11 +52,19 @@ def test_a_users_folder_goes_through_check_encode_train_and_evaluate(tmp_path, c
   # The gate before training: the set against the PAE's own training clips (the set), as encode measured them.
   assert f"(its training clips {encoded['motion_set_gate']['baseline_dfm_mae_rad']:.4f})" in capsys.readouterr().out
 
+  # transitions and sim2sim take the PAE the policy was trained with unless --pae names another, and refuse one whose
+  # latents do not fit the policy's observation.
+  model, _, _, source = pieces.policy_and_pae(run / "policy", None)
+  assert model.config.channels == 4 and source == str(models / "dfm")
+  with pytest.raises(readers.FileFormatError, match=r"field 'observation_size': found 69; expected 89, what the PAE"):
+    pieces.policy_and_pae(run / "policy", rep.committed_dir() / "dfm")
+
   out = tmp_path / "evaluate"
   assert evaluate.main(["--policy", str(run / "policy"), "--motions", str(fixed), "--out", str(out)]) == 0
+  assert "(its training clips" in capsys.readouterr().out  # evaluate's gate, against the same yardstick
   summary = json.loads((out / "summary.json").read_text())
   (label,) = summary["mae_rad"]
   assert 0.0 < summary["mae_rad"][label] < 1.0 and summary["num_clips"][label] == 2
-  assert 0 <= summary["falls"][label] <= 2
+  assert set(summary["falls_by_group"][label]) == {evaluate.OWN}
   rows = (out / "mae.csv").read_text().splitlines()
   assert rows[0].startswith("policy,clip") and sorted(r.split(",")[1] for r in rows[1:]) == ["pounce", "trot"]

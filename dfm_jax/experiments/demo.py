@@ -30,7 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dfm_jax import atomic, motion, overrides, robots  # noqa: E402
+from dfm_jax import atomic, motion, overrides, readers, robots  # noqa: E402
 from dfm_jax.experiments import cli  # noqa: E402
 
 ENCODE_COMMAND = ("python -m dfm_jax.experiments.encode --out runs/encode --save-models "
@@ -230,13 +230,21 @@ def main(argv=None) -> dict:
     backend = viz.gl.ensure_headless()
   except viz.gl.RenderUnavailable as e:
     cli.fail(str(e))
+  loaded = None
+  if args.models_dir is not None:  # a damaged PAE folder ends it here too (a missing one only skips what needs it)
+    try:
+      loaded = load_representation(args.models_dir, args.robot)
+    except readers.FileFormatError as e:
+      cli.fail(str(e))
+    except FileNotFoundError:
+      pass
   out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
   start = time.perf_counter()
   print(f"[demo] output folder {out}; renderer {backend}", flush=True)
   summary = {"videos": render_references(args, clips, out), "figures": [], "skipped": []}
   try:
-    models = load_representation(args.models_dir, args.robot)
+    models = loaded or load_representation(args.models_dir, args.robot)
   except FileNotFoundError as err:
     models = None
     summary["skipped"].append({"what": "representation Figs. 4-6, and everything with the policy (it needs them)",

@@ -267,7 +267,8 @@ def baseline_mae(model, clips: list) -> float:
 def model_baseline(model, model_dir: pathlib.Path | None, robot: str) -> tuple[float, str]:
   """(the gate's yardstick, what it was measured on) for a model from `model_dir` (None: a committed one): the MAE on
   its own training clips that `--save-models` kept, else on the robot's library, the committed models' training set
-  (a model trained on a set alone may encode the library far worse than anything it saw)."""
+  (a model trained on a set alone may encode the library far worse than anything it saw). For such a model the gate
+  finds the clips far worse than the rest of what it trained on, not whether it encodes the set well."""
   from dfm_jax import motion  # pylint: disable=import-outside-toplevel
   saved = rep.saved_baseline(model_dir) if model_dir is not None else None
   if saved is not None:
@@ -477,8 +478,15 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   if not args.eval_only:
     atomic.write_json(out / "config.json", {name: c.to_json() for name, c in configs.items()})
   models, info = obtain_models(args, configs, train_clips, out, loaded)
-  # Each model trained here keeps its MAE on the clips it trained on, the yardstick of later runs' quality gates.
-  baselines = {} if args.eval_only else {name: baseline_mae(model, train_clips) for name, model in models.items()}
+  # Each model keeps its MAE on the clips it trained on, the yardstick of later runs' quality gates: measured here for
+  # a model trained here, carried over for one only evaluated.
+  if args.eval_only:
+    saved = {n: rep.saved_baseline(args.models_dir / n) for n in MODELS} if args.models_dir else {}
+    baselines = {n: b for n, b in saved.items() if b is not None}
+  elif args.save_models is not None or user_clips is not None:
+    baselines = {name: baseline_mae(model, train_clips) for name, model in models.items()}
+  else:
+    baselines = {}
   if args.save_models is not None:
     for name, model in models.items():
       info[name]["saved_to"] = str(rep.save_model(model, args.save_models / name, format="npz",
@@ -490,8 +498,8 @@ def run(args: argparse.Namespace, argv=None) -> dict:
   write_tables(rows, out)
   gate = None
   if user_clips is not None:
-    base = ((baselines["dfm"], "its training clips") if baselines else
-            model_baseline(models["dfm"], args.models_dir and args.models_dir / "dfm", args.robot))
+    base = ((baselines["dfm"], "its training clips") if "dfm" in baselines else
+            model_baseline(models["dfm"], None, args.robot))
     gate = motion_set_gate(rows, *base, args.robot)
   fig_clip = library.build_clip(dance, speed=1.0)
   speed_data = frequency_vs_speed(models, library, speed_dance)

@@ -141,9 +141,9 @@ def print_groups(summary: dict, name: str, print_fn=print) -> None:
     print_fn(f"  {group}: tracking MAE {mae:.4f} rad, falls {summary['falls_by_group'][name][group]}")
 
 
-def _quality_gate(model, clips: list, robot: str, model_dir) -> None:
-  """Prints the motion set's reconstruction error against the model's on its own training clips (`encode.
-  quality_gate`), before any rollout compiles."""
+def _quality_gate(model, clips: list, robot: str, model_dir: pathlib.Path | None) -> None:
+  """Prints the motion set's reconstruction error against the model's on its own training clips
+  (`encode.quality_gate`), before any rollout compiles."""
   from dfm_jax.experiments.encode import quality_gate  # pylint: disable=import-outside-toplevel
   if not clips:
     return

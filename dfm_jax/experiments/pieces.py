@@ -69,6 +69,30 @@ def load_policy_params(policy_dir: Optional[pathlib.Path], name: str = "dfm",
   return inference.params, inference, env_config
 
 
+def policy_and_pae(policy_dir: Optional[pathlib.Path], pae_dir: Optional[pathlib.Path],
+                   robot: str = robots.DEFAULT_ROBOT) -> tuple[Any, Any, Any, str]:
+  """(PAE model, policy, env config, where the PAE came from) for a DFM policy folder (default: `robot`'s committed
+  one): the PAE is `pae_dir`, else the one the policy was trained with (its metadata's representation), so that a
+  policy trained on a PAE of one's own gets its latents; a `pae_dir` of other channels than the policy's observation
+  holds is refused (readers.FileFormatError), before any step fails on the shapes."""
+  from dfm_jax import policy_io  # pylint: disable=import-outside-toplevel
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
+  folder = _policy_folder(policy_dir, "dfm", robot)
+  inference, env_config, meta = policy_lib.load_policy(folder)
+  recorded = meta.get("representation") or f"committed:{rep.committed_name('dfm', robot)}"
+  model = rep.load_model(pae_dir) if pae_dir else rep.load_recorded(recorded)
+  source = str(pae_dir) if pae_dir else str(rep.recorded_dir(recorded) or rep.committed_dir(robot) / "dfm")
+  network = readers.read_json(folder / "ppo_network_config.json")
+  wants = network.get("observation_size")
+  gives = policy_io.observation_size(env_config.conditioning, model.config.channels, env_config.task, env_config.spec)
+  if wants != gives:
+    raise readers.fail(folder / "ppo_network_config.json", "observation_size", wants,
+                       f"{gives}, what the PAE at {source} ({model.config.channels} channels) gives; pass the PAE the "
+                       f"policy was trained with (--pae; it recorded {recorded!r})")
+  return model, inference, env_config, source
+
+
 def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir: Optional[pathlib.Path] = None,
          bundle_path: Optional[pathlib.Path] = None, dances=None,
          robot: str = robots.DEFAULT_ROBOT) -> Pieces:
@@ -83,14 +107,11 @@ def load(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None, policy_dir:
                                              env_config=env_config)
     _, inference = untrained.random_policy(b.policy.observation_size, action_size=b.policy.action_size)
     return Pieces(model, params, inference, env_config, b, True, {"tiny_untrained": True})
-  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
-  params, inference, env_config = load_policy_params(policy_dir, "dfm", robot)
+  model, inference, env_config, source = policy_and_pae(policy_dir, pae_dir, robot)
   path = pathlib.Path(bundle_path or bundle_lib.committed_bundle(robot))
   b = bundle_lib.load_bundle(path, robot)
-  return Pieces(model, params, inference, env_config, b, False,
-                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"),
-                 "policy": str(_policy_folder(policy_dir, "dfm", robot)), "bundle": str(path)})
+  return Pieces(model, inference.params, inference, env_config, b, False,
+                {"pae": source, "policy": str(_policy_folder(policy_dir, "dfm", robot)), "bundle": str(path)})
 
 
 def load_without_bundle(tiny: bool = False, pae_dir: Optional[pathlib.Path] = None,
@@ -99,9 +120,6 @@ def load_without_bundle(tiny: bool = False, pae_dir: Optional[pathlib.Path] = No
   """As `load` for experiments that run only in MJX (no exported bundle needed; the tiny bundle is built anyway)."""
   if tiny:
     return load(True, dances=dances, robot=robot)
-  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
-  params, inference, env_config = load_policy_params(policy_dir, "dfm", robot)
-  return Pieces(model, params, inference, env_config, None, False,
-                {"pae": str(pae_dir or rep.committed_dir(robot) / "dfm"),
-                 "policy": str(_policy_folder(policy_dir, "dfm", robot))})
+  model, inference, env_config, source = policy_and_pae(policy_dir, pae_dir, robot)
+  return Pieces(model, inference.params, inference, env_config, None, False,
+                {"pae": source, "policy": str(_policy_folder(policy_dir, "dfm", robot))})

@@ -57,7 +57,8 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
                  help="robots/<name>/: the robot, its committed PAE, policy and bundle, its dances")
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policy (pipeline check only)")
-  p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: the robot's committed dfm)")
+  p.add_argument("--pae", type=pathlib.Path, default=None,
+                 help="PAE model folder (default: the one the --policy was trained with, as its metadata records)")
   p.add_argument("--policy", type=pathlib.Path, default=None, help="policy folder (default: the robot's committed dfm)")
   p.add_argument("--bundle", type=pathlib.Path, default=None, help="controller bundle (default: the robot's committed)")
   p.add_argument("--dances", nargs="+", default=None,

@@ -9,7 +9,8 @@
 
 With --motions the policy imitates that set (plus the library with --include-library), encoded by the PAE of
 --models-dir (from `encode --motions ... --save-models DIR`) or the committed one; the set's reconstruction error is
-checked against the library's before any compute, and a warning names the clips the PAE encodes badly.
+checked against the PAE's on its own training clips (the library, for the committed one) before any compute, and a
+warning names the clips the PAE encodes badly.
 
 With no GPU it runs a CPU-sized configuration (10 clips at speed 1.0, 32 envs) and says so. Re-running with the
 same --out resumes from the last checkpoint; re-running a finished run reports it and leaves its folder untouched.

@@ -97,7 +97,8 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
                  help="robots/<name>/: the robot, its library, its committed PAE and policies, the joints measured")
   p.add_argument("--tiny", action="store_true", help="untrained tiny PAE + random policies (pipeline check only)")
-  p.add_argument("--pae", type=pathlib.Path, default=None, help="PAE model folder (default: the robot's committed dfm)")
+  p.add_argument("--pae", type=pathlib.Path, default=None,
+                 help="PAE model folder (default: the one the --policy was trained with, as its metadata records)")
   p.add_argument("--policy", type=pathlib.Path, action="append", default=None,
                  help="DFM policy folder (default: the robot's committed dfm); repeat it to compare policies "
                       "(--harder)")

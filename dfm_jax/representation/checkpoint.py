@@ -1,6 +1,7 @@
 """Saving and loading trained PAE models without any training state (no optimiser, no step).
 
-A model directory holds `config.json` ({'format', 'config'}) and either an orbax checkpoint `variables/` or a flat
+A model directory holds `config.json` ({'format', 'config'}, and from `encode --save-models` 'baseline_mae_rad', the
+quality gate's yardstick) and either an orbax checkpoint `variables/` or a flat
 `model.npz` (the committed models use npz: a few MB, plain numpy, shipped as package data).
 """
 
@@ -74,11 +75,15 @@ def _baseline(config_path: pathlib.Path, meta) -> float | None:
   loaded, with the rest of the folder)."""
   if not isinstance(meta, dict) or _BASELINE not in meta:
     return None
-  value = readers.field(config_path, meta, _BASELINE, (int, float))
+  raw = readers.field(config_path, meta, _BASELINE, (int, float))
+  try:
+    value = float(raw)
+  except OverflowError:  # an integer literal past float's range
+    value = float("inf")
   if not (np.isfinite(value) and value > 0):
-    raise readers.fail(config_path, _BASELINE, repr(value), "a positive reconstruction MAE in rad (save the model "
+    raise readers.fail(config_path, _BASELINE, repr(raw), "a positive reconstruction MAE in rad (save the model "
                        "again with python -m dfm_jax.experiments.encode --save-models DIR)")
-  return float(value)
+  return value
 
 
 def load_model(path: str | pathlib.Path) -> PAEModel:
@@ -177,7 +182,7 @@ def recorded_dir(representation: str) -> pathlib.Path | None:
   """The folder of a recorded 'path:<folder>' or bare-folder PAE (`load_recorded`), None for a committed one, none
   or the tiny test model's name."""
   kind, sep, where = representation.partition(":")
-  if sep and kind == "committed" or not representation:
+  if not representation or (sep and kind == "committed") or representation == "tiny-untrained":
     return None
   folder = pathlib.Path(where if sep and kind == "path" else representation)
   return folder if folder.is_dir() else None
