@@ -10,7 +10,8 @@ import pytest
 
 from dfm_jax import readers
 from dfm_jax import representation as rep
-from dfm_jax.experiments import encode, evaluate, pieces, train_dance
+from dfm_jax.experiments import encode, evaluate, export_bundle, pieces, train_dance
+from dfm_jax.inference import bundle as bundle_lib
 from dfm_jax.learning import policy as policy_lib
 from dfm_jax.motion import gait_example, io
 from dfm_jax.motion.__main__ import main as motion_main
@@ -58,6 +59,9 @@ def test_a_users_folder_goes_through_check_encode_train_and_evaluate(tmp_path, c
   assert model.config.channels == 4 and source == str(models / "dfm")
   with pytest.raises(readers.FileFormatError, match=r"field 'observation_size': found 69; expected 89, what the PAE"):
     pieces.policy_and_pae(run / "policy", rep.committed_dir() / "dfm")
+  # The exported controller takes the same PAE (the committed one's 8 channels would not fit the policy).
+  assert export_bundle.main(["--policy", str(run / "policy"), "--out", str(tmp_path / "mine.npz")]) == 0
+  assert bundle_lib.load_bundle(tmp_path / "mine.npz", "aibo").pae.channels == 4
 
   out = tmp_path / "evaluate"
   assert evaluate.main(["--policy", str(run / "policy"), "--motions", str(fixed), "--out", str(out)]) == 0

@@ -27,7 +27,7 @@ PRECISIONS = ("default", "highest")
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--out", type=pathlib.Path, default=None, help="JSON file for the results")
+  p.add_argument("--out", type=atomic.output_file, default=None, help="JSON file for the results")
   p.add_argument("--batches", default="1024,4096,16384,32768", help="windows per encode call")
   p.add_argument("--train-steps", type=int, default=100, help="timed training steps per model")
   p.add_argument("--repeats", type=int, default=5)

@@ -262,7 +262,8 @@ def versions() -> dict:
 
 def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--out", type=pathlib.Path, required=True, help="folder for summary.json and the dance runs")
+  parser.add_argument("--out", type=atomic.output_folder, required=True,
+                      help="folder for summary.json and the dance runs")
   parser.add_argument("--envs", type=int, default=8192)
   parser.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS,
                       help="MJX backends (warp is left out where it does not import)")

@@ -4,7 +4,7 @@ import datetime
 import pathlib
 import sys
 
-from dfm_jax import readers, robots
+from dfm_jax import atomic, readers, robots
 
 RUNS_DIR = pathlib.Path("runs")
 
@@ -17,7 +17,8 @@ def default_out(experiment: str, suffix: str = "") -> pathlib.Path:
 
 def add_out(parser, experiment: str, help_text: str = "output folder", suffix: str = "") -> None:
   """`--out`, defaulting to `default_out(experiment, suffix)` (`suffix` '.json' for entry points that write a file)."""
-  parser.add_argument("--out", type=pathlib.Path, default=default_out(experiment, suffix),
+  parser.add_argument("--out", type=atomic.output_file if suffix else atomic.output_folder,
+                      default=default_out(experiment, suffix),
                       help=f"{help_text} (default: {RUNS_DIR}/{experiment}-<UTC timestamp>{suffix})")
 
 

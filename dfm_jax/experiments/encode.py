@@ -55,7 +55,7 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument("--eval-only", action="store_true", help="load models instead of training them")
   p.add_argument("--models-dir", type=pathlib.Path, default=None,
                  help="with --eval-only or --finetune: load DIR/dfm and DIR/fld (default: the committed models)")
-  p.add_argument("--save-models", type=pathlib.Path, default=None,
+  p.add_argument("--save-models", type=atomic.output_folder, default=None,
                  help="write the trained models as DIR/dfm and DIR/fld (npz + json, committable)")
   p.add_argument("--clips", type=int, default=None, help="evaluate N clips spread over the library (default all)")
   p.add_argument("--synthetic-dances", type=int, default=0,

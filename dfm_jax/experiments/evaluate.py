@@ -307,8 +307,8 @@ def main(argv=None) -> int:
   if not folders and args.robot != robots.DEFAULT_ROBOT:
     parser.error(f"--robot {args.robot}: no committed policies under {committed_dir}; pass --policy DIR/policy from "
                  f"train_dance --robot {args.robot}")
-  for folder in folders:
-    problem = cli.wrong_robot_policy("--policy", folder, args.robot)
+  for folder in folders:  # every folder before the first rollout, so that none fails after minutes of another's
+    problem = policy_lib.folder_problem(folder) or cli.wrong_robot_policy("--policy", folder, args.robot)
     if problem:
       parser.error(problem)
   if args.clips and len(args.clips) == 1 and args.clips[0].isdigit():
@@ -327,7 +327,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     try:
       r = rollout(folder, None, args.trained_clips, motions=motions, dances=args.clips, speeds=args.speeds)
-    except ValueError as e:
+    except (ValueError, FileNotFoundError) as e:  # a damaged policy, or the PAE its metadata names is gone
       cli.fail(str(e))
     name = folder.name if folder.name != "policy" else f"{r['conditioning']}:{folder.parent.name}"
     print(f"      {name}: {len(r['clips'])} clips x {r['q_sim'].shape[1]} frames in {time.time() - t0:.0f} s",

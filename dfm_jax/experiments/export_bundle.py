@@ -15,8 +15,7 @@ from typing import Optional
 
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
-from dfm_jax import motion, robots
-from dfm_jax import representation as rep
+from dfm_jax import atomic, motion, robots
 from dfm_jax.experiments import pieces as pieces_lib
 from dfm_jax.inference.bundle import NumpyPolicy, committed_bundle, dance_tracks, make_bundle, save_bundle
 from dfm_jax.inference.numpy_pae import NumpyPAE
@@ -25,20 +24,16 @@ from dfm_jax.learning import policy as policy_lib
 
 def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
                      policy_dir: Optional[pathlib.Path] = None, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
-  """Bundles a trained PAE model folder and a policy folder (defaults: the robot's committed ones)."""
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_committed(rep.committed_name("dfm", robot))
+  """Bundles a policy folder (default: the robot's committed DFM one) and the PAE it was trained with (or `pae_dir`,
+  refused if its latents do not fit the policy)."""
+  model, _, env_config, source = pieces_lib.policy_and_pae(policy_dir, pae_dir, robot)
   policy_dir = pathlib.Path(policy_dir or policy_lib.committed_dir(robot) / "dfm")
-  if not (policy_dir / policy_lib.META_FILE).exists():
-    flag = robots.robot_flag(robot)
-    raise FileNotFoundError(f"{policy_dir}: no trained policy folder (missing {policy_lib.META_FILE}); create it "
-                            f"with: python -m dfm_jax.experiments.train_dance{flag} --out runs/train-dance, then copy "
-                            f"runs/train-dance/policy to {policy_dir}")
-  _, env_config, meta = policy_lib.load_policy(policy_dir)
+  _, _, meta = policy_lib.load_policy(policy_dir)
   config = ppo_checkpoint.load_config(policy_dir)  # brax appends ppo_network_config.json
   params = ppo_checkpoint.load(pathlib.Path(policy_dir).resolve())  # orbax needs absolute paths.
   policy = NumpyPolicy.from_brax_params(params, bool(config.normalize_observations))
   bundle = make_bundle(NumpyPAE.from_model(model), policy, env_config, dance_tracks(robot_name=env_config.robot),
-                       {"pae": _source(pae_dir or rep.committed_dir(robot) / "dfm"), "policy": _source(policy_dir),
+                       {"pae": _source(pathlib.Path(source)), "policy": _source(policy_dir),
                         "policy_meta": meta})
   return save_bundle(bundle, out)
 
@@ -54,10 +49,10 @@ def main(argv=None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(motion.LIBRARIES),
                       help="robots/<name>/: the robot the bundle is for, its committed PAE and policy")
-  parser.add_argument("--out", type=pathlib.Path, default=None,
+  parser.add_argument("--out", type=atomic.output_file, default=None,
                       help="bundle file (default: the robot's committed one under dfm_jax/inference/controllers/)")
   parser.add_argument("--pae", type=pathlib.Path, default=None,
-                      help="PAE model folder (default: the robot's committed dfm)")
+                      help="PAE model folder (default: the one the --policy was trained with, as its metadata records)")
   parser.add_argument("--policy", type=pathlib.Path, default=None,
                       help="policy folder (default: the robot's committed dfm)")
   args = parser.parse_args(argv)

@@ -69,13 +69,31 @@ def save_policy(path: pathlib.Path, step: int, params: Any, env_config: DanceEnv
   return folder
 
 
+def folder_problem(folder: pathlib.Path) -> str | None:
+  """Why `folder` is not a policy folder that `save_policy` wrote (naming what it is instead, and the folder to pass:
+  a run folder's policy/, say), or None."""
+  folder = pathlib.Path(folder)
+  expected = "expected a policy folder written by save_policy (a train_dance run's policy/)"
+  if not folder.is_dir():
+    return f"{folder}: {'no such folder' if not folder.exists() else 'a file, not a folder'}; {expected}"
+  if (folder / "policy" / META_FILE).exists():
+    return f"{folder}: a run folder, not its policy; pass {folder / 'policy'}"
+  if (folder / "config.json").exists() and not (folder / META_FILE).exists():
+    return (f"{folder}: a PAE model folder (its config.json), not a policy (pass it as --pae or --models-dir); "
+            f"{expected}")
+  for name in (ENV_CONFIG_FILE, META_FILE, "ppo_network_config.json"):
+    if not (folder / name).exists():
+      return f"{folder}: missing '{name}'; {expected}"
+  return None
+
+
 def load_policy(folder: pathlib.Path, deterministic: bool = True):
   """Returns (policy, env config, meta) from a folder written by `save_policy`; the policy (a `Policy`) is
   policy(obs, key) -> (action, extras), with `.apply` and `.params` apart."""
   folder = pathlib.Path(folder).resolve()  # orbax needs absolute paths.
-  for name in (ENV_CONFIG_FILE, META_FILE, "ppo_network_config.json"):
-    if not (folder / name).exists():
-      raise FileNotFoundError(f"{folder}: missing '{name}'; expected a policy folder written by save_policy")
+  problem = folder_problem(folder)
+  if problem:
+    raise FileNotFoundError(problem)
   docs = {}
   for name in (META_FILE, "ppo_network_config.json", ENV_CONFIG_FILE):  # Damaged JSON is named before brax reads it.
     docs[name] = readers.read_json(folder / name)

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import tqdm
 
-from dfm_jax import robots
+from dfm_jax import atomic, robots
 
 from dfm_jax.motion import LIBRARIES, io, library_for, processing
 from dfm_jax.motion.clip import SPEEDS, WINDOW, MotionError, check_clip, speed_report
@@ -74,6 +74,18 @@ def _check_flags(args) -> None:
   clash = [str(f) for f in files for t in targets if t.resolve() == f.resolve()]
   if clash:
     raise MotionError(f"{clash[0]}: option '--out'/'--out-dir': would overwrite the input; expected another path")
+  if args.out and pathlib.Path(args.out).suffix != ".npz":
+    raise MotionError(f"{args.out}: option '--out': the prepared clip is written as .npz; expected a path ending in "
+                      ".npz")
+  same = [(f, g) for i, f in enumerate(files) for g in files[i + 1:] if f.stem == g.stem]
+  if args.out_dir and same:  # Each input is written as DIR/<stem>.npz: the second would replace the first.
+    raise MotionError(f"{same[0][1]}: option '--out-dir': the same name as {same[0][0]}, so both would be written as "
+                      f"{pathlib.Path(args.out_dir) / (same[0][0].stem + '.npz')}; expected inputs of distinct names "
+                      "(check them in two runs, or rename one)")
+  for target in targets[:1]:
+    problem = atomic.unwritable(target)
+    if problem:
+      raise MotionError(f"{target}: option '--out'/'--out-dir': {problem}")
 
 
 def _changes(raw, fixed) -> str:
@@ -170,6 +182,14 @@ def _cmd_check(args) -> int:
 
 def _cmd_retarget(args) -> int:
   from dfm_jax.motion import retarget  # pylint: disable=import-outside-toplevel  (scipy only when retargeting)
+  out = pathlib.Path(args.out)
+  if out.exists() and out.resolve() in (pathlib.Path(args.source).resolve(), pathlib.Path(args.map).resolve()):
+    raise MotionError(f"{out}: option '--out': would overwrite the input; expected another path")
+  if out.is_dir() or out.suffix != ".npz":
+    raise MotionError(f"{out}: option '--out': expected the robot clip's file path ending in .npz")
+  problem = atomic.unwritable(out)
+  if problem:
+    raise MotionError(f"{out}: option '--out': {problem}")
   notes = []
   spec = robots.load_robot(args.robot)
   clip = retarget.retarget(args.source, retarget.load_mapping(args.map, spec), args.map, notes=notes, robot_spec=spec)
@@ -183,6 +203,9 @@ def _cmd_retarget(args) -> int:
 
 def _cmd_retarget_example(args) -> int:
   from dfm_jax.motion import retarget  # pylint: disable=import-outside-toplevel
+  known = library_for(robots.DEFAULT_ROBOT).dance_names()
+  if args.dance not in known:
+    raise MotionError(f"option '--dance': found {args.dance!r}; expected one of {', '.join(known)}")
   source, mapping = retarget.write_example(args.out, args.dance)
   print(f"wrote {source} and {mapping}; retarget with: python -m dfm_jax.motion retarget {source} --map {mapping} "
         f"--out {pathlib.Path(args.out) / (args.dance + '.npz')}")
@@ -202,6 +225,17 @@ def _cmd_gait_example(args) -> int:
   return 0
 
 
+def _seed(value: str) -> int:
+  """argparse type of --seed: numpy's generators take non-negative integers only."""
+  try:
+    seed = int(value)
+  except ValueError:
+    seed = -1
+  if seed < 0:
+    raise argparse.ArgumentTypeError(f"found {value!r}; expected a non-negative integer")
+  return seed
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="python -m dfm_jax.motion", description=__doc__)
   sub = parser.add_subparsers(dest="command", required=True)
@@ -211,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
   p.set_defaults(fn=_cmd_list)
   p = sub.add_parser("export", help="write every dance at every speed as .npz")
   p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES), help=robot_help)
-  p.add_argument("--out", required=True)
+  p.add_argument("--out", required=True, type=atomic.output_folder)
   p.add_argument("--speeds", type=float, nargs="*", help=f"default: aibo {SPEEDS}, mit_humanoid (1.0,)")
   p.add_argument("--duration", type=float, default=6.0)
   p.add_argument("--quiet", action="store_true")
@@ -219,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
   p = sub.add_parser("plot", help="joint angles of a dance (or a clip file) over time, as PNG")
   p.add_argument("name", help="dance name or a .npz/.csv file")
   p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES), help=robot_help)
-  p.add_argument("--out", help="PNG file (default: NAME_xSPEED.png in the current folder)")
+  p.add_argument("--out", type=atomic.output_file, help="PNG file (default: NAME_xSPEED.png in the current folder)")
   p.add_argument("--speed", type=float, default=1.0)
   p.add_argument("--duration", type=float, default=6.0)
   p.add_argument("--fps", type=float, help="frame rate of a .csv file")
@@ -249,13 +283,13 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(LIBRARIES), help=robot_help)
   p.set_defaults(fn=_cmd_retarget)
   p = sub.add_parser("retarget-example", help="write the worked example: a library dance as a skeleton + mapping")
-  p.add_argument("--out", required=True)
+  p.add_argument("--out", required=True, type=atomic.output_folder)
   p.add_argument("--dance", default="side_sway")
   p.set_defaults(fn=_cmd_retarget_example)
   p = sub.add_parser("gait-example", help="write an example set of your own: quadruped gaits and one-shots from a "
                      "kinematic model, faster than the servos (see dfm_jax/motion/gait_example.py)")
-  p.add_argument("--out", required=True)
-  p.add_argument("--seed", type=int, default=0, help="jitter of strides and phases (the same seed, the same files)")
+  p.add_argument("--out", required=True, type=atomic.output_folder)
+  p.add_argument("--seed", type=_seed, default=0, help="jitter of strides and phases (the same seed, the same files)")
   p.set_defaults(fn=_cmd_gait_example)
   return parser
 
@@ -266,6 +300,10 @@ def main(argv=None) -> int:
     return args.fn(args)
   except MotionError as e:
     print(f"error: {e}", file=sys.stderr)
+    return 2
+  except OSError as e:  # a write the checks above could not foresee (a full disk, a read-only file system)
+    print(f"error: {e.filename or ''}: {e.strerror or e}; expected a path where the clip can be written",
+          file=sys.stderr)
     return 2
 
 
