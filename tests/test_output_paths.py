@@ -74,3 +74,22 @@ def test_entry_points_refuse_outputs_and_policies_before_any_work(tmp_path, caps
       main(argv)
     assert e.value.code == 2 and says in capsys.readouterr().err, argv
   assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_models_of_another_robot_or_for_deepmimic_are_refused_naming_the_flag(tmp_path, capsys):
+  import jax  # pylint: disable=import-outside-toplevel
+  from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import encode, train_dance  # pylint: disable=import-outside-toplevel
+  model = rep.init_model(rep.PAEConfig(window=16, hidden=(8,), channels=4), jax.random.key(0))  # aibo's 14 joints
+  for name in ("dfm", "fld"):
+    rep.save_model(model, tmp_path / "models" / name, format="npz")
+  with pytest.raises(SystemExit) as e:
+    encode.main(["--eval-only", "--models-dir", str(tmp_path / "models"), "--robot", "mit_humanoid", "--out",
+                 str(tmp_path / "enc")])
+  err = capsys.readouterr().err
+  assert e.value.code == 2 and "field 'config.state_dim': found 14; expected 18, the joints of --robot" in err, err
+  with pytest.raises(SystemExit) as e:
+    train_dance.main(["--conditioning", "deepmimic", "--models-dir", str(tmp_path / "models"), "--out",
+                      str(tmp_path / "run")])
+  assert e.value.code == 2 and "DeepMimic conditioning uses no PAE" in capsys.readouterr().err
+  assert sorted(p.name for p in tmp_path.iterdir()) == ["models"]

@@ -180,8 +180,10 @@ def main(argv=None) -> int:
       parser.error(f"--robot {args.robot} --conditioning {args.conditioning}: no committed PAE at "
                    f"{committed / args.conditioning}; pass --models-dir DIR from python -m "
                    f"dfm_jax.experiments.encode --robot {args.robot} --save-models DIR")
-  problem = (args.models_dir is not None and args.conditioning != "deepmimic"
-             and cli.missing_models(args.models_dir, (args.conditioning,)))
+  if args.models_dir is not None and args.conditioning == "deepmimic":
+    parser.error("--models-dir: DeepMimic conditioning uses no PAE (the policy sees the reference frames); leave it "
+                 "out, or pass --conditioning dfm or fld")
+  problem = args.models_dir is not None and cli.missing_models(args.models_dir, (args.conditioning,))
   if problem:
     parser.error(problem)
   mode = "tiny" if args.tiny else ("cpu" if args.cpu or jax.default_backend() == "cpu" else "gpu")
