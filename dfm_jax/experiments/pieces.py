@@ -83,8 +83,15 @@ def policy_and_pae(policy_dir: Optional[pathlib.Path], pae_dir: Optional[pathlib
   folder = _policy_folder(policy_dir, "dfm", robot)
   inference, env_config, meta = policy_lib.load_policy(folder)
   recorded = meta.get("representation") or f"committed:{rep.committed_name('dfm', robot)}"
-  model = rep.load_model(pae_dir) if pae_dir else rep.load_recorded(recorded)
-  source = str(pae_dir) if pae_dir else str(rep.recorded_dir(recorded) or rep.committed_dir(robot) / "dfm")
+  if pae_dir:
+    model = rep.load_model(pae_dir)
+  elif recorded == "tiny-untrained":  # a `train_dance --tiny` policy: the tiny PAE it was trained with
+    from dfm_jax.learning import tiny  # pylint: disable=import-outside-toplevel
+    model = tiny.tiny_pae_model()
+  else:
+    model = rep.load_recorded(recorded)
+  source = (str(pae_dir) if pae_dir else recorded if recorded == "tiny-untrained" else
+            str(rep.recorded_dir(recorded) or rep.committed_dir(robot) / "dfm"))
   network = readers.read_json(folder / "ppo_network_config.json")
   wants = network.get("observation_size")
   gives = policy_io.observation_size(env_config.conditioning, model.config.channels, env_config.task, env_config.spec)

@@ -73,7 +73,8 @@ def folder_problem(folder: pathlib.Path) -> str | None:
   """Why `folder` is not a policy folder that `save_policy` wrote (naming what it is instead, and the folder to pass:
   a run folder's policy/, say), or None."""
   folder = pathlib.Path(folder)
-  expected = "expected a policy folder written by save_policy (a train_dance run's policy/)"
+  expected = ("expected a policy folder written by save_policy (python -m dfm_jax.experiments.train_dance --out DIR "
+              "writes DIR/policy)")
   if not folder.is_dir():
     return f"{folder}: {'no such folder' if not folder.exists() else 'a file, not a folder'}; {expected}"
   if (folder / "policy" / META_FILE).exists():
