@@ -36,8 +36,11 @@ def unwritable(path: str | pathlib.Path) -> str | None:
   """Why nothing can be written at `path` (a file stands in the way, or the nearest existing folder above it cannot be
   written in), or None."""
   above = pathlib.Path(path).absolute().parent
-  while not above.exists():
-    above = above.parent
+  try:
+    while not above.exists():
+      above = above.parent
+  except OSError as e:  # a folder on the way that this user may not search
+    return f"{e.filename or above} cannot be searched ({e.strerror}); name a path in a folder you can write in"
   if not above.is_dir():
     return f"{above} is a file, so nothing can be written under it; name a path in a folder"
   if not os.access(above, os.W_OK | os.X_OK):

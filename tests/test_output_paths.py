@@ -58,6 +58,23 @@ def test_a_policy_flag_given_another_folder_says_which_to_pass(tmp_path):
   assert "no such folder" in policy_lib.folder_problem(tmp_path / "nowhere")
   assert "missing 'dance_env_config.json'" in policy_lib.folder_problem(run / "policy")
   assert policy_lib.folder_problem(policy_lib.committed_dir() / "dfm") is None
+  (tmp_path / "unfinished" / "checkpoints").mkdir(parents=True)
+  (tmp_path / "unfinished" / "config.json").write_text("{}")
+  assert "training has not finished" in policy_lib.folder_problem(tmp_path / "unfinished")
+
+
+def test_the_pieces_refuse_a_deepmimic_policy_and_a_pae_that_has_gone(tmp_path):
+  import json  # pylint: disable=import-outside-toplevel
+  import shutil  # pylint: disable=import-outside-toplevel
+  from dfm_jax import readers  # pylint: disable=import-outside-toplevel
+  from dfm_jax.experiments import pieces  # pylint: disable=import-outside-toplevel
+  with pytest.raises(readers.FileFormatError, match=r"field 'conditioning': found 'deepmimic'; expected a DFM"):
+    pieces.policy_and_pae(policy_lib.committed_dir() / "deepmimic", None)
+  moved = shutil.copytree(policy_lib.committed_dir() / "dfm", tmp_path / "dfm")
+  meta = json.loads((moved / policy_lib.META_FILE).read_text())
+  (moved / policy_lib.META_FILE).write_text(json.dumps({**meta, "representation": f"path:{tmp_path / 'gone'}"}))
+  with pytest.raises(readers.FileFormatError, match=r"policy_meta.json: field 'representation'.*--pae DIR"):
+    pieces.policy_and_pae(moved, None)
 
 
 def test_entry_points_refuse_outputs_and_policies_before_any_work(tmp_path, capsys):

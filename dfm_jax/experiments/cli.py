@@ -18,7 +18,7 @@ def default_out(experiment: str, suffix: str = "") -> pathlib.Path:
 def add_out(parser, experiment: str, help_text: str = "output folder", suffix: str = "") -> None:
   """`--out`, defaulting to `default_out(experiment, suffix)` (`suffix` '.json' for entry points that write a file)."""
   parser.add_argument("--out", type=atomic.output_file if suffix else atomic.output_folder,
-                      default=default_out(experiment, suffix),
+                      default=str(default_out(experiment, suffix)),  # a string, so the type checks it too
                       help=f"{help_text} (default: {RUNS_DIR}/{experiment}-<UTC timestamp>{suffix})")
 
 

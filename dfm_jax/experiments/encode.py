@@ -182,8 +182,9 @@ def loaded_models(args) -> dict:
   for name in MODELS:
     committed = rep.committed_name(name, args.robot)
     model = rep.load_model(args.models_dir / name) if args.models_dir else rep.load_committed(committed)
+    where = args.models_dir / name / "config.json" if args.models_dir else f"committed:{committed}"
     if model.config.state_dim != joints:  # else the first clip fails on its shape, naming neither folder nor robot
-      raise ValueError(f"{args.models_dir / name / 'config.json'}: field 'config.state_dim': found "
+      raise ValueError(f"{where}: field 'config.state_dim': found "
                        f"{model.config.state_dim}; expected {joints}, the joints of --robot {args.robot} (pass the "
                        "--robot the models were trained for, or models of this robot)")
     out[name] = (model, str(args.models_dir / name) if args.models_dir else f"committed:{committed}")

@@ -82,6 +82,9 @@ def policy_and_pae(policy_dir: Optional[pathlib.Path], pae_dir: Optional[pathlib
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
   folder = _policy_folder(policy_dir, "dfm", robot)
   inference, env_config, meta = policy_lib.load_policy(folder)
+  if env_config.conditioning == "deepmimic":
+    raise readers.fail(folder / policy_lib.ENV_CONFIG_FILE, "conditioning", "'deepmimic'",
+                       "a DFM policy (a DeepMimic one goes in --deepmimic-policy where the command has it)")
   recorded = meta.get("representation") or f"committed:{rep.committed_name('dfm', robot)}"
   if pae_dir:
     model = rep.load_model(pae_dir)
@@ -89,7 +92,12 @@ def policy_and_pae(policy_dir: Optional[pathlib.Path], pae_dir: Optional[pathlib
     from dfm_jax.learning import tiny  # pylint: disable=import-outside-toplevel
     model = tiny.tiny_pae_model()
   else:
-    model = rep.load_recorded(recorded)
+    try:
+      model = rep.load_recorded(recorded)
+    except FileNotFoundError as e:  # the folder the policy was trained with has moved or gone
+      raise readers.fail(folder / policy_lib.META_FILE, "representation", repr(recorded),
+                         f"a PAE folder that exists ({e}); pass the PAE the policy was trained with as --pae "
+                         "DIR") from None
   source = (str(pae_dir) if pae_dir else recorded if recorded == "tiny-untrained" else
             str(rep.recorded_dir(recorded) or rep.committed_dir(robot) / "dfm"))
   network = readers.read_json(folder / "ppo_network_config.json")

@@ -103,7 +103,9 @@ def load_inputs(conditioning: str, mode: str, robot: str = robots.DEFAULT_ROBOT,
     return clips, None, None, ""
   from dfm_jax import representation as rep  # pylint: disable=import-outside-toplevel
   if models_dir is not None:
-    return clips, rep.load_model(models_dir / conditioning), rep, f"path:{models_dir / conditioning}"
+    # Absolute, so that the policy finds its PAE from any folder (evaluate, transitions, export_bundle).
+    folder = (models_dir / conditioning).absolute()
+    return clips, rep.load_model(folder), rep, f"path:{folder}"
   name = rep.committed_name(conditioning, robot)
   return clips, rep.load_committed(name), rep, f"committed:{name}"
 

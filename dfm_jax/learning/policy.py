@@ -79,6 +79,9 @@ def folder_problem(folder: pathlib.Path) -> str | None:
     return f"{folder}: {'no such folder' if not folder.exists() else 'a file, not a folder'}; {expected}"
   if (folder / "policy" / META_FILE).exists():
     return f"{folder}: a run folder, not its policy; pass {folder / 'policy'}"
+  if (folder / "checkpoints").is_dir() and not (folder / META_FILE).exists():
+    return (f"{folder}: a run folder whose training has not finished (no policy/ yet); resume it with python -m "
+            f"dfm_jax.experiments.train_dance --out {folder}, or {expected}")
   if (folder / "config.json").exists() and not (folder / META_FILE).exists():
     return (f"{folder}: a PAE model folder (its config.json), not a policy (pass it as --pae or --models-dir); "
             f"{expected}")

@@ -74,7 +74,7 @@ def _check_flags(args) -> None:
   clash = [str(f) for f in files for t in targets if t.resolve() == f.resolve()]
   if clash:
     raise MotionError(f"{clash[0]}: option '--out'/'--out-dir': would overwrite the input; expected another path")
-  if args.out and pathlib.Path(args.out).suffix != ".npz":
+  if args.out and pathlib.Path(args.out).suffix.lower() != ".npz":
     raise MotionError(f"{args.out}: option '--out': the prepared clip is written as .npz; expected a path ending in "
                       ".npz")
   same = [(f, g) for i, f in enumerate(files) for g in files[i + 1:] if f.stem == g.stem]
@@ -185,7 +185,7 @@ def _cmd_retarget(args) -> int:
   out = pathlib.Path(args.out)
   if out.exists() and out.resolve() in (pathlib.Path(args.source).resolve(), pathlib.Path(args.map).resolve()):
     raise MotionError(f"{out}: option '--out': would overwrite the input; expected another path")
-  if out.is_dir() or out.suffix != ".npz":
+  if out.is_dir() or out.suffix.lower() != ".npz":
     raise MotionError(f"{out}: option '--out': expected the robot clip's file path ending in .npz")
   problem = atomic.unwritable(out)
   if problem:
@@ -301,9 +301,9 @@ def main(argv=None) -> int:
   except MotionError as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
-  except OSError as e:  # a write the checks above could not foresee (a full disk, a read-only file system)
-    print(f"error: {e.filename or ''}: {e.strerror or e}; expected a path where the clip can be written",
-          file=sys.stderr)
+  except OSError as e:  # what the checks above cannot foresee: a full disk, a read-only file system, no permission
+    where = f"{e.filename}: " if e.filename else ""
+    print(f"error: {where}{e.strerror or e}; expected files and folders this user can read and write", file=sys.stderr)
     return 2
 
 

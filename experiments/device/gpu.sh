@@ -114,7 +114,7 @@ print('jax', jax.__version__, jax.devices(), 'flax', flax.__version__, 'optax', 
          fi
          for mode in ${MODES:-dfm fld}; do
            timeout $(left) python3 -m dfm_jax.experiments.train_dance --robot mit_humanoid --conditioning "$mode" \
-             "${models[@]}" --out "$RUNS/train_h_$mode" --no-eval \
+             $([ "$mode" = deepmimic ] || echo "${models[@]}") --out "$RUNS/train_h_$mode" --no-eval \
              --time-limit $(( $(left) - ${HMARGIN:-30} )) ${HTRAIN_ARGS:-} > "$OUT/train_h_$mode.log" 2>&1 &
          done
          wait; for mode in ${MODES:-dfm fld}; do echo "--- $mode"; tail -8 "$OUT/train_h_$mode.log"; done ;;
