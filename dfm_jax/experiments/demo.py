@@ -230,25 +230,20 @@ def main(argv=None) -> dict:
     backend = viz.gl.ensure_headless()
   except viz.gl.RenderUnavailable as e:
     cli.fail(str(e))
-  loaded = None
-  if args.models_dir is not None:  # a damaged PAE folder ends it here too (a missing one only skips what needs it)
-    try:
-      loaded = load_representation(args.models_dir, args.robot)
-    except readers.FileFormatError as e:
-      cli.fail(str(e))
-    except FileNotFoundError:
-      pass
+  try:  # before the output folder: a damaged PAE folder ends the demo here (a missing one skips what needs it)
+    models, missing = load_representation(args.models_dir, args.robot), None
+  except readers.FileFormatError as e:
+    cli.fail(str(e))
+  except FileNotFoundError as err:
+    models, missing = None, err
   out = args.out.absolute()
   out.mkdir(parents=True, exist_ok=True)
   start = time.perf_counter()
   print(f"[demo] output folder {out}; renderer {backend}", flush=True)
   summary = {"videos": render_references(args, clips, out), "figures": [], "skipped": []}
-  try:
-    models = loaded or load_representation(args.models_dir, args.robot)
-  except FileNotFoundError as err:
-    models = None
+  if missing is not None:
     summary["skipped"].append({"what": "representation Figs. 4-6, and everything with the policy (it needs them)",
-                               "why": str(err), "command": ENCODE_COMMAND})
+                               "why": str(missing), "command": ENCODE_COMMAND})
     from dfm_jax.viz import rollout as ro  # pylint: disable=import-outside-toplevel
     if not (ro.committed_policy_dir("dfm", args.robot) / "policy_meta.json").exists():
       summary["skipped"].append({"what": "policy videos (dances and transition), Fig. 4 with the policy, Fig. 7",

@@ -15,7 +15,7 @@ from typing import Optional
 
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
-from dfm_jax import atomic, motion, robots
+from dfm_jax import atomic, motion, readers, robots
 from dfm_jax.experiments import pieces as pieces_lib
 from dfm_jax.inference.bundle import NumpyPolicy, committed_bundle, dance_tracks, make_bundle, save_bundle
 from dfm_jax.inference.numpy_pae import NumpyPAE
@@ -26,12 +26,11 @@ def export_committed(out: pathlib.Path, pae_dir: Optional[pathlib.Path] = None,
                      policy_dir: Optional[pathlib.Path] = None, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   """Bundles a policy folder (default: the robot's committed DFM one) and the PAE it was trained with (or `pae_dir`,
   refused if its latents do not fit the policy)."""
-  model, _, env_config, source = pieces_lib.policy_and_pae(policy_dir, pae_dir, robot)
+  model, inference, env_config, source = pieces_lib.policy_and_pae(policy_dir, pae_dir, robot)
   policy_dir = pathlib.Path(policy_dir or policy_lib.committed_dir(robot) / "dfm")
-  _, _, meta = policy_lib.load_policy(policy_dir)
+  meta = readers.read_json(policy_dir / policy_lib.META_FILE)  # checked by the load above
   config = ppo_checkpoint.load_config(policy_dir)  # brax appends ppo_network_config.json
-  params = ppo_checkpoint.load(pathlib.Path(policy_dir).resolve())  # orbax needs absolute paths.
-  policy = NumpyPolicy.from_brax_params(params, bool(config.normalize_observations))
+  policy = NumpyPolicy.from_brax_params(inference.params, bool(config.normalize_observations))
   bundle = make_bundle(NumpyPAE.from_model(model), policy, env_config, dance_tracks(robot_name=env_config.robot),
                        {"pae": _source(pathlib.Path(source)), "policy": _source(policy_dir),
                         "policy_meta": meta})

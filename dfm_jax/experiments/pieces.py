@@ -24,8 +24,9 @@ class Pieces:
 
 def _policy_folder(policy_dir: Optional[pathlib.Path], name: str, robot: str = robots.DEFAULT_ROBOT) -> pathlib.Path:
   from dfm_jax.learning import policy as policy_lib  # pylint: disable=import-outside-toplevel
-  if policy_dir is not None and policy_lib.folder_problem(policy_dir):
-    raise FileNotFoundError(policy_lib.folder_problem(policy_dir))
+  problem = policy_dir is not None and policy_lib.folder_problem(policy_dir)
+  if problem:
+    raise FileNotFoundError(problem)
   folder = pathlib.Path(policy_dir or policy_lib.committed_dir(robot) / name)
   if not (folder / policy_lib.META_FILE).exists():
     flag = robots.robot_flag(robot)
